@@ -1,0 +1,252 @@
+"""Tip controllers of Section III: the position regulator (Eq. 17), the switching tracker (Eq. 21) and
+a time-parametrised tracker with velocity feed-forward.
+
+Each control step takes the measured tip pose G_T_N (assumption 3) and the local poses i-1_T_i reported
+by the segments (assumptions 1-2), rebuilds every global pose by Eq. 15, forms the desired tip velocity
+and resolves it into leg rates (:mod:`octo_ros.control.resolution`):
+
+- ``regulate``:  v = -K (p_tip - p_d)                          (Eq. 17, fixed p_d)
+- ``switching``: v = -K (p_tip - p_d^(i)), i advancing when ||p_tip - p_d^(i)|| < gamma   (Eq. 21)
+- ``tracking``:  first regulate to p_d(0) until within ``start_tolerance``, then
+  v = (p_d(tau + dt) - p_d(tau)) / dt - K (p_tip - p_d(tau)) for tau in [0, T]. The feed-forward is the
+  exact displacement of the reference over the coming step (the discrete form of pdot_d), which removes
+  the O(dt) lag the sampled derivative would leave.
+
+A controller that cannot continue (unreachable legs, singular, diverging, non-finite input) returns a
+``stopped`` output with zero rates, the reason, the segment and the step. No NaN leaves the controller.
+"""
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from .limits import LegLimits
+from .resolution import RESOLUTIONS, ResolutionError, resolve_leg_pinv, resolve_twist
+
+MODES = ("switching", "tracking", "regulate")
+
+
+@dataclass
+class ControllerConfig:
+    """Controller settings (paper values: K = 20, gamma = 0.05, m = 21).
+
+    :ivar mode: "switching" | "tracking" | "regulate".
+    :ivar resolution: "twist" | "leg_pinv".
+    :ivar gain: K, 1/s.  :ivar gamma: switching radius, m.  :ivar waypoints: m, number of waypoints.
+    :ivar duration: T of the tracking phase, s.  :ivar dt: control period, s.
+    :ivar start_tolerance: tracking starts once the tip is this close to p_d(0), m.
+    :ivar regulate_timeout: give up regulating to the start after this long, s.
+    :ivar limits: leg limits (None: unlimited).
+    :ivar nullspace_gain: 1/s, secondary task keeping legs inside the limits (twist resolution).
+    :ivar fold_gain: m/s, secondary task keeping segments off the fold (twist resolution; 0 = off).
+    :ivar frozen_radii: leg_pinv with the paper's frozen-radius Jacobian.
+    :ivar epsilon, lambda_max: damped least squares (see :mod:`octo_ros.control.dls`).
+    :ivar error_limit: tip error beyond which the controller stops as diverging, m.
+    :ivar target: fixed point of the ``regulate`` mode (default: the trajectory's end point), m.
+    """
+
+    mode: str = "switching"
+    resolution: str = "twist"
+    gain: float = 20.0
+    gamma: float = 0.05
+    waypoints: int = 21
+    duration: float = 5.0
+    dt: float = 1e-3
+    start_tolerance: float = 1e-5
+    regulate_timeout: float = 10.0
+    limits: Optional[LegLimits] = field(default_factory=LegLimits)
+    nullspace_gain: float = 5.0
+    fold_gain: float = 0.0
+    frozen_radii: bool = False
+    epsilon: float = 1e-3
+    lambda_max: float = 0.05
+    error_limit: float = 100.0
+    target: Optional[tuple] = None
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"controller mode {self.mode!r} unknown; valid: {', '.join(MODES)}")
+        if self.resolution not in RESOLUTIONS:
+            raise ValueError(f"resolution {self.resolution!r} unknown; valid: {', '.join(RESOLUTIONS)}")
+        for name in ("gain", "gamma", "duration", "dt", "start_tolerance", "regulate_timeout", "error_limit"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
+                raise ValueError(f"controller {name} must be a finite number > 0, got {v!r}")
+        if isinstance(self.waypoints, bool) or int(self.waypoints) != self.waypoints or self.waypoints < 2:
+            raise ValueError(f"controller waypoints must be a whole number >= 2, got {self.waypoints!r}")
+        if self.gain * self.dt >= 1.0:
+            raise ValueError(f"gain * dt = {self.gain * self.dt:g} must be < 1 for the discrete loop to be "
+                             "stable; lower the gain or the time step")
+
+
+class ControlOutput(NamedTuple):
+    """One control step."""
+
+    leg_rates: np.ndarray   #: (N, 6) commanded leg rates, m/s (zeros when stopped or done)
+    target: np.ndarray      #: (3,) reference point this step (active waypoint or p_d(tau)), m
+    tip_error: np.ndarray   #: (3,) p_tip - target, m
+    status: str             #: "regulating" | "tracking" | "done" | "stopped"
+    waypoint: int           #: active waypoint index (switching), 0-based; -1 otherwise
+    condition: float        #: condition number of the resolved matrix
+    damping: float          #: damped-least-squares lambda
+    scale: float            #: step scale imposed by the leg limits (1: none)
+    limited_by: str         #: which limit scaled the step ("" if none)
+    reason: str             #: why the controller stopped ("" otherwise)
+    segment: int            #: segment (1-based) named by the reason, 0 if none
+    step: int               #: number of this control step, from 0
+
+    @property
+    def done(self):
+        return self.status == "done"
+
+    @property
+    def stopped(self):
+        return self.status == "stopped"
+
+
+class ArmController:
+    """The paper's tip controller with a choice of reference mode and redundancy resolution.
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
+    :param trajectory: :class:`~octo_ros.trajectories.Trajectory` (positions over s in [0, 1]).
+    :param config: :class:`ControllerConfig`.
+    """
+
+    def __init__(self, arm, trajectory, config=None):
+        self.arm = arm
+        self.config = config or ControllerConfig()
+        self.set_trajectory(trajectory)
+
+    def set_trajectory(self, trajectory):
+        """Start over on a new reference (e.g. a nav_msgs/Path received at run time)."""
+        self.trajectory = trajectory
+        self.P = np.asarray(trajectory.waypoints(int(self.config.waypoints)), dtype=float)
+        self.reset()
+
+    def reset(self):
+        """Forget progress: back to the first waypoint / the start of the trajectory."""
+        self.k = 0
+        self.waypoint = 0
+        self.phase = "regulating" if self.config.mode == "tracking" else "tracking"
+        self.t_track0 = None
+        self.t_first = None
+        self.t_switch = None
+        self.dwell = []          # per waypoint: dict(index, t_reached, predicted_s, observed_s)
+        self._pending_prediction = None
+        self.finished = False
+        self.stop_reason = ""
+        self.t0 = None
+
+    # ------------------------------------------------------------------ reference
+    def _reference(self, t, p_tip):
+        """Target point and desired tip velocity for this step; advances waypoints / phases."""
+        cfg = self.config
+        K = cfg.gain
+        if cfg.mode == "regulate":
+            p_d = self.P[-1] if cfg.target is None else np.asarray(cfg.target, dtype=float)
+            if np.linalg.norm(p_tip - p_d) < cfg.start_tolerance:
+                self.finished = True
+            return p_d, -K * (p_tip - p_d)
+        if cfg.mode == "switching":
+            if self.t_switch is None:
+                self.t_switch = t
+                self._pending_prediction = self._predicted_dwell(p_tip, 0)
+            while self.waypoint < len(self.P) and np.linalg.norm(p_tip - self.P[self.waypoint]) < cfg.gamma:
+                i = self.waypoint
+                self.dwell.append({"index": i, "t_reached": float(t), "predicted_s": self._pending_prediction,
+                                   "observed_s": float(t - self.t_switch)})
+                if self.t_first is None:
+                    self.t_first = t
+                self.waypoint += 1
+                self.t_switch = t
+                if self.waypoint == len(self.P):
+                    self.finished = True
+                    self.waypoint = len(self.P) - 1
+                    break
+                self._pending_prediction = self._predicted_dwell(p_tip, self.waypoint)
+            p_d = self.P[self.waypoint]
+            return p_d, -K * (p_tip - p_d)
+        # tracking
+        if self.phase == "regulating":
+            p0 = self.trajectory.position(0.0)
+            if np.linalg.norm(p_tip - p0) < cfg.start_tolerance:
+                self.phase = "tracking"
+                self.t_track0 = t
+            else:
+                if self.t0 is not None and t - self.t0 > cfg.regulate_timeout:
+                    raise ResolutionError(f"tip did not reach the start point within {cfg.regulate_timeout:g} s "
+                                          f"(still {np.linalg.norm(p_tip - p0):.3g} m away)")
+                return p0, -K * (p_tip - p0)
+        tau = t - self.t_track0
+        if tau >= cfg.duration - 1e-12:
+            self.finished = True
+        p_d, _ = self.trajectory.at_time(tau, cfg.duration)
+        p_next, _ = self.trajectory.at_time(tau + cfg.dt, cfg.duration)
+        return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
+
+    def _predicted_dwell(self, p_tip, i):
+        """Eq. 25: T_i = -(1/K) log(gamma / ||E_ti||), s (0 when already inside the ball)."""
+        e = float(np.linalg.norm(p_tip - self.P[i]))
+        return float(-np.log(self.config.gamma / e) / self.config.gain) if e > self.config.gamma else 0.0
+
+    # ------------------------------------------------------------------ step
+    def step(self, t, G_T_tip, local_T):
+        """One control step.
+
+        :param t: time of the measurement, s.
+        :param G_T_tip: (4, 4) measured tip pose in the world.
+        :param local_T: (N, 4, 4) local poses reported by the segments.
+        :return: a :class:`ControlOutput`.
+        """
+        arm = self.arm
+        cfg = self.config
+        k = self.k
+        self.k += 1
+        if self.t0 is None:
+            self.t0 = t
+        zero = np.zeros((arm.N, 6))
+        G_T_tip = np.asarray(G_T_tip, dtype=float)
+        local_T = np.asarray(local_T, dtype=float)
+        nan3 = np.zeros(3)
+        if self.stop_reason:
+            return ControlOutput(zero, nan3, nan3, "stopped", self.waypoint, 0.0, 0.0, 0.0, "", self.stop_reason,
+                                 0, k)
+        if G_T_tip.shape != (4, 4) or not np.all(np.isfinite(G_T_tip)):
+            return self._stop("tip pose is not a finite 4x4 transform", 0, k, zero)
+        if local_T.shape != (arm.N, 4, 4) or not np.all(np.isfinite(local_T)):
+            return self._stop(f"local poses must be finite with shape ({arm.N}, 4, 4)", 0, k, zero)
+        p_tip = G_T_tip[:3, 3]
+        try:
+            target, v_des = self._reference(t, p_tip)
+        except ResolutionError as exc:
+            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero)
+        err = p_tip - target
+        mode_wp = self.waypoint if cfg.mode == "switching" else -1
+        if self.finished:
+            self.finished_output = ControlOutput(zero, target, err, "done", mode_wp, 0.0, 0.0, 1.0, "", "", 0, k)
+            return self.finished_output
+        if np.linalg.norm(err) > cfg.error_limit:
+            return self._stop(f"step {k}: tip error {np.linalg.norm(err):.3g} m exceeds error_limit "
+                              f"{cfg.error_limit:g} m (diverging)", 0, k, zero, target, err)
+        G_T = arm.back_propagate(G_T_tip, local_T)
+        legs = arm.leg_lengths(local_T)
+        try:
+            if cfg.resolution == "twist":
+                res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
+                                    cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max)
+            else:
+                res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
+                                       epsilon=cfg.epsilon, lambda_max=cfg.lambda_max)
+        except ResolutionError as exc:
+            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero, target, err)
+        if not np.all(np.isfinite(res.leg_rates)):
+            return self._stop(f"step {k}: leg-rate command is not finite", 0, k, zero, target, err)
+        status = self.phase if cfg.mode == "tracking" else "tracking"
+        return ControlOutput(res.leg_rates, target, err, status, mode_wp, res.condition, res.damping, res.scale,
+                             res.limited_by, "", 0, k)
+
+    def _stop(self, reason, segment, k, zero, target=None, err=None):
+        self.stop_reason = reason
+        z = np.zeros(3)
+        return ControlOutput(zero, z if target is None else target, z if err is None else err, "stopped",
+                             self.waypoint, 0.0, 0.0, 0.0, "", reason, int(segment), k)

@@ -1,0 +1,46 @@
+"""Leg limits: length range and speed limit, and the null-space task that keeps legs inside.
+
+The defaults let all five paper trajectories run from both presets (measured; see README).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LegLimits:
+    """Actuator limits of every leg.
+
+    :ivar l_min: shortest leg, m.  :ivar l_max: longest leg, m.
+    :ivar v_max: largest leg speed |dl/dt|, m/s.
+    :ivar margin: width of the band inside each length limit where the null-space task acts, m.
+    """
+
+    l_min: float = 0.05
+    l_max: float = 2.0
+    v_max: float = 50.0
+    margin: float = 0.02
+
+    def __post_init__(self):
+        for name in ("l_min", "l_max", "v_max"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f"leg limit {name} must be finite and > 0, got {v!r}")
+        if self.l_min >= self.l_max:
+            raise ValueError(f"leg limits need l_min < l_max, got l_min={self.l_min} l_max={self.l_max}")
+        if self.margin < 0 or 2 * self.margin >= self.l_max - self.l_min:
+            raise ValueError(f"leg limit margin {self.margin} must be >= 0 and leave room between the limits")
+
+    def band_rates(self, legs, gain):
+        """Leg rates that push legs inside the band [l_min + margin, l_max - margin] (zero inside it).
+
+        :param legs: (N, 6) leg lengths, m.  :param gain: 1/s.
+        :return: (N, 6) rates, m/s.
+        """
+        lo = self.l_min + self.margin
+        hi = self.l_max - self.margin
+        return gain * (np.clip(legs, lo, hi) - legs)
+
+    def violations(self, legs, tol=0.0):
+        """Boolean (N, 6) mask of legs outside [l_min, l_max] (by more than ``tol``)."""
+        return (legs < self.l_min - tol) | (legs > self.l_max + tol)

@@ -1,0 +1,178 @@
+"""Redundancy resolution: from a desired tip velocity to the leg rates of all 6N legs.
+
+Two resolutions, chosen by name:
+
+- ``twist`` (default): the minimum-norm *segment twists* xi through the lever-arm matrix Lambda
+  (3 x 6N, Lambda Lambda^T >= N I, so always well conditioned), then each segment's legs are commanded
+  toward the exact inverse kinematics of its predicted pose, Qdot = (IK(pose (+) xi dt) - Q) / dt.
+  To first order J_v Qdot = Lambda xi = v, so the paper's closed-loop analysis (Eqs. 18-25) holds, but
+  no segment inverse Jacobian is inverted, so segments pass through the fold.
+- ``leg_pinv``: the paper's Qdot = J_v^+ v (Eq. 17) on the legs, with the exact J_v (or the paper's
+  frozen-radius one). Near the fold J_v has huge columns, the minimum-norm solution loves them and
+  commands legs no pose can reach; the resolution then reports :class:`ResolutionError`.
+
+Both scale the whole step down, keeping its direction, so that leg speeds and lengths stay inside
+:class:`~octo_ros.control.limits.LegLimits`, and report the scale.
+"""
+from typing import NamedTuple
+
+import numpy as np
+
+from ..kinematics.forward import UnreachableLegsError
+from ..kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
+from ..kinematics.se3 import make_T
+from ..kinematics.so3 import exp_so3
+from .dls import damped_solve
+
+RESOLUTIONS = ("twist", "leg_pinv")
+
+
+class ResolutionError(RuntimeError):
+    """The resolution cannot produce a command: ``segment`` (1-based or None) and a one-line reason."""
+
+    def __init__(self, reason, segment=None):
+        self.reason = reason
+        self.segment = segment
+        super().__init__(reason)
+
+
+class Resolution(NamedTuple):
+    """A resolved command."""
+
+    leg_rates: np.ndarray   #: (N, 6) commanded leg rates, m/s
+    twists: np.ndarray      #: (N, 6) local segment twists (v, w) the command realises, m/s and rad/s
+    damping: float          #: damped-least-squares lambda used
+    condition: float        #: condition number of the resolved matrix
+    scale: float            #: factor (0, 1] applied to respect leg limits (1: none)
+    limited_by: str         #: "" or which limit scaled the step, e.g. "speed seg 3 leg 2"
+
+
+def apply_twists(local_T, twists, dt):
+    """Local poses after moving each segment by its twist for dt: p + v dt, exp([w] dt) R.
+
+    :param local_T: (N, 4, 4).  :param twists: (N, 6) linear-first.  :param dt: s.
+    :return: (N, 4, 4) predicted local poses.
+    """
+    R = exp_so3(twists[:, 3:] * dt) @ local_T[:, :3, :3]
+    return make_T(R, local_T[:, :3, 3] + twists[:, :3] * dt)
+
+
+def _limit_reason(limits, legs, legs_next, rates):
+    """Empty string when a step respects the limits, else which limit it breaks first."""
+    if limits is None:
+        return ""
+    over = np.abs(rates) > limits.v_max * (1 + 1e-9)
+    if np.any(over):
+        s, k = np.unravel_index(np.argmax(np.abs(rates)), rates.shape)
+        return f"speed seg {s + 1} leg {k + 1}"
+    # a leg already outside may not move further out; one inside may not leave
+    low = (legs_next < limits.l_min) & (legs_next < legs)
+    high = (legs_next > limits.l_max) & (legs_next > legs)
+    if np.any(low | high):
+        s, k = np.argwhere(low | high)[0]
+        return f"{'l_min' if low[s, k] else 'l_max'} seg {s + 1} leg {k + 1}"
+    return ""
+
+
+def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
+                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05):
+    """The ``twist`` resolution (see module docstring).
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
+    :param local_T: (N, 4, 4) measured local poses.  :param G_T: (N+1, 4, 4) global poses (Eq. 15).
+    :param legs: (N, 6) current leg lengths, m.  :param v_des: (3,) desired tip velocity, m/s.
+    :param dt: control period, s.
+    :param limits: :class:`LegLimits` or None.
+    :param nullspace_gain: gain (1/s) of the secondary task pushing legs back inside
+        [l_min + margin, l_max - margin], projected into the null space of Lambda (0: off).
+    :param fold_gain: gain (m/s) of the secondary task pushing segment heights away from the fold
+        height h* when within ``fold_band`` (m) of it (0: off).
+    :param epsilon: singular value where damping starts, m.  :param lambda_max: damping at 0, m.
+    :return: a :class:`Resolution`.
+    """
+    blocks = lever_arms(G_T)
+    Lam = stack_blocks(blocks)
+    AAt = np.einsum("nij,nkj->ik", blocks, blocks)
+    sol = damped_solve(Lam, v_des, epsilon, lambda_max, AAt=AAt)
+    xi = sol.x
+    xi0 = None
+    if limits is not None and nullspace_gain > 0:
+        M = arm.segment_inverse_jacobian(local_T)
+        q0 = limits.band_rates(legs, nullspace_gain)
+        if np.any(q0):
+            xi0 = np.einsum("nki,nk->ni", M, q0)
+    if fold_gain > 0:
+        h = arm.heights(local_T)
+        gap = h - arm.fold_height()
+        w = np.clip(1.0 - np.abs(gap) / fold_band, 0.0, 1.0) * np.where(gap >= 0, 1.0, -1.0)
+        if np.any(w):
+            xi0 = np.zeros((arm.N, 6)) if xi0 is None else xi0
+            xi0[:, :3] += fold_gain * w[:, None] * local_T[:, :3, 3] / h[:, None]
+    if xi0 is not None:
+        z = xi0.reshape(-1)
+        xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
+    twists = xi.reshape(arm.N, 6)
+    scale = 1.0
+    limited = ""
+    for _ in range(12):
+        pred = apply_twists(local_T, twists * scale, dt)
+        legs_next = arm.leg_lengths(pred)
+        rates = (legs_next - legs) / dt
+        reason = _limit_reason(limits, legs, legs_next, rates)
+        if not reason:
+            break
+        limited = reason
+        peak = np.max(np.abs(rates))
+        scale *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") else 0.5
+    else:
+        twists = np.zeros_like(twists)
+        rates = np.zeros_like(legs)
+        scale = 0.0
+    return Resolution(rates, twists * scale, sol.damping, sol.condition, scale, limited)
+
+
+def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
+                     lambda_max=0.05, check_reachable=True):
+    """The paper's ``leg_pinv`` resolution, Qdot = J_v^+ v with damped least squares.
+
+    :param frozen_radii: use the paper's frozen-radius Eq. 11 for J_v instead of the exact one.
+    :param check_reachable: verify by forward kinematics that the commanded legs are reachable after
+        dt, and raise :class:`ResolutionError` naming the segment otherwise.
+    Other parameters as :func:`resolve_twist` (epsilon, lambda_max in m/m).
+    :return: a :class:`Resolution`.
+    :raises ResolutionError: the command would drive a segment's legs where no pose exists.
+    """
+    blocks = lever_arms(G_T)
+    M = arm.segment_inverse_jacobian(local_T, frozen_radii)
+    with np.errstate(all="raise"):
+        try:
+            Jb = leg_space_blocks(blocks, M)
+        except (np.linalg.LinAlgError, FloatingPointError):
+            seg = int(np.argmin(np.abs(np.linalg.det(M)))) + 1
+            raise ResolutionError(f"segment {arm.index[seg - 1]} inverse Jacobian is singular (fold)",
+                                  int(arm.index[seg - 1])) from None
+    J = stack_blocks(Jb)
+    AAt = np.einsum("nij,nkj->ik", Jb, Jb)
+    sol = damped_solve(J, v_des, epsilon, lambda_max, AAt=AAt)
+    rates = sol.x.reshape(arm.N, 6)
+    if not np.all(np.isfinite(rates)):
+        raise ResolutionError("leg-rate solution is not finite (singular J_v)")
+    scale = 1.0
+    limited = ""
+    for _ in range(12):
+        reason = _limit_reason(limits, legs, legs + rates * scale * dt, rates * scale)
+        if not reason:
+            break
+        limited = reason
+        peak = np.max(np.abs(rates * scale))
+        scale *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") else 0.5
+    rates = rates * scale
+    if check_reachable:
+        try:
+            arm.forward_local(legs + rates * dt, guess=local_T)
+        except UnreachableLegsError as exc:
+            raise ResolutionError(
+                f"commanded legs unreachable: {str(exc).split(': ', 1)[1]} (the leg_pinv law cannot pass "
+                "the fold of the isovolumetric model; use the 'twist' resolution)", exc.segments[0]) from None
+    twists = np.linalg.solve(M, rates[..., None])[..., 0]
+    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited)

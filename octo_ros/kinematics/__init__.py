@@ -1,0 +1,19 @@
+"""ROS-free kinematics of the octopus arm: numpy only, every segment in stacked arrays.
+
+>>> from octo_ros.kinematics import ArmModel
+>>> arm = ArmModel.from_preset("paper", segments=20)
+>>> legs = arm.home_legs()                 # (N, 6) leg lengths, m (Eq. 9 order)
+>>> local_T = arm.forward_local(legs)      # (N, 4, 4) i-1_T_i
+>>> G_T = arm.chain(local_T)               # (N+1, 4, 4) Eq. 8
+>>> J_v = arm.tip_jacobian(local_T)        # (3, 6N) exact
+"""
+from .arm import PRESETS, ArmModel
+from .forward import UnreachableLegsError
+from .layout import A_HAT, B_HAT_EQ4, B_HAT_OCTAHEDRAL, get_layout
+from .se3 import inv_T, make_T, prefix_products
+from .so3 import exp_so3, log_so3, skew
+
+__all__ = [
+    "ArmModel", "PRESETS", "UnreachableLegsError", "A_HAT", "B_HAT_EQ4", "B_HAT_OCTAHEDRAL", "get_layout",
+    "inv_T", "make_T", "prefix_products", "exp_so3", "log_so3", "skew",
+]

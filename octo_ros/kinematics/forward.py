@@ -1,0 +1,163 @@
+"""Forward kinematics of the segments: local poses from leg lengths, by Newton-Raphson.
+
+Each segment's six leg lengths fix its pose i-1_T_i only locally (a Gough-Stewart platform has many
+assembly modes, and the fold of the isovolumetric rule adds a squat and a tall branch), so the solve is
+warm-started from a guess, the last pose in a simulation, and converges to the pose nearest to it.
+Convergence is quadratic: about 4 iterations cold, 2-3 warm.
+
+Legs that no pose can reach (shorter than the fold allows, say) raise :class:`UnreachableLegsError`
+naming the segment, the legs and the shortfall, never a silent wrong pose or a NaN.
+"""
+import numpy as np
+
+from .legs import inverse_jacobian, leg_geometry_pR
+from .so3 import exp_so3
+
+
+class UnreachableLegsError(ValueError):
+    """Leg lengths that no pose of their segment can produce.
+
+    Attributes: ``segments`` (1-based indices), ``legs`` (n, 6) commanded lengths, m,
+    ``closest`` (n, 6) lengths of the nearest reachable pose found, m, ``shortfall`` (n,) largest
+    |commanded - closest| per segment, m.
+    """
+
+    def __init__(self, segments, legs, closest):
+        self.segments = [int(s) for s in segments]
+        self.legs = np.asarray(legs, dtype=float)
+        self.closest = np.asarray(closest, dtype=float)
+        self.shortfall = np.max(np.abs(self.legs - self.closest), axis=-1)
+        parts = []
+        for s, L, C, m in zip(self.segments[:3], self.legs, self.closest, self.shortfall):
+            diff = L - C
+            bad = [k + 1 for k in range(6) if abs(diff[k]) > 0.1 * m]
+            kind = "short" if np.all(diff[np.array(bad) - 1] < 0) else (
+                "long" if np.all(diff[np.array(bad) - 1] > 0) else "off")
+            parts.append(
+                f"segment {s}: legs {','.join(map(str, bad))} {'too ' + kind if kind != 'off' else 'inconsistent'}"
+                f" by up to {1e3 * m:.3g} mm (commanded {np.array2string(L, precision=4, separator=' ')} m,"
+                f" nearest reachable {np.array2string(C, precision=4, separator=' ')} m)")
+        more = f" (+{len(self.segments) - 3} more segments)" if len(self.segments) > 3 else ""
+        super().__init__("unreachable leg lengths: " + "; ".join(parts) + more)
+
+
+def _step_limits(xi, h):
+    """Scale Newton steps so that no segment moves more than half its height or turns over 0.5 rad."""
+    v = np.linalg.norm(xi[:, :3], axis=1)
+    w = np.linalg.norm(xi[:, 3:], axis=1)
+    scale = np.minimum(1.0, np.minimum(0.5 * h / np.maximum(v, 1e-300), 0.5 / np.maximum(w, 1e-300)))
+    return xi * scale[:, None]
+
+
+def _apply(p, R, xi):
+    """Pose update of the twist convention: p + v, exp([w]) R."""
+    return p + xi[:, :3], exp_so3(xi[:, 3:]) @ R
+
+
+def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None):
+    """Newton-Raphson on the local poses of all segments at once.
+
+    :param legs: (N, 6) leg lengths, m.
+    :param p: (N, 3) initial local positions, m.  :param R: (N, 3, 3) initial rotations.
+    :param c: (N,) volume constants, m^3.  :param alpha: r_b / r_a.
+    :param A_hat: (6, 3), B_hat: (6, 3) unit-radius joint layout.
+    :param tol: leg-length residual that ends Newton, m.
+    :param max_iter: Newton iterations before the least-squares fallback.
+    :param accept_tol: residual still accepted after the fallback (at the fold Newton is only linear), m.
+    :param index: (N,) 1-based segment numbers for error messages (default 1..N).
+    :return: (p (N, 3), R (N, 3, 3), iterations).
+    :raises UnreachableLegsError: when no pose reproduces some segment's legs to accept_tol.
+    """
+    geom = leg_geometry_pR(p, R, c, alpha, A_hat, B_hat)
+    e = legs - geom.l
+    err = np.max(np.abs(e), axis=1)
+    stalled = np.zeros(len(legs), dtype=bool)
+    it = 0
+    while it < max_iter:
+        active = (err > tol) & ~stalled
+        if not np.any(active):
+            break
+        it += 1
+        M = inverse_jacobian(geom)
+        try:
+            xi = np.linalg.solve(M, e[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            xi = np.einsum("nij,nj->ni", np.linalg.pinv(M), e)
+        xi[~active] = 0.0
+        xi = _step_limits(xi, geom.h)
+        step = np.ones(len(legs))
+        for _ in range(30):
+            p_c, R_c = _apply(p, R, xi * step[:, None])
+            g_c = leg_geometry_pR(p_c, R_c, c, alpha, A_hat, B_hat)
+            e_c = legs - g_c.l
+            err_c = np.max(np.abs(e_c), axis=1)
+            worse = (err_c > err) & active
+            if not np.any(worse):
+                break
+            step[worse] *= 0.5
+        else:
+            # no step improves these segments: keep their pose and leave them to the fallback
+            stalled |= worse
+            keep = worse
+            p_c = np.where(keep[:, None], p, p_c)
+            R_c = np.where(keep[:, None, None], R, R_c)
+            g_c = _regeom(g_c, geom, keep)
+            e_c = np.where(keep[:, None], e, e_c)
+            err_c = np.where(keep, err, err_c)
+        p, R, geom, e, err = p_c, R_c, g_c, e_c, err_c
+    bad = err > tol
+    if np.any(bad):
+        p, R, err = _least_squares(legs, p, R, c, alpha, A_hat, B_hat, bad, tol)
+        still = err > accept_tol
+        if np.any(still):
+            idx = np.arange(1, len(legs) + 1) if index is None else np.asarray(index)
+            closest = leg_geometry_pR(p[still], R[still], c[still], alpha, A_hat, B_hat).l
+            raise UnreachableLegsError(idx[still], legs[still], closest)
+    return p, R, it
+
+
+def _regeom(g_new, g_old, keep_old):
+    """A LegGeometry taking the rows of ``g_old`` where ``keep_old`` and of ``g_new`` elsewhere."""
+    return type(g_old)(*[np.where(keep_old.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                         for a, b in zip(g_new, g_old)])
+
+
+def _least_squares(legs, p, R, c, alpha, A_hat, B_hat, mask, tol, max_iter=200):
+    """Levenberg-Marquardt on the segments in ``mask``: the pose nearest to their legs.
+
+    :return: (p, R, err) with the masked rows updated; err (N,) the final max |residual|, m.
+    """
+    p = p.copy()
+    R = R.copy()
+    idx = np.flatnonzero(mask)
+    pm, Rm, cm, Lm = p[idx], R[idx], c[idx], legs[idx]
+    g = leg_geometry_pR(pm, Rm, cm, alpha, A_hat, B_hat)
+    e = Lm - g.l
+    cost = np.einsum("nk,nk->n", e, e)
+    mu = np.full(len(idx), 1e-6)
+    for _ in range(max_iter):
+        if np.all(np.max(np.abs(e), axis=1) <= tol):
+            break
+        M = inverse_jacobian(g)
+        H = np.einsum("nki,nkj->nij", M, M)
+        grad = np.einsum("nki,nk->ni", M, e)
+        scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
+        A = H + (mu * scale)[:, None, None] * np.eye(6)
+        xi = _step_limits(np.linalg.solve(A, grad[..., None])[..., 0], g.h)
+        p_c, R_c = _apply(pm, Rm, xi)
+        g_c = leg_geometry_pR(p_c, R_c, cm, alpha, A_hat, B_hat)
+        e_c = Lm - g_c.l
+        cost_c = np.einsum("nk,nk->n", e_c, e_c)
+        better = cost_c < cost
+        pm = np.where(better[:, None], p_c, pm)
+        Rm = np.where(better[:, None, None], R_c, Rm)
+        e = np.where(better[:, None], e_c, e)
+        cost = np.where(better, cost_c, cost)
+        g = _regeom(g_c, g, ~better)
+        mu = np.where(better, mu * 0.3, mu * 10.0)
+        if np.all(mu > 1e12):
+            break
+    p[idx], R[idx] = pm, Rm
+    err = np.zeros(len(legs))
+    err[idx] = np.max(np.abs(e), axis=1)
+    return p, R, err

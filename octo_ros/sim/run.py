@@ -1,0 +1,190 @@
+"""The ROS-free closed loop: controller and simulated arm, step by step, and the run's metrics.
+
+Each step the controller sees the true tip pose and the local poses the segments would report (the
+simulator's forward kinematics), exactly what the node graph delivers in lock-step mode, so a lock-step
+run of the graph reproduces this loop.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import metrics
+from ..kinematics.forward import UnreachableLegsError
+from .simulator import ArmSimulator
+
+
+@dataclass
+class RunLog:
+    """Per-step records of a run (K control steps)."""
+
+    t: list = field(default_factory=list)          #: times, s
+    tip: list = field(default_factory=list)        #: (3,) tip positions, m
+    target: list = field(default_factory=list)     #: (3,) reference point of the step, m
+    status: list = field(default_factory=list)     #: controller status per step
+    waypoint: list = field(default_factory=list)   #: active waypoint per step
+    snapshots: list = field(default_factory=list)  #: (t, G_T (N+1, 4, 4), radii (N+1,)) a few instants
+    clamped: int = 0                               #: leg-steps clamped by the simulator's limits
+    limited: int = 0                               #: control steps scaled by the controller's limits
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run`: arrays, the summary of DESIGN.md section 4, the controller's records."""
+
+    t: np.ndarray
+    tip: np.ndarray
+    target: np.ndarray
+    status: list
+    waypoint: np.ndarray
+    snapshots: list
+    summary: dict
+    dwell: list
+    converged: bool
+    stop_reason: str
+
+
+def plate_radii(arm, local_T):
+    """Radii of the N+1 plates for drawing: base plate of segment 1, then each end plate, m."""
+    r_a = arm.radii(local_T)
+    return np.concatenate([[r_a[0]], arm.alpha * r_a])
+
+
+def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05, progress=None,
+        progress_every=0.25, info=None):
+    """Run the closed loop until the trajectory is done, the controller stops, or ``time_limit``.
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
+    :param controller: :class:`~octo_ros.control.ArmController`.
+    :param sim: an :class:`ArmSimulator` (default: a new one at home with the controller's limits).
+    :param dt: step, s (default: the controller's dt).
+    :param time_limit: simulated seconds before giving up.
+    :param snapshot_every: simulated seconds between stored arm snapshots (for the plots).
+    :param progress: callable(sim_time_s, status_text) called about every ``progress_every`` s of sim time.
+    :param info: dict of extra summary fields (trajectory, preset, ...).
+    :return: a :class:`RunResult`.
+    """
+    dt = controller.config.dt if dt is None else dt
+    sim = ArmSimulator(arm, dt, limits=controller.config.limits) if sim is None else sim
+    log = RunLog()
+    vol0 = arm.volumes(sim.local_T)
+    vol_drift = 0.0
+    branch = arm.branch(sim.local_T)
+    fold_crossings = 0
+    next_snap = 0.0
+    next_progress = 0.0
+    stop_reason = ""
+    stop_segment = 0
+    out = None
+    wall0 = time.perf_counter()
+    while True:
+        out = controller.step(sim.t, sim.G_T[-1], sim.local_T)
+        log.t.append(sim.t)
+        log.tip.append(sim.G_T[-1, :3, 3].copy())
+        log.target.append(np.array(out.target, dtype=float))
+        log.status.append(out.status)
+        log.waypoint.append(out.waypoint)
+        if sim.t >= next_snap - 1e-12 or out.done or out.stopped:
+            log.snapshots.append((sim.t, sim.G_T.copy(), plate_radii(arm, sim.local_T)))
+            next_snap += snapshot_every
+        if progress is not None and sim.t >= next_progress - 1e-12:
+            progress(sim.t, _progress_text(out))
+            next_progress += progress_every
+        if out.stopped:
+            stop_reason, stop_segment = out.reason, out.segment
+            break
+        if out.done:
+            break
+        if sim.t >= time_limit - 1e-12:
+            stop_reason = f"time limit {time_limit:g} s reached at step {out.step}"
+            break
+        if out.limited_by:
+            log.limited += 1
+        try:
+            rep = sim.step(out.leg_rates)
+        except UnreachableLegsError as exc:
+            stop_reason = f"step {out.step}: simulator: {exc}"
+            stop_segment = exc.segments[0]
+            break
+        log.clamped += int(rep.speed_clamped.sum() + rep.length_clamped.sum())
+        vol_drift = max(vol_drift, float(np.max(np.abs(arm.volumes(sim.local_T) / vol0 - 1.0))))
+        b = arm.branch(sim.local_T)
+        fold_crossings += int(np.count_nonzero(b != branch))
+        branch = b
+    wall = time.perf_counter() - wall0
+    res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
+                    np.asarray(log.waypoint), log.snapshots, {}, list(controller.dwell),
+                    bool(out is not None and out.done), stop_reason)
+    res.summary = summarize(arm, controller, res, wall, vol_drift, fold_crossings, log, stop_segment, info)
+    return res
+
+
+def _progress_text(out):
+    e = float(np.linalg.norm(out.tip_error))
+    wp = f" waypoint {out.waypoint + 1}" if out.waypoint >= 0 else ""
+    return f"{out.status}{wp} |e| = {1e3 * e:.3f} mm"
+
+
+def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=None, stop_segment=0, info=None):
+    """The metrics of DESIGN.md section 4 for a finished run, as a JSON-ready dict.
+
+    - rmse_curve_m: rms distance from the tip to the reference curve (densely sampled), from the moment
+      the first waypoint is reached (switching) or the tracking phase starts (tracking).
+    - rmse_time_m: rms of ||p_tip(t) - p_d(t)|| over the tracking phase (tracking mode only).
+    - max_error_m: largest of those distances (curve for switching, time for tracking).
+    - paper_metric_m: mean over control steps of ||p_tip - p_d^(i)|| to the active waypoint / target.
+    """
+    cfg = controller.config
+    curve = controller.trajectory.dense()
+    status = np.asarray(res.status)
+    if cfg.mode == "switching":
+        first = controller.dwell[0]["t_reached"] if controller.dwell else None
+        phase = res.t >= first - 1e-12 if first is not None else np.zeros(len(res.t), bool)
+    elif cfg.mode == "tracking":
+        phase = (status == "tracking") | (status == "done")
+    else:
+        phase = np.ones(len(res.t), bool)
+    tip = res.tip[phase]
+    rmse_curve = metrics.rmse_curve(tip, curve) if len(tip) else None
+    rmse_time = metrics.rmse_time(tip, res.target[phase]) if (cfg.mode == "tracking" and len(tip)) else None
+    if cfg.mode == "tracking":
+        max_err = metrics.max_error_time(tip, res.target[phase]) if len(tip) else None
+    else:
+        max_err = metrics.max_error(tip, curve) if len(tip) else None
+    paper = metrics.paper_metric(res.tip, res.target) if len(res.t) else None
+    steps = max(len(res.t) - 1, 0)
+    L0 = arm.length0
+    s = {
+        **(info or {}),
+        "segments": arm.N,
+        "preset": arm.preset,
+        "controller": cfg.mode,
+        "resolution": cfg.resolution,
+        "gain": cfg.gain,
+        "gamma": cfg.gamma,
+        "waypoints": int(cfg.waypoints),
+        "duration_s": cfg.duration,
+        "dt_s": float(res.t[1] - res.t[0]) if len(res.t) > 1 else cfg.dt,
+        "converged": res.converged,
+        "stop_reason": res.stop_reason,
+        "stop_segment": int(stop_segment),
+        "rmse_curve_m": rmse_curve,
+        "rmse_time_m": rmse_time,
+        "max_error_m": max_err,
+        "paper_metric_m": paper,
+        "rmse_curve_pct_L0": None if rmse_curve is None else 100.0 * rmse_curve / L0,
+        "rmse_time_pct_L0": None if rmse_time is None else 100.0 * rmse_time / L0,
+        "waypoints_reached": len(controller.dwell) if cfg.mode == "switching" else None,
+        "steps": steps,
+        "sim_time_s": float(res.t[-1]) if len(res.t) else 0.0,
+        "wall_time_s": wall_time,
+        "cycles_per_s": steps / wall_time if wall_time > 0 else None,
+        "volume_drift_max": vol_drift,
+        "fold_crossings": fold_crossings,
+        "length0_m": L0,
+        "clamped_leg_steps": log.clamped if log else 0,
+        "limited_steps": log.limited if log else 0,
+    }
+    if cfg.mode == "switching":
+        s["dwell"] = controller.dwell
+    return s
