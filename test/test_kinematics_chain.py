@@ -105,3 +105,13 @@ def test_from_yaml_reads_the_ros_parameter_file(tmp_path):
     bad.write_text("/**:\n  ros__parameters:\n    arm:\n      segmnets: 3\n")
     with pytest.raises(ValueError, match="unknown arm parameter"):
         ArmModel.from_yaml(bad)
+
+
+def test_straight_height_inverts_the_leg_length_and_bounds_the_reach():
+    arm = ArmModel.from_preset("paper", segments=20)
+    T = arm.home_local_T()
+    T[:, 2, 3] = arm.straight_height(0.9)
+    assert np.abs(arm.leg_lengths(T) - 0.9).max() <= 1e-12
+    assert np.all(arm.heights(T) > arm.fold_height())          # the tall branch
+    assert np.all(np.isnan(arm.straight_height(0.1)))           # shorter than any fold allows
+    assert arm.max_length(0.9) == pytest.approx(arm.heights(T).sum())

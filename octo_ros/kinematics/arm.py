@@ -231,6 +231,29 @@ class ArmModel:
         """(N,) +1 where a segment is on the tall branch (height above the fold), -1 where squat."""
         return np.where(self.heights(local_T) >= self.fold_height(), 1, -1)
 
+    def straight_height(self, leg_length):
+        """(N,) height of each segment on its tall branch when straight with all legs at ``leg_length``.
+
+        Solves l^2 = h^2 + rho^2(h), rho^2 = c (1 - alpha + alpha^2) / h, for h above the fold.
+
+        :param leg_length: leg length, m.
+        :return: (N,) heights, m; NaN where the length is shorter than the fold allows.
+        """
+        k = self.c * (1.0 - self.alpha + self.alpha ** 2)
+        p = -float(leg_length) ** 2
+        # depressed cubic h^3 + p h + k = 0: three real roots when 4 p^3 + 27 k^2 < 0; the largest
+        # (trigonometric form, m = 0) is the tall branch
+        arg = (3.0 * k / (2.0 * p)) * np.sqrt(-3.0 / p)
+        with np.errstate(invalid="ignore"):
+            h = 2.0 * np.sqrt(-p / 3.0) * np.cos(np.arccos(arg) / 3.0)
+        return np.where(np.abs(arg) <= 1.0, h, np.nan)
+
+    def max_length(self, l_max):
+        """Length of the straight arm with every leg at ``l_max``: no tip point farther from the base
+        than this is reachable (a bent segment is shorter than its straight height), m."""
+        h = self.straight_height(l_max)
+        return float(np.nansum(h))
+
     # ------------------------------------------------------------------ kinematics
     def forward_local(self, legs, guess=None, tol=1e-12, max_iter=40, return_iterations=False):
         """Local poses from leg lengths by Newton-Raphson (forward kinematics of every segment).
