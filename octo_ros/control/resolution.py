@@ -92,8 +92,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     """
     blocks = lever_arms(G_T)
     Lam = stack_blocks(blocks)
-    AAt = np.einsum("nij,nkj->ik", blocks, blocks)
-    sol = damped_solve(Lam, v_des, epsilon, lambda_max, AAt=AAt)
+    sol = damped_solve(Lam, v_des, epsilon, lambda_max)
     xi = sol.x
     xi0 = None
     if limits is not None and nullspace_gain > 0:
@@ -152,8 +151,7 @@ def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_rad
             raise ResolutionError(f"segment {arm.index[seg - 1]} inverse Jacobian is singular (fold)",
                                   int(arm.index[seg - 1])) from None
     J = stack_blocks(Jb)
-    AAt = np.einsum("nij,nkj->ik", Jb, Jb)
-    sol = damped_solve(J, v_des, epsilon, lambda_max, AAt=AAt)
+    sol = damped_solve(J, v_des, epsilon, lambda_max)
     rates = sol.x.reshape(arm.N, 6)
     if not np.all(np.isfinite(rates)):
         raise ResolutionError("leg-rate solution is not finite (singular J_v)")

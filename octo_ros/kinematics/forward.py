@@ -43,8 +43,8 @@ class UnreachableLegsError(ValueError):
 
 def _step_limits(xi, h):
     """Scale Newton steps so that no segment moves more than half its height or turns over 0.5 rad."""
-    v = np.linalg.norm(xi[:, :3], axis=1)
-    w = np.linalg.norm(xi[:, 3:], axis=1)
+    v = np.sqrt(np.einsum("ni,ni->n", xi[:, :3], xi[:, :3]))
+    w = np.sqrt(np.einsum("ni,ni->n", xi[:, 3:], xi[:, 3:]))
     scale = np.minimum(1.0, np.minimum(0.5 * h / np.maximum(v, 1e-300), 0.5 / np.maximum(w, 1e-300)))
     return xi * scale[:, None]
 
@@ -143,7 +143,11 @@ def _least_squares(legs, p, R, c, alpha, A_hat, B_hat, mask, tol, max_iter=200):
         grad = np.einsum("nki,nk->ni", M, e)
         scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
         A = H + (mu * scale)[:, None, None] * np.eye(6)
-        xi = _step_limits(np.linalg.solve(A, grad[..., None])[..., 0], g.h)
+        try:
+            xi = np.linalg.solve(A, grad[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            xi = np.einsum("nij,nj->ni", np.linalg.pinv(A), grad)
+        xi = _step_limits(xi, g.h)
         p_c, R_c = _apply(pm, Rm, xi)
         g_c = leg_geometry_pR(p_c, R_c, cm, alpha, A_hat, B_hat)
         e_c = Lm - g_c.l

@@ -46,7 +46,7 @@ def leg_geometry_pR(p, R, c, alpha, A_hat, B_hat):
     h = np.sqrt(np.einsum("ni,ni->n", p, p))
     r_a = base_radius(h, c)
     a = r_a[:, None, None] * A_hat[None]
-    Rb = (alpha * r_a)[:, None, None] * np.einsum("nij,kj->nki", R, B_hat)
+    Rb = (alpha * r_a)[:, None, None] * np.matmul(B_hat, np.swapaxes(R, 1, 2))
     d = p[:, None, :] + Rb - a
     l = np.sqrt(np.einsum("nki,nki->nk", d, d))
     u = d / l[..., None]
@@ -68,5 +68,16 @@ def inverse_jacobian(g, frozen_radii=False):
         coef = np.einsum("nki,nki->nk", g.u, g.Rb - g.a) / (2.0 * g.h[:, None])
         p_hat = g.p / g.h[:, None]
         lin = g.u - coef[..., None] * p_hat[:, None, :]
-    ang = np.cross(g.Rb, g.u)
+    ang = _cross(g.Rb, g.u)
     return np.concatenate([lin, ang], axis=-1)
+
+
+def _cross(a, b):
+    """Cross products of (..., 3) arrays (faster than np.cross for small stacked vectors)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
