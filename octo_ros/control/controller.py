@@ -180,8 +180,8 @@ class ArmController:
         tau = t - self.t_track0
         if tau >= cfg.duration - 1e-12:
             self.finished = True
-        p_d, _ = self.trajectory.at_time(tau, cfg.duration)
-        p_next, _ = self.trajectory.at_time(tau + cfg.dt, cfg.duration)
+        s = np.clip(np.array([tau, tau + cfg.dt]) / cfg.duration, 0.0, 1.0)
+        p_d, p_next = self.trajectory.position(s)
         return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
 
     def _predicted_dwell(self, p_tip, i):

@@ -39,10 +39,13 @@ def damped_solve(A, y, epsilon=1e-3, lambda_max=0.05, AAt=None):
     :return: a :class:`DampedSolve`.
     """
     AAt = A @ A.T if AAt is None else AAt
-    ev = np.linalg.eigvalsh(AAt)
+    ev, V = np.linalg.eigh(AAt)
     ev_min = max(float(ev[0]), 0.0)
     sigma_min = np.sqrt(ev_min)
     cond = float(np.sqrt(ev[-1] / ev_min)) if ev_min > 0 else float("inf")
     lam = damping_for(sigma_min, epsilon, lambda_max)
-    inv = np.linalg.inv(AAt + (lam * lam) * np.eye(len(AAt)))
+    with np.errstate(divide="ignore"):
+        inv = (V / (np.maximum(ev, 0.0) + lam * lam)) @ V.T
+    if not np.all(np.isfinite(inv)):   # exactly singular and no damping configured
+        inv = np.linalg.pinv(AAt)
     return DampedSolve(A.T @ (inv @ y), lam, cond, float(sigma_min), inv)

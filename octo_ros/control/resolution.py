@@ -96,9 +96,9 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     xi = sol.x
     xi0 = None
     if limits is not None and nullspace_gain > 0:
-        M = arm.segment_inverse_jacobian(local_T)
         q0 = limits.band_rates(legs, nullspace_gain)
         if np.any(q0):
+            M = arm.segment_inverse_jacobian(local_T)
             xi0 = np.einsum("nki,nk->ni", M, q0)
     if fold_gain > 0:
         h = arm.heights(local_T)

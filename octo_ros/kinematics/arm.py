@@ -13,6 +13,7 @@ from .forward import solve_forward
 from .jacobian import angular_blocks, leg_space_blocks, lever_arms, stack_blocks
 from .layout import get_layout
 from .legs import inverse_jacobian, leg_geometry
+from .legs import leg_lengths as _leg_lengths
 from .se3 import make_T
 
 PRESETS = ("paper", "equal_length")
@@ -206,7 +207,7 @@ class ArmModel:
 
     def leg_lengths(self, local_T):
         """Inverse kinematics of every segment (Eq. 3 with Eq. 7): (N, 6) leg lengths, m."""
-        return self.geometry(local_T).l
+        return _leg_lengths(local_T, self.c, self.alpha, self.A_hat, self.B_hat)
 
     def volumes(self, local_T):
         """Segment volumes (Eq. 6) measured from the joint geometry at the pose: (N,), m^3.

@@ -53,6 +53,17 @@ def leg_geometry_pR(p, R, c, alpha, A_hat, B_hat):
     return LegGeometry(h, p, r_a, a, Rb, d, l, u)
 
 
+def leg_lengths(local_T, c, alpha, A_hat, B_hat):
+    """Leg lengths only (Eq. 3 with Eq. 7): (N, 6), m. Cheaper than :func:`leg_geometry`."""
+    local_T = np.asarray(local_T, dtype=float)
+    p = local_T[:, :3, 3]
+    r_a = base_radius(np.sqrt(np.einsum("ni,ni->n", p, p)), c)
+    d = (alpha * r_a)[:, None, None] * np.matmul(B_hat, np.swapaxes(local_T[:, :3, :3], 1, 2))
+    d += p[:, None, :]
+    d -= r_a[:, None, None] * A_hat
+    return np.sqrt(np.einsum("nki,nki->nk", d, d))
+
+
 def inverse_jacobian(g, frozen_radii=False):
     """Segment inverse Jacobians M_i: dL_i = M_i xi_i, leg rates from the local twist (Eq. 11 inverted).
 

@@ -37,8 +37,14 @@ def exp_so3(w):
     # Taylor series below 1e-6 rad keeps full precision without division by ~0.
     A = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
     B = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    W = skew(w)
-    return np.eye(3) + A[..., None, None] * W + B[..., None, None] * (W @ W)
+    # [w]^2 = w w^T - |w|^2 I, so R = (1 - B th^2) I + A [w] + B w w^T
+    R = (B[..., None, None] * w[..., :, None]) * w[..., None, :]
+    R += A[..., None, None] * skew(w)
+    diag = 1.0 - B * th2
+    R[..., 0, 0] += diag
+    R[..., 1, 1] += diag
+    R[..., 2, 2] += diag
+    return R
 
 
 def log_so3(R):

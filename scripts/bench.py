@@ -1,0 +1,191 @@
+#!/usr/bin/env python
+"""Benchmarks of octo_ros: prints a table and, with ``--json FILE``, writes the figures.
+
+Sections (each can be skipped):
+
+- ``kinematics``: for N = 10, 15, 20, 25, 30, 100, 1000 the median time of one Jacobian-and-solve step
+  (local poses -> exact tip Jacobian -> damped minimum-norm leg-rate solution, i.e. what Eq. 17 costs),
+  of the package's default ``twist`` resolution step, and of a warm ``forward_local`` after a 1 ms
+  motion, beside the paper's Table I.
+- ``control``: one full controller step at N = 20 (Eq. 15 back-propagation, Jacobian, resolution,
+  command) and one whole simulated step (controller + integration + forward kinematics).
+- ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.nodes.graph).
+
+Timing is wall-clock (time.perf_counter) over repeated calls, median reported. Run with numpy's
+OpenBLAS unthrottled and single-threaded for the figures in the README:
+
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OPENBLAS_NUM_THREADS=1 python scripts/bench.py --json bench.json
+
+At N = 100 and 1000 a fixed per-segment taper alpha = 0.95 would shrink the last radius to 1e-5 m and
+1e-23 m; there the arm uses alpha = 0.95^(19 / (N - 1)), the total taper of the 20-segment arm.
+"""
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from octo_ros.control import ArmController, ControllerConfig  # noqa: E402
+from octo_ros.control.dls import damped_solve  # noqa: E402
+from octo_ros.control.resolution import resolve_twist  # noqa: E402
+from octo_ros.kinematics import ArmModel, exp_so3, make_T  # noqa: E402
+from octo_ros.sim import ArmSimulator  # noqa: E402
+from octo_ros.trajectories import get_trajectory  # noqa: E402
+
+#: Table I of the paper, ms (MATLAB, i7-8750H)
+PAPER_TABLE_I_MS = {10: 32.14, 15: 77.48, 20: 91.17, 25: 135.84, 30: 192.66}
+SIZES = (10, 15, 20, 25, 30, 100, 1000)
+
+
+def median_time(fn, repeat, warmup=3):
+    """Median wall time of ``fn()`` over ``repeat`` calls, s."""
+    for _ in range(warmup):
+        fn()
+    ts = np.empty(repeat)
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts[i] = time.perf_counter() - t0
+    return float(np.median(ts))
+
+
+def bench_arm(n):
+    alpha = 0.95 if n <= 30 else 0.95 ** (19.0 / (n - 1))
+    return ArmModel.from_preset("paper", segments=n, alpha=alpha)
+
+
+def bent_pose(arm, rng):
+    """A bent, twisted configuration on the tall branch (30 % above the fold, small tilts)."""
+    T = arm.home_local_T()
+    T[:, 2, 3] = np.maximum(arm.home_heights, 1.3 * arm.fold_height())
+    return T @ make_T(exp_so3(rng.normal(0, 0.05, (arm.N, 3))), np.zeros(3))
+
+
+def bench_kinematics(repeat):
+    rows = []
+    for n in SIZES:
+        arm = bench_arm(n)
+        rng = np.random.default_rng(n)
+        local_T = bent_pose(arm, rng)
+        G_T = arm.chain(local_T)
+        legs = arm.leg_lengths(local_T)
+        v = np.array([0.1, -0.2, 0.05])
+
+        def jac_solve():
+            J = arm.tip_jacobian(local_T)
+            return damped_solve(J, v).x
+
+        def twist_step():
+            Gb = arm.back_propagate(G_T[-1], local_T)
+            return resolve_twist(arm, local_T, Gb, legs, v, 1e-3).leg_rates
+
+        moved = local_T @ make_T(exp_so3(rng.normal(0, 1e-3, (n, 3))), rng.normal(0, 1e-4, (n, 3)))
+        legs_moved = arm.leg_lengths(moved)
+        _, iters = arm.forward_local(legs_moved, guess=local_T, return_iterations=True)
+        r = max(5, repeat // max(1, n // 20))
+        row = {
+            "segments": n,
+            "alpha": arm.alpha,
+            "jacobian_solve_ms": 1e3 * median_time(jac_solve, r),
+            "twist_step_ms": 1e3 * median_time(twist_step, r),
+            "fk_warm_ms": 1e3 * median_time(lambda: arm.forward_local(legs_moved, guess=local_T), r),
+            "fk_warm_iterations": int(iters),
+            "paper_ms": PAPER_TABLE_I_MS.get(n),
+        }
+        row["speedup_vs_paper"] = row["paper_ms"] / row["jacobian_solve_ms"] if row["paper_ms"] else None
+        rows.append(row)
+    return rows
+
+
+def bench_control(repeat):
+    arm = ArmModel.from_preset("paper", segments=20)
+    cfg = ControllerConfig(mode="tracking", dt=1e-3)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=cfg.limits)
+    # move off home first, so the timed steps are typical ones
+    for _ in range(200):
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        sim.step(out.leg_rates)
+    state = (sim.G_T[-1].copy(), sim.local_T.copy())
+    step_times, sim_times = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        t1 = time.perf_counter()
+        sim.step(out.leg_rates)
+        t2 = time.perf_counter()
+        step_times.append(t1 - t0)
+        sim_times.append(t2 - t0)
+    del state
+    return {
+        "segments": 20,
+        "controller_step_ms": 1e3 * float(np.median(step_times)),
+        "simulated_step_ms": 1e3 * float(np.median(sim_times)),
+        "targets_ms": {"controller_step": 0.2, "simulated_step": 1.0},
+    }
+
+
+def bench_graph(duration):
+    try:
+        from octo_ros.nodes import graph
+    except ImportError as exc:   # the ROS extra not installed
+        return {"skipped": f"octo_ros.nodes.graph unavailable: {exc}"}
+    if not hasattr(graph, "benchmark"):
+        return {"skipped": "octo_ros.nodes.graph has no benchmark()"}
+    return graph.benchmark(duration=duration)
+
+
+def print_tables(res, out):
+    if "kinematics" in res:
+        out.write("\nJacobian-and-solve step vs the paper's Table I (median, ms)\n")
+        out.write(f"{'N':>5} {'alpha':>7} {'jac+solve':>10} {'twist step':>11} {'FK warm':>9} {'iters':>5} "
+                  f"{'paper':>8} {'speed-up':>9}\n")
+        for r in res["kinematics"]:
+            paper = f"{r['paper_ms']:8.2f}" if r["paper_ms"] else f"{'-':>8}"
+            sp = f"{r['speedup_vs_paper']:8.0f}x" if r["speedup_vs_paper"] else f"{'-':>9}"
+            out.write(f"{r['segments']:>5} {r['alpha']:7.4f} {r['jacobian_solve_ms']:10.3f} "
+                      f"{r['twist_step_ms']:11.3f} {r['fk_warm_ms']:9.3f} {r['fk_warm_iterations']:>5} {paper} {sp}\n")
+    if "control" in res:
+        c = res["control"]
+        out.write(f"\nN = 20: controller step {1e3 * c['controller_step_ms']:.0f} us (target <= 200 us), "
+                  f"whole simulated step {1e3 * c['simulated_step_ms']:.0f} us (target <= 1000 us)\n")
+    if "graph" in res:
+        out.write("\nNode graph\n")
+        out.write(json.dumps(res["graph"], indent=2) + "\n")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write the figures to this JSON file")
+    ap.add_argument("--repeat", type=int, default=200, help="timed calls per figure (default 200)")
+    ap.add_argument("--skip", action="append", default=[], choices=["kinematics", "control", "graph"],
+                    help="skip a section (repeatable)")
+    ap.add_argument("--graph-duration", type=float, default=1.0, help="simulated seconds per graph benchmark")
+    args = ap.parse_args(argv)
+    res = {
+        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
+                    "processor": platform.machine(),
+                    "openblas_env": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE",
+                                                                     "OPENBLAS_NUM_THREADS")}},
+    }
+    if "kinematics" not in args.skip:
+        res["kinematics"] = bench_kinematics(args.repeat)
+    if "control" not in args.skip:
+        res["control"] = bench_control(args.repeat)
+    if "graph" not in args.skip:
+        res["graph"] = bench_graph(args.graph_duration)
+    print_tables(res, sys.stdout)
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2))
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
