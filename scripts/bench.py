@@ -77,11 +77,11 @@ def bench_kinematics(repeat):
         legs = arm.leg_lengths(local_T)
         v = np.array([0.1, -0.2, 0.05])
 
-        def jac_solve():
+        def jac_solve(arm=arm, local_T=local_T, v=v):
             J = arm.tip_jacobian(local_T)
             return damped_solve(J, v).x
 
-        def twist_step():
+        def twist_step(arm=arm, local_T=local_T, G_T=G_T, legs=legs, v=v):
             Gb = arm.back_propagate(G_T[-1], local_T)
             return resolve_twist(arm, local_T, Gb, legs, v, 1e-3).leg_rates
 
@@ -94,7 +94,7 @@ def bench_kinematics(repeat):
             "alpha": arm.alpha,
             "jacobian_solve_ms": 1e3 * median_time(jac_solve, r),
             "twist_step_ms": 1e3 * median_time(twist_step, r),
-            "fk_warm_ms": 1e3 * median_time(lambda: arm.forward_local(legs_moved, guess=local_T), r),
+            "fk_warm_ms": 1e3 * median_time(lambda a=arm, lm=legs_moved, g=local_T: a.forward_local(lm, guess=g), r),
             "fk_warm_iterations": int(iters),
             "paper_ms": PAPER_TABLE_I_MS.get(n),
         }
