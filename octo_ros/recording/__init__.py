@@ -1,0 +1,42 @@
+"""Recording and replay of runs: rosbag2 bags with MCAP storage (``ros2 bag``, Foxglove, PlotJuggler).
+
+- :mod:`.recorder`: :class:`Recorder` node (every topic of a run, raw CDR, flushed often),
+  :func:`add_recorder` (the launcher's ``--record DIR``), :func:`publish_run_info` (the run's settings,
+  latched, so that a bag alone is enough to replay it).
+- :mod:`.bag`: :func:`read_bag` / :func:`bag_info` on complete bags and on bags cut short (a killed
+  recorder), :func:`recover_bag` (re-index a cut bag), :class:`BagWriter`.
+- :mod:`.replay`: rebuild the run record, summary.json and the plots of ``scripts/simulate.py`` from a
+  bag (:func:`replay_bag`).
+
+Names are imported on first use, so that ``python -m octo_ros.recording.recorder`` runs cleanly and
+reading a bag does not load matplotlib.
+"""
+
+import importlib
+
+_WHERE = {
+    "BagError": "bag",
+    "BagInfo": "bag",
+    "BagWriter": "bag",
+    "bag_info": "bag",
+    "read_bag": "bag",
+    "recover_bag": "bag",
+    "Recorder": "recorder",
+    "add_recorder": "recorder",
+    "publish_run_info": "recorder",
+    "run_info_topic": "recorder",
+    "ReplayError": "replay",
+    "replay_bag": "replay",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))

@@ -1,0 +1,391 @@
+"""A recorder node: every topic of a run into a rosbag2 bag with MCAP storage, flushed often.
+
+:class:`Recorder` polls the ROS graph (``get_topic_names_and_types``) and subscribes, with
+``raw=True``, to each topic of the run's namespace, ``/clock``, ``/diagnostics`` and any extra topic
+given; it writes the CDR bytes as they arrive, stamped with its receive time on the ROS clock (sim
+time by default: the simulator's ``/clock``). The subscription QoS follows the publishers found
+(reliable unless one is best effort; transient_local if all are, so that latched topics such as
+``run_info`` arrive), with a deep keep-last history. The bag is flushed on a steady-clock timer,
+so a killed recorder loses at most the last ``flush_period`` s (or one chunk, 256 KiB); ``close()``
+writes the index and ``metadata.yaml``.
+
+Run-time settings travel in the bag too: :func:`publish_run_info` latches a std_msgs/String with the
+run's settings as JSON on ``<namespace>/run_info``; :mod:`octo_ros.recording.replay` reads it back.
+
+In-process use (the launcher)::
+
+    rec = add_recorder(executor, "runs/ellipse", namespace="/octo", context=context)
+    rec.wait_until_ready()           # all topics seen so far are subscribed and matched
+    ...                              # spin the run
+    rec.close()                      # at the end, on Ctrl-C too
+
+As its own process (multi-process runs; SIGINT/SIGTERM close the bag)::
+
+    python -m octo_ros.recording.recorder runs/ellipse --namespace /octo
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Iterable, Mapping, Optional
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from .bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, jazzy_typestore, message_class, qos_from_rclpy
+
+__all__ = [
+    "DEFAULT_EXCLUDE",
+    "RUN_INFO_QOS",
+    "RUN_INFO_TYPE",
+    "Recorder",
+    "add_recorder",
+    "publish_run_info",
+    "run_info_topic",
+]
+
+#: Topics never recorded unless named in ``extra_topics``.
+DEFAULT_EXCLUDE = ("/rosout", "/parameter_events")
+
+#: Type of the run_info topic.
+RUN_INFO_TYPE = "std_msgs/msg/String"
+
+#: QoS of run_info: one latched sample, delivered to late subscribers (recorders, replays).
+RUN_INFO_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def _norm_ns(namespace: str) -> str:
+    ns = "/" + namespace.strip("/")
+    return ns
+
+
+def run_info_topic(namespace: str = "/octo") -> str:
+    """The run_info topic of a namespace: ``/octo`` -> ``/octo/run_info``."""
+    ns = _norm_ns(namespace)
+    return ("" if ns == "/" else ns) + "/run_info"
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    if hasattr(value, "__dataclass_fields__"):
+        return _jsonable({k: getattr(value, k) for k in value.__dataclass_fields__})
+    return str(value)
+
+
+def publish_run_info(node: Node, settings: Mapping, namespace: Optional[str] = None):
+    """Latch the run's settings (JSON) on ``<namespace>/run_info`` for recorders and replays.
+
+    One call before the run starts; keep the node alive for the run (the publisher holds the sample
+    for late subscribers: transient_local, depth 1).
+
+    :param node: any node of the run (its publisher carries the sample).
+    :param settings: JSON-ready mapping of the run settings (numpy values, tuples, Paths and
+        dataclasses are converted); :mod:`octo_ros.recording.replay` rebuilds the arm and controller from it.
+    :param namespace: the run's namespace (default: the node's).
+    :return: the publisher.
+    """
+    topic = run_info_topic(node.get_namespace() if namespace is None else namespace)
+    pub = node.create_publisher(String, topic, RUN_INFO_QOS)
+    pub.publish(String(data=json.dumps(_jsonable(dict(settings)), sort_keys=True)))
+    return pub
+
+
+class Recorder(Node):
+    """Records the topics of a run into a rosbag2 bag (MCAP storage) at ``path``.
+
+    :param namespace: the run's namespace; every topic under it is recorded ("/" records everything).
+    :param path: the bag directory to create (it must not exist, or be an empty directory).
+    :param extra_topics: more topics to record (absolute names), besides the namespace,
+        ``/clock`` and ``/diagnostics``.
+    :param exclude: topics never recorded (unless listed in ``extra_topics``).
+    :param topics: {topic: type ``pkg/msg/Type``} to subscribe right away, before discovery sees them.
+    :param use_sim_time: receive times from ``/clock`` (True) or the system clock.
+    :param poll_period: s (steady clock) between polls of the graph for new topics.
+    :param flush_period: s (steady clock) between flushes of the bag to the OS.
+    :param chunk_size: bytes (uncompressed) after which an MCAP chunk is closed without waiting.
+    :param depth: keep-last history of each subscription (messages queued between executor runs).
+    :param node_name: the node's name (in ``namespace``).
+    :param context: the rclpy Context (default: the global one).
+    :raises BagError: if ``path`` exists and is not an empty directory.
+    """
+
+    def __init__(
+        self,
+        namespace: str,
+        path,
+        *,
+        extra_topics: Iterable[str] = (),
+        exclude: Iterable[str] = DEFAULT_EXCLUDE,
+        topics: Optional[Mapping[str, str]] = None,
+        use_sim_time: bool = True,
+        poll_period: float = 0.2,
+        flush_period: float = 0.2,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        depth: int = 200,
+        node_name: str = "recorder",
+        context=None,
+    ) -> None:
+        path = Path(os.fspath(path))
+        if path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+        elif path.exists():
+            raise BagError(f"{path}: exists already, not overwriting (give a new directory)")
+        ns = _norm_ns(namespace)
+        super().__init__(
+            node_name,
+            namespace=ns,
+            context=context,
+            parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, bool(use_sim_time))],
+        )
+        self.path = path
+        self._prefix = "/" if ns == "/" else ns + "/"
+        self._extra = {"/clock", "/diagnostics", *extra_topics}
+        self._exclude = set(exclude) - set(extra_topics)
+        self._depth = int(depth)
+        self._store = jazzy_typestore()
+        self._writer = BagWriter(path, chunk_size=chunk_size)
+        self._writer.open()
+        self._subs: dict = {}  # topic -> Subscription
+        self._types: dict = {}  # topic -> type
+        self._counts: dict = {}  # topic -> messages written
+        self._skipped: set = set()  # topics that cannot be recorded (warned once)
+        self._closed = False
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        for topic, msgtype in (topics or {}).items():
+            self._subscribe(topic, msgtype, [])
+        self._poll()
+        self._poll_timer = self.create_timer(poll_period, self._poll, clock=self._steady)
+        self._flush_timer = self.create_timer(flush_period, self._flush, clock=self._steady)
+        self.get_logger().info(f"recording {ns} to {path} ({len(self._subs)} topics so far)")
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def topics(self) -> dict:
+        """{topic: type} of the topics being recorded."""
+        return dict(self._types)
+
+    @property
+    def message_counts(self) -> dict:
+        """{topic: messages written so far}."""
+        return dict(self._counts)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def wanted(self, topic: str) -> bool:
+        """Whether a topic of the graph is to be recorded."""
+        if topic in self._extra:
+            return True
+        if topic in self._exclude:
+            return False
+        return topic.startswith(self._prefix)
+
+    def ready(self, topics: Optional[Iterable[str]] = None) -> bool:
+        """True once each topic (default: all found so far) is subscribed and matched to its publishers.
+
+        Matching runs in the middleware's threads: no spinning is needed to get there.
+        """
+        self._poll()
+        names = self._subs.keys() if topics is None else list(topics)
+        for topic in names:
+            sub = self._subs.get(topic)
+            if sub is None:
+                return False
+            want = len(self.get_publishers_info_by_topic(topic))
+            if want == 0 or sub.get_publisher_count() < want:
+                return False
+        return True
+
+    def wait_until_ready(self, topics: Optional[Iterable[str]] = None, timeout: float = 5.0) -> bool:
+        """Block (steady clock, no spinning) until :meth:`ready`, or ``timeout`` s; return it.
+
+        Call it after the run's nodes exist and before the run starts, so that no first message is lost.
+        """
+        deadline = self._steady.now() + Duration(seconds=timeout)
+        while not self.ready(topics):
+            if self._steady.now() >= deadline:
+                missing = [t for t in (topics or self._subs) if not self.ready([t])]
+                self.get_logger().warning(f"recorder not matched after {timeout:g} s: {missing[:5]}")
+                return False
+            self._steady.sleep_for(Duration(seconds=0.01))
+        return True
+
+    # ------------------------------------------------------------------ discovery
+
+    def _poll(self) -> None:
+        if self._closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self.wanted(topic):
+                continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if not pubs:
+                continue  # only subscribers so far: wait for a publisher to learn its QoS
+            if len(types) > 1:
+                self.get_logger().warning(f"{topic} has several types {types}: recording {types[0]}")
+            self._subscribe(topic, types[0], pubs)
+
+    def _qos(self, pubs) -> QoSProfile:
+        reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+        latched = bool(pubs) and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=self._depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+        )
+
+    def _subscribe(self, topic: str, msgtype: str, pubs) -> None:
+        cls = message_class(msgtype)
+        if cls is None or msgtype not in self._store.fielddefs:
+            self._skipped.add(topic)
+            self.get_logger().warning(f"not recording {topic}: type {msgtype} unknown here")
+            return
+        digest = self._store.hash_rihs01(msgtype)
+        live = {str(p.topic_type_hash) for p in pubs} - {"", "None"}
+        if live and live != {digest}:
+            self.get_logger().warning(f"{topic}: publishers' type hash {live} differs from Jazzy's {digest}")
+        conn = self._writer.add_connection(
+            topic,
+            msgtype,
+            typestore=self._store,
+            offered_qos_profiles=[qos_from_rclpy(p.qos_profile) for p in pubs],
+        )
+        self._types[topic] = msgtype
+        self._counts[topic] = 0
+
+        def callback(data: bytes, conn=conn, topic=topic) -> None:
+            if self._closed:
+                return
+            self._writer.write(conn, self.get_clock().now().nanoseconds, data)
+            self._counts[topic] += 1
+
+        self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos(pubs), raw=True)
+
+    # ------------------------------------------------------------------ output
+
+    def _flush(self) -> None:
+        if not self._closed and self._writer.unflushed:
+            self._writer.flush()
+
+    def close(self) -> Path:
+        """Stop recording and finalise the bag (index, footer, metadata.yaml); idempotent.
+
+        :return: the bag directory.
+        """
+        if self._closed:
+            return self.path
+        self._closed = True
+        self._writer.close()
+        try:
+            for timer in (self._poll_timer, self._flush_timer):
+                self.destroy_timer(timer)
+            for sub in self._subs.values():
+                self.destroy_subscription(sub)
+        except Exception as exc:  # after the context's shutdown: nothing left to release
+            self.get_logger().debug(f"recorder entities not destroyed: {exc}")
+        if self.context.ok():  # after a shutdown the logger's rosout publisher is gone
+            total = sum(self._counts.values())
+            self.get_logger().info(f"bag {self.path}: {total} messages on {len(self._counts)} topics")
+        return self.path
+
+    def destroy_node(self):
+        """Close the bag, then destroy the node."""
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+def add_recorder(executor, path, namespace: str = "/octo", context=None, **kwargs) -> Recorder:
+    """Create a :class:`Recorder` for ``--record DIR`` and add it to an executor.
+
+    Create it after the run's nodes (their topics are subscribed at once), call
+    ``wait_until_ready()`` before the run starts, and ``close()`` (or ``destroy_node()``) at the end.
+
+    :param executor: the rclpy executor that spins the run.
+    :param path: the bag directory to create.
+    :param namespace: the run's namespace.
+    :param context: the rclpy Context of the run.
+    :param kwargs: more :class:`Recorder` options.
+    :return: the recorder.
+    """
+    rec = Recorder(namespace, path, context=context or executor.context, **kwargs)
+    executor.add_node(rec)
+    return rec
+
+
+def main(argv=None) -> int:
+    """``python -m octo_ros.recording.recorder DIR [--namespace NS] [--topic T ...] [--wall-time]``."""
+    import argparse
+    import signal
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    ap = argparse.ArgumentParser(prog="python -m octo_ros.recording.recorder", description="Record a run to a bag.")
+    ap.add_argument("output", help="bag directory to create")
+    ap.add_argument("--namespace", default="/octo", help="namespace of the run (default /octo)")
+    ap.add_argument("--topic", action="append", default=[], help="extra topic to record (repeatable)")
+    ap.add_argument("--wall-time", action="store_true", help="stamp with the system clock, not /clock")
+    ap.add_argument("--flush-period", type=float, default=0.2, help="s between flushes (default 0.2)")
+    args, ros_args = ap.parse_known_args(argv)
+    # SIGINT and SIGTERM end the spin with KeyboardInterrupt while the context is still valid, so the
+    # bag is closed (and logged) before the shutdown
+    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    rec = None
+    try:
+        rec = Recorder(
+            args.namespace,
+            args.output,
+            extra_topics=args.topic,
+            use_sim_time=not args.wall_time,
+            flush_period=args.flush_period,
+        )
+        executor = SingleThreadedExecutor()
+        executor.add_node(rec)
+        executor.spin()
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if rec is not None:
+            rec.close()
+            rec.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,312 @@
+"""Recording and replay: rosbag2/MCAP bags written by the recorder node, read back complete or cut short.
+
+Real DDS (the per-run domain of conftest.py): small publisher nodes of this test feed a recorder in
+the same process, or a recorder subprocess that is killed with SIGKILL mid-run.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosbags.rosbag2 import Reader  # noqa: E402
+from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from octo_ros.recording import (  # noqa: E402
+    BagError,
+    BagInfo,
+    BagWriter,
+    add_recorder,
+    bag_info,
+    publish_run_info,
+    read_bag,
+    recover_bag,
+)
+from octo_ros.recording.bag import jazzy_typestore  # noqa: E402
+
+NS = "/rec"
+MS = 1_000_000
+
+
+def _stamp(k: int) -> Time:
+    return Time(sec=k // 1000, nanosec=(k % 1000) * MS)
+
+
+class _Source:
+    """Publishers of a small fake run in namespace NS: /clock, joint states, a pose, a chain, a best-effort
+    topic, one topic outside the namespace (not to be recorded) and one extra topic (to be recorded)."""
+
+    def __init__(self, context, name="source"):
+        self.node = Node(name, namespace=NS, context=context)
+        n = self.node
+        self.clock = n.create_publisher(ClockMsg, "/clock", 10)
+        self.js = n.create_publisher(JointState, "segment_01/joint_states", 10)
+        self.pose = n.create_publisher(PoseStamped, "simulator/tip_pose", 10)
+        self.chain = n.create_publisher(PoseArray, "segment_02/chain", 10)
+        best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.noisy = n.create_publisher(PoseStamped, "tip_vision/tip_pose", best_effort)
+        self.outside = n.create_publisher(String, "/elsewhere/chatter", 10)
+        self.extra = n.create_publisher(String, "/extra_topic", 10)
+        self.k = 0
+
+    def publish(self) -> None:
+        """One cycle: the clock at k ms, then one message per topic carrying k."""
+        k = self.k
+        self.clock.publish(ClockMsg(clock=_stamp(k)))
+        self.js.publish(JointState(name=["seg01_leg1"], position=[float(k)], velocity=[0.5 * k]))
+        ps = PoseStamped()
+        ps.header.stamp = _stamp(k)
+        ps.header.frame_id = "world"
+        ps.pose.position.x = float(k)
+        self.pose.publish(ps)
+        self.noisy.publish(ps)
+        self.chain.publish(PoseArray(poses=[Pose(), Pose()]))
+        self.outside.publish(String(data=str(k)))
+        self.extra.publish(String(data=str(k)))
+        self.k += 1
+
+    def recorder_matched(self, count=1) -> bool:
+        pubs = (self.js, self.pose, self.chain, self.noisy)
+        return all(p.get_subscription_count() >= count for p in pubs)
+
+
+RECORDED = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    f"{NS}/segment_01/joint_states": "sensor_msgs/msg/JointState",
+    f"{NS}/simulator/tip_pose": "geometry_msgs/msg/PoseStamped",
+    f"{NS}/segment_02/chain": "geometry_msgs/msg/PoseArray",
+    f"{NS}/tip_vision/tip_pose": "geometry_msgs/msg/PoseStamped",
+    f"{NS}/run_info": "std_msgs/msg/String",
+    "/extra_topic": "std_msgs/msg/String",
+}
+
+
+def _spin_until(executor, done, timeout=5.0):
+    end = time.monotonic() + timeout
+    while not done() and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.005)
+    return done()
+
+
+def test_record_and_read_back(ros_context, tmp_path):
+    """In-process recorder: every topic of the namespace + /clock + extras, counts, data, sim-time stamps,
+    run_info, metadata.yaml read by rosbags' own rosbag2 reader."""
+    executor = SingleThreadedExecutor(context=ros_context)
+    src = _Source(ros_context)
+    settings = {"segments": 3, "preset": "paper", "gain": 2.5, "waypoints": (1, 2)}
+    publish_run_info(src.node, settings)
+    executor.add_node(src.node)
+    bag = tmp_path / "run"
+    rec = add_recorder(executor, bag, namespace=NS, extra_topics=["/extra_topic"])
+    try:
+        assert rec.wait_until_ready(timeout=5.0)
+        assert set(rec.topics) == set(RECORDED)
+        assert rec.topics == RECORDED
+        cycles = 40
+        for _ in range(cycles):
+            src.publish()
+            executor.spin_once(timeout_sec=0.0)
+        ok = _spin_until(
+            executor,
+            lambda: (
+                all(rec.message_counts.get(t, 0) >= cycles for t in RECORDED if t != f"{NS}/run_info")
+                and rec.message_counts[f"{NS}/run_info"] == 1
+            ),
+        )
+        counts = rec.message_counts
+        assert ok, counts
+    finally:
+        rec.close()
+        rec.destroy_node()
+        src.node.destroy_node()
+        executor.shutdown()
+
+    # rosbags' reader: a rosbag2 bag (metadata.yaml version 9, MCAP storage), topics, types, counts
+    with Reader(bag) as reader:
+        got = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        assert got == {t: (RECORDED[t], counts[t]) for t in RECORDED}
+        assert reader.message_count == sum(counts.values())
+        store = jazzy_typestore()
+        js_conn = [c for c in reader.connections if c.topic.endswith("joint_states")]
+        positions = [store.deserialize_cdr(raw, c.msgtype).position[0] for c, _, raw in reader.messages(js_conn)]
+        assert positions == [float(k) for k in range(cycles)]
+    meta = (bag / "metadata.yaml").read_text()
+    assert "version: 9" in meta and "storage_identifier: mcap" in meta
+    info = bag_info(bag)
+    assert info.complete and not info.truncated
+    assert info.counts == counts and info.types == RECORDED
+    assert info.metadata["message_count"] == sum(counts.values())
+    # the type hashes recorded are the ones the publishers announced
+    hashes = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+        for t in info.metadata["topics_with_message_count"]
+    }
+    assert hashes[f"{NS}/segment_01/joint_states"] == store.hash_rihs01("sensor_msgs/msg/JointState")
+
+    # our reader: decoded rclpy messages in recording order, stamped with the ROS clock (sim time)
+    msgs = list(read_bag(bag))
+    assert len(msgs) == sum(counts.values())
+    by_topic = {}
+    for topic, msgtype, t_ns, msg in msgs:
+        assert msgtype == RECORDED[topic]
+        by_topic.setdefault(topic, []).append((t_ns, msg))
+    tip = by_topic[f"{NS}/simulator/tip_pose"]
+    assert [m.pose.position.x for _, m in tip] == [float(k) for k in range(cycles)]
+    assert all(isinstance(m, PoseStamped) for _, m in tip)
+    log_times = [t for _, _, t, _ in msgs]
+    assert log_times == sorted(log_times)  # receive times on the sim clock only move forward
+    assert log_times[-1] <= (cycles - 1) * MS  # /clock reached (cycles - 1) ms: sim time, not wall time
+    assert json.loads(by_topic[f"{NS}/run_info"][0][1].data) == {**settings, "waypoints": [1, 2]}
+    assert len(by_topic[f"{NS}/segment_02/chain"][0][1].poses) == 2
+    only = list(read_bag(bag, topics=["/clock"], decode=False))
+    assert len(only) == cycles and all(isinstance(m, bytes) for *_, m in only)
+
+
+def test_bad_paths(tmp_path):
+    with pytest.raises(BagError, match="no such bag"):
+        next(read_bag(tmp_path / "missing"))
+    (tmp_path / "empty_dir").mkdir()
+    with pytest.raises(BagError, match="not a bag"):
+        bag_info(tmp_path / "empty_dir")
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(BagError, match="bad magic"):
+        bag_info(tmp_path / "junk.mcap")
+
+
+def test_recorder_refuses_existing_bag(ros_context, tmp_path):
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "file").write_text("x")
+    from octo_ros.recording import Recorder
+
+    with pytest.raises(BagError, match="exists already"):
+        Recorder(NS, tmp_path / "taken", context=ros_context)
+
+
+def _write_bag(path, n, chunk_size=2048, flush_every=7):
+    """A bag written with BagWriter: n JointStates (position k) at k ms, flushed every few messages."""
+    from rclpy.serialization import serialize_message
+
+    store = jazzy_typestore()
+    writer = BagWriter(path, chunk_size=chunk_size)
+    writer.open()
+    conn = writer.add_connection("/j", "sensor_msgs/msg/JointState", typestore=store)
+    for k in range(n):
+        writer.write(conn, k * MS, serialize_message(JointState(name=["a"], position=[float(k)])))
+        if k % flush_every == flush_every - 1:
+            writer.flush()
+    return writer
+
+
+def test_cut_file_reads_a_prefix(tmp_path):
+    """A file cut at any byte reads as a prefix of the recording, never raises; recover_bag re-indexes it."""
+    writer = _write_bag(tmp_path / "full", 300)
+    writer.close()
+    src = tmp_path / "full" / "full_0.mcap"
+    data = src.read_bytes()
+    expect = [float(k) for k in range(300)]
+    assert [m.position[0] for *_, m in read_bag(tmp_path / "full")] == expect
+    cut_dir = tmp_path / "cut"
+    cut_dir.mkdir()
+    previous = -1
+    for size in list(range(0, len(data), max(1, len(data) // 97))) + [len(data) - 1]:
+        (cut_dir / "cut_0.mcap").write_bytes(data[: max(size, 8)])
+        info = BagInfo(path=cut_dir, mcap_path=cut_dir / "cut_0.mcap")
+        got = [m.position[0] for *_, m in read_bag(cut_dir, info=info)]
+        assert got == expect[: len(got)]
+        assert len(got) >= previous  # more bytes never give fewer messages
+        previous = len(got)
+        assert info.truncated and not info.complete
+        assert info.readable_bytes <= size
+    assert previous >= 290  # one small chunk (2 KiB) lost at most
+    out = recover_bag(cut_dir, tmp_path / "recovered")
+    assert out.truncated
+    with Reader(tmp_path / "recovered") as reader:
+        assert reader.message_count == previous
+        assert [c.topic for c in reader.connections] == ["/j"]
+
+
+def test_unflushed_writer_dies(tmp_path):
+    """A writer that never closes (the process dies): what was flushed is read back."""
+    writer = _write_bag(tmp_path / "dead", 100, chunk_size=1 << 20, flush_every=10)
+    # no close(): simulate the death by reading the file as the OS has it now
+    got = [m.position[0] for *_, m in read_bag(tmp_path / "dead")]
+    assert got == [float(k) for k in range(100)]  # the last flush was right after message 99
+    info = bag_info(tmp_path / "dead")
+    assert info.truncated and not info.complete and info.metadata is None
+    writer.abort()
+
+
+def _recorder_process(bag: Path, env: dict) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "octo_ros.recording.recorder", str(bag), "--namespace", NS, "--flush-period", "0.1"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
+    """Two recorder processes on one run: SIGKILL to one (truncated bag, still readable up to its last flush,
+    recoverable), SIGINT to the other (complete bag)."""
+    src = _Source(ros_context, name="source_kill")
+    killed, stopped = tmp_path / "killed", tmp_path / "stopped"
+    procs = [_recorder_process(killed, ros_subprocess_env), _recorder_process(stopped, ros_subprocess_env)]
+    try:
+        end = time.monotonic() + 20.0
+        while not src.recorder_matched(count=2) and time.monotonic() < end:
+            time.sleep(0.02)
+        assert src.recorder_matched(count=2), "recorder processes did not subscribe"
+        time.sleep(0.1)
+        rate = 400.0  # cycles per second asked, 9 messages each (7 recorded)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            src.publish()
+            time.sleep(1.0 / rate)
+        published = src.k
+        rate = published / (time.monotonic() - t0)  # as achieved
+        procs[0].send_signal(signal.SIGKILL)
+        procs[1].send_signal(signal.SIGINT)
+        rcs = [p.wait(timeout=10) for p in procs]
+        errs = [p.stderr.read() for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        src.node.destroy_node()
+    assert rcs[0] == -signal.SIGKILL
+    assert rcs[1] == 0, errs[1]
+    assert "Traceback" not in errs[1]
+
+    # the killed one: no metadata.yaml, a truncated MCAP read up to the last flushed chunk
+    assert not (killed / "metadata.yaml").exists()
+    info = bag_info(killed)
+    assert info.truncated and not info.complete
+    js = [m.position[0] for _, _, _, m in read_bag(killed, topics=[f"{NS}/segment_01/joint_states"])]
+    assert js == [float(k) for k in range(len(js))]  # a clean prefix, no gap, no garbage
+    lost = published - len(js)
+    lost_s = lost / rate
+    print(f"SIGKILL after {published} cycles: {len(js)} recovered, {lost} lost ({1e3 * lost_s:.0f} ms)")
+    assert lost_s < 0.1 + 0.25  # flush period + slack for scheduling on a loaded machine
+    out = recover_bag(killed, tmp_path / "killed_fixed")
+    assert out.counts == info.counts
+    with Reader(tmp_path / "killed_fixed") as reader:
+        assert reader.message_count == info.message_count
+
+    # the stopped one: complete, every cycle
+    info = bag_info(stopped)
+    assert info.complete and (stopped / "metadata.yaml").exists()
+    assert info.counts[f"{NS}/segment_01/joint_states"] == published
+    assert info.counts["/clock"] == published
+    assert f"{NS}/run_info" not in info.counts and "/elsewhere/chatter" not in info.counts
