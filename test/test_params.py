@@ -28,6 +28,9 @@ SPECS = [
     ParamSpec("gains", [1.0, 2.0, 3.0], "Diagonal gain K, 1/s."),
     ParamSpec("verbose", False, "Log every cycle."),
     ParamSpec("timeout", math.inf, "Stale-command timeout, s.", min=0.0),
+    ParamSpec("frame", "1e-3", "A string that looks like a number."),
+    ParamSpec("names", ["on", "2"], "Strings that look like a bool and an int."),
+    ParamSpec("tiny", 1e-9, "A float printed with an exponent."),
 ]
 
 
@@ -314,3 +317,17 @@ def test_to_parameters_for_in_process_launch(tmp_path, ros_context):
         assert values == {"arm.length": 5.0, "arm.preset": "paper"}
     finally:
         node.destroy_node()
+
+
+# --------------------------------------------------------------------------- test isolation (conftest)
+
+
+def test_context_and_subprocesses_share_the_run_domain(ros_context, ros_domain_id):
+    import subprocess
+    import sys
+
+    assert ros_context.get_domain_id() == ros_domain_id == int(os.environ["ROS_DOMAIN_ID"])
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    code = "import os; print(os.environ['ROS_DOMAIN_ID'], os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == [str(ros_domain_id), "LOCALHOST"]

@@ -23,6 +23,7 @@ Behaviour of rclpy 7.1 (Jazzy) that this module smooths over:
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from array import array
@@ -388,8 +389,22 @@ def load_params_file(path: Union[str, Path], node_name: str) -> dict[str, ParamV
     return values
 
 
-def _yaml_scalar(value: ParamValue) -> str:
-    return yaml.safe_dump(value, default_flow_style=True, width=1 << 16).strip().removesuffix("...").strip()
+def _yaml_value(value: ParamValue) -> str:
+    """YAML text of a parameter value that rcl and :func:`load_params_file` read back unchanged."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return ".nan"
+        if math.isinf(value):
+            return ".inf" if value > 0 else "-.inf"
+        text = repr(value)
+        return text if any(c in text for c in ".en") else text + ".0"
+    if isinstance(value, str):
+        return json.dumps(value)  # double-quoted: never read back as a number or a bool
+    return "[" + ", ".join(_yaml_value(v) for v in value) + "]"
 
 
 def format_params_yaml(specs: Sequence[ParamSpec], node_name: str = "/**") -> str:
@@ -417,11 +432,7 @@ def format_params_yaml(specs: Sequence[ParamSpec], node_name: str = "/**") -> st
                 lines.append(f"{pad}{key}:")
                 emit(item, indent + 1)
                 continue
-            default = item.default
-            if isinstance(default, float) and math.isinf(default):
-                text = ".inf" if default > 0 else "-.inf"
-            else:
-                text = _yaml_scalar(default)
+            text = _yaml_value(item.default)
             comment = item.description
             if item.range_text():
                 comment += f" ({item.range_text()})"
