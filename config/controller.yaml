@@ -1,0 +1,34 @@
+# Tip controller of Section III (octo_ros.control.ControllerConfig), in ROS 2 parameter-file format:
+# `--ros-args --params-file config/controller.yaml` works for any node, and the command-line tools
+# (scripts/simulate.py, scripts/launch_arm.py) read the same file. Every value is listed once, with
+# its unit and range, in octo_ros/settings.py (CONTROLLER_SPECS); these are its defaults, the paper's
+# values (K = 20, gamma = 0.05, m = 21) with the tracking duration T = 5 s and dt = 1 ms.
+/**:
+  ros__parameters:
+    controller:
+      ## Reference and redundancy resolution
+      mode: switching          # switching (Eq. 21: waypoint to waypoint) | tracking (p_d(t) over duration, with
+                               # feed-forward) | regulate (Eq. 17 to the trajectory's end point)
+      resolution: twist        # twist (minimum-norm segment twists: passes the fold) | leg_pinv (the paper's
+                               # Qdot = -K J_v^+ E on the legs: fails at the fold, reported as a stop reason)
+
+      ## Gains and timing
+      gain: 20.0               # K of Eq. 17, 1/s, [0.001, 10000]; gain * dt must be < 1
+      gamma: 0.05              # switching radius of Eq. 21, m, [1e-06, 10]
+      waypoints: 21            # m, number of waypoints of Eq. 20 (start and end included), [2, 100000]
+      duration: 5.0            # T, duration of the tracking phase (mode tracking), s, [0.001, 3600]
+      dt: 0.001                # control period and simulation step, s, [1e-06, 1]
+      start_tolerance: 1.0e-05 # tracking starts (regulate ends) this close to the point, m, [1e-09, 1]
+      regulate_timeout: 10.0   # give up regulating to the start point after this long, s, [0.001, 3600]
+
+      ## Secondary tasks in the null space of the tip task (twist resolution)
+      nullspace_gain: 5.0      # pushes legs back inside [l_min + margin, l_max - margin], 1/s, [0, 10000]; 0 = off
+      fold_gain: 0.0           # pushes segment heights away from the fold height h*, m/s, [0, 100]; 0 = off
+
+      ## Paper's law options and damped least squares
+      frozen_radii: false      # leg_pinv with the paper's frozen-radius Jacobian (Eq. 11), true | false
+      epsilon: 0.001           # smallest singular value below which damping starts, m, [0, 1]
+      lambda_max: 0.05         # damping factor at a singularity, m, [0, 1]
+
+      ## Safety
+      error_limit: 100.0       # tip error beyond which the controller stops as diverging, m, [1e-06, 1e+06]

@@ -1,0 +1,65 @@
+"""``simulate``: the ROS-free closed loop (controller + simulated arm) on one reference trajectory.
+
+    python scripts/simulate.py --trajectory ellipse --controller switching
+    python scripts/simulate.py --trajectory my_path.csv --controller tracking --duration 8 --output runs/mine
+
+Prints progress (stderr) and a summary table (stdout), writes summary.json, tip.csv, snapshots.png and
+tip_xyz.png, and exits with 0 when the run converged, 1 when it ended without converging (the stop
+reason on one line of stderr), 2 for bad input, 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Optional, Sequence
+
+from octo_ros.cli.common import (
+    build_parser,
+    print_summary,
+    progress_printer,
+    run_main,
+    settings_from_args,
+    write_outputs,
+)
+
+PROG = "simulate"
+DESCRIPTION = ("Run the octopus arm's tip controller on a reference trajectory in the ROS-free simulation "
+               "(octo_ros.sim.run), print the metrics of DESIGN.md section 4 and write the run's files.")
+
+
+def _simulate(argv: Optional[Sequence[str]]) -> int:
+    from octo_ros.control import ArmController
+    from octo_ros.sim import run
+
+    parser = build_parser(PROG, DESCRIPTION)
+    args = parser.parse_args(None if argv is None else list(argv))
+    s = settings_from_args(args)
+    controller = ArmController(s.arm, s.trajectory, s.controller_config)
+    progress = None if s.quiet else progress_printer(sys.stderr)
+    try:
+        result = run(s.arm, controller, dt=s.dt, time_limit=s.time_limit, progress=progress, info=s.info)
+    except ValueError as exc:  # not bad input any more: keep the traceback (run_main reports ValueError as input)
+        raise RuntimeError(f"simulation failed: {exc}") from exc
+    finally:
+        if progress is not None:
+            progress.done()
+    if not s.quiet:
+        print_summary(result.summary, sys.stdout)
+    if s.output is not None:
+        paths = write_outputs(s, result, s.output)
+        if not s.quiet:
+            print(f"  wrote {', '.join(str(p) for p in paths.values())}")
+    if not result.converged:
+        reason = " ".join((result.stop_reason or "no reason given").split())
+        sys.stderr.write(f"{PROG}: not converged: {reason}\n")
+        return 1
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point (console_scripts ``simulate = octo_ros.cli.simulate:main``): returns the exit status."""
+    return run_main(lambda: _simulate(argv), prog=PROG)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,284 @@
+"""Every configurable value of the arm, the controller and the leg limits, listed once.
+
+The three lists of :class:`~octo_ros.nodes.params.ParamSpec` below are the single source of the
+parameter names, defaults, units and ranges. The ROS 2 nodes declare the same specs (so ``ros2 param
+describe`` shows the same text), ``config/arm.yaml``, ``config/controller.yaml`` and
+``config/limits.yaml`` hold the same defaults in ROS 2 parameter-file format, and the command-line
+tools read those files with :func:`load_config` and build the objects with the builders:
+
+>>> values = load_config(default_config_paths())          # {"controller.gain": 20.0, ...}
+>>> arm = arm_from(values)
+>>> limits = leg_limits_from(values)
+>>> config = controller_config_from(values, limits)
+
+Names are stable: ``controller.*``, ``limits.*``, ``arm.*`` (nested YAML keys ``controller: {gain: ...}``).
+
+Leg-limit defaults: measured over the 20 acceptance runs (five trajectories x two presets x two
+modes, N = 20, K = 20, dt = 1 ms, no limits): legs spanned 0.140-1.133 m and moved at most
+132.9 m/s (the first 40 ms of ``reach`` from ``paper``: the tip starts 4.5 m from the first
+waypoint, so K |E| = 90 m/s). l_min = 0.08 m, l_max = 1.5 m, v_max = 200 m/s and margin 0.02 m
+leave every run untouched by the limits (see README).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Optional, Sequence, Union
+
+from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
+from octo_ros.kinematics import ArmModel
+from octo_ros.kinematics.arm import PRESETS
+from octo_ros.nodes.params import ParamSpec, load_params_file
+
+__all__ = [
+    "ARM_SPECS",
+    "ALL_SPECS",
+    "CONFIG_FILES",
+    "CONTROLLER_SPECS",
+    "LIMIT_SPECS",
+    "SPECS_BY_NAME",
+    "arm_from",
+    "config_dir",
+    "controller_config_from",
+    "default_config_paths",
+    "defaults",
+    "check_value",
+    "leg_limits_from",
+    "load_config",
+    "specs_for",
+]
+
+#: Node name used to pick sections out of the parameter files (``/**`` sections match it).
+DEFAULT_NODE_NAME = "/octo/controller"
+
+CONTROLLER_SPECS: list[ParamSpec] = [
+    ParamSpec("controller.mode", "switching",
+              "Reference mode: switching (Eq. 21, waypoints), tracking (time-parametrised with "
+              "feed-forward over duration), regulate (Eq. 17 to the trajectory's end point).",
+              choices=MODES),
+    ParamSpec("controller.resolution", "twist",
+              "Redundancy resolution: twist (minimum-norm segment twists, passes the fold) or "
+              "leg_pinv (the paper's Qdot = -K J_v^+ E on the legs).",
+              choices=RESOLUTIONS),
+    ParamSpec("controller.gain", 20.0, "Controller gain K of Eq. 17, 1/s (gain * dt must be < 1).",
+              min=1e-3, max=1e4),
+    ParamSpec("controller.gamma", 0.05, "Switching radius gamma of Eq. 21, m.", min=1e-6, max=10.0),
+    ParamSpec("controller.waypoints", 21, "Number m of waypoints of Eq. 20, start and end included.",
+              min=2, max=100000),
+    ParamSpec("controller.duration", 5.0, "Duration T of the tracking phase (tracking mode), s.",
+              min=1e-3, max=3600.0),
+    ParamSpec("controller.dt", 1e-3, "Control period (and simulation step), s.", min=1e-6, max=1.0),
+    ParamSpec("controller.start_tolerance", 1e-5,
+              "Tracking starts once the tip is this close to p_d(0); regulate ends this close to "
+              "the target, m.", min=1e-9, max=1.0),
+    ParamSpec("controller.regulate_timeout", 10.0,
+              "Give up regulating to the start point after this long, s.", min=1e-3, max=3600.0),
+    ParamSpec("controller.nullspace_gain", 5.0,
+              "Gain of the null-space task keeping legs inside [l_min + margin, l_max - margin] "
+              "(twist resolution; 0 = off), 1/s.", min=0.0, max=1e4),
+    ParamSpec("controller.fold_gain", 0.0,
+              "Gain of the null-space task keeping segments off the fold (twist resolution; 0 = off), m/s.",
+              min=0.0, max=100.0),
+    ParamSpec("controller.frozen_radii", False,
+              "leg_pinv with the paper's frozen-radius Jacobian (Eq. 11) instead of the exact one."),
+    ParamSpec("controller.epsilon", 1e-3,
+              "Damped least squares: smallest singular value below which damping starts, m.",
+              min=0.0, max=1.0),
+    ParamSpec("controller.lambda_max", 0.05, "Damped least squares: damping at a singularity, m.",
+              min=0.0, max=1.0),
+    ParamSpec("controller.error_limit", 100.0,
+              "Tip error beyond which the controller stops as diverging, m.", min=1e-6, max=1e6),
+]
+
+LIMIT_SPECS: list[ParamSpec] = [
+    ParamSpec("limits.l_min", 0.08, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
+    ParamSpec("limits.l_max", 1.5, "Longest leg length, m; also bounds the reach checked before a run.",
+              min=1e-4, max=100.0),
+    ParamSpec("limits.v_max", 200.0, "Largest leg speed |dl/dt|, m/s.", min=1e-6, max=1e6),
+    ParamSpec("limits.margin", 0.02,
+              "Band inside each length limit where the null-space task acts, m (2 margin < l_max - l_min).",
+              min=0.0, max=10.0),
+]
+
+ARM_SPECS: list[ParamSpec] = [
+    ParamSpec("arm.preset", "paper",
+              "Home preset: paper (equal volumes, h_i ~ alpha^-2(i-1)) or equal_length (h_i = L0/N).",
+              choices=PRESETS, read_only=True),
+    ParamSpec("arm.segments", 20, "Number N of Gough-Stewart segments.", min=1, max=2000, read_only=True),
+    ParamSpec("arm.alpha", 0.95, "Ratio r_b / r_a of every segment (Eq. 5).", min=1e-3, max=1.0,
+              read_only=True),
+    ParamSpec("arm.base_radius", 0.25, "Base radius r_0 of segment 1 at home, m.", min=1e-4, max=100.0,
+              read_only=True),
+    ParamSpec("arm.length", 5.0, "Initial length L0 of the straight arm, m.", min=1e-3, max=1000.0,
+              read_only=True),
+]
+
+ALL_SPECS: list[ParamSpec] = ARM_SPECS + CONTROLLER_SPECS + LIMIT_SPECS
+SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in ALL_SPECS}
+_PREFIXES = tuple(sorted({s.name.split(".")[0] + "." for s in ALL_SPECS}))
+
+#: The package's parameter files, in the order they are read.
+CONFIG_FILES = ("arm.yaml", "controller.yaml", "limits.yaml")
+
+
+def defaults() -> dict[str, Any]:
+    """``{name: default}`` of every spec (arm, controller, limits)."""
+    return {s.name: s.default for s in ALL_SPECS}
+
+
+# --------------------------------------------------------------------------- config files
+
+def config_dir() -> Optional[Path]:
+    """The package's ``config/`` directory, or None if it cannot be found.
+
+    Looked for next to the package (a source checkout or an editable install), then in
+    ``share/octo_ros/config`` of the ament index (a colcon install), of ``sys.prefix`` and of
+    the user's base (a pip install).
+    """
+    def complete(d: Path) -> bool:
+        return all((d / f).is_file() for f in CONFIG_FILES)
+
+    here = Path(__file__).resolve().parent
+    candidates = [here.parent / "config", here / "config"]
+    for c in candidates:
+        if complete(c):
+            return c
+    installed = []
+    if os.environ.get("AMENT_PREFIX_PATH"):  # a colcon / ament install
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            installed.append(Path(get_package_share_directory("octo_ros")) / "config")
+        except Exception:  # noqa: BLE001 - not installed in the ament index, or no ament_index_python
+            pass
+    import site
+
+    for prefix in (sys.prefix, sys.base_prefix, getattr(site, "USER_BASE", None) or ""):
+        if prefix:
+            installed.append(Path(prefix) / "share" / "octo_ros" / "config")
+    for c in installed:
+        if complete(c):
+            return c
+    for c in candidates + installed:
+        if c.is_dir() and any((c / f).is_file() for f in CONFIG_FILES):
+            return c
+    return None
+
+
+def default_config_paths() -> list[Path]:
+    """The package's arm.yaml, controller.yaml and limits.yaml that exist (possibly none)."""
+    d = config_dir()
+    if d is None:
+        return []
+    return [d / f for f in CONFIG_FILES if (d / f).is_file()]
+
+
+def load_config(paths: Iterable[Union[str, os.PathLike]], node_name: str = DEFAULT_NODE_NAME,
+                sources: Optional[dict] = None) -> dict[str, Any]:
+    """The parameter values that ROS 2 parameter files give, over the spec defaults.
+
+    :param paths: parameter files (``/**: ros__parameters: {controller: {...}}``...), read in order;
+        a later file overrides an earlier one.
+    :param node_name: node whose sections are read (``/**`` sections match every node).
+    :param sources: if a dict, filled with ``{name: file}`` for every value a file gave.
+    :return: ``{name: value}`` for every spec of :data:`ALL_SPECS` (defaults where no file gives
+        one), values converted to the spec's type (an integer for a float parameter becomes a float).
+    :raises ValueError: one line naming the file, the parameter, the value and the valid range,
+        for a value out of range or of the wrong type, or a name under ``arm.``, ``controller.``
+        or ``limits.`` that is not a parameter (a typo); parameters of other nodes are ignored.
+    """
+    values = defaults()
+    for path in paths:
+        given = load_params_file(path, node_name)
+        for name, value in given.items():
+            spec = SPECS_BY_NAME.get(name)
+            if spec is None:
+                if name.startswith(_PREFIXES):
+                    group = name.split(".")[0] + "."
+                    known = ", ".join(s.name[len(group):] for s in ALL_SPECS if s.name.startswith(group))
+                    raise ValueError(f"{path}: unknown parameter {name}; valid {group[:-1]} parameters: {known}")
+                continue
+            reason = spec.check(value)
+            if reason:
+                rng = spec.range_text()
+                valid = f"; valid: {rng}" if rng and "is not of type" in reason else ""
+                raise ValueError(f"{path}: parameter {name} {reason}{valid}")
+            values[name] = spec.coerce(value)
+            if sources is not None:
+                sources[name] = str(path)
+    return values
+
+
+def check_value(name: str, value: Any) -> Optional[str]:
+    """None if ``value`` is valid for parameter ``name``, else the reason (one line)."""
+    spec = SPECS_BY_NAME[name]
+    reason = spec.check(value)
+    if reason and spec.range_text() and "is not of type" in reason:
+        reason += f"; valid: {spec.range_text()}"
+    return reason
+
+
+# --------------------------------------------------------------------------- builders
+
+def _get(values: Mapping[str, Any], name: str) -> Any:
+    if name in values:
+        return SPECS_BY_NAME[name].coerce(values[name]) if name in SPECS_BY_NAME else values[name]
+    return SPECS_BY_NAME[name].default
+
+
+def arm_from(values: Mapping[str, Any]) -> ArmModel:
+    """The :class:`~octo_ros.kinematics.ArmModel` of ``arm.*`` values (defaults for missing ones)."""
+    return ArmModel.from_preset(
+        preset=_get(values, "arm.preset"),
+        segments=int(_get(values, "arm.segments")),
+        alpha=float(_get(values, "arm.alpha")),
+        base_radius=float(_get(values, "arm.base_radius")),
+        length=float(_get(values, "arm.length")),
+    )
+
+
+def leg_limits_from(values: Mapping[str, Any]) -> LegLimits:
+    """The :class:`~octo_ros.control.LegLimits` of ``limits.*`` values (defaults for missing ones).
+
+    :raises ValueError: the limits contradict each other (l_min >= l_max, margin too wide).
+    """
+    return LegLimits(
+        l_min=float(_get(values, "limits.l_min")),
+        l_max=float(_get(values, "limits.l_max")),
+        v_max=float(_get(values, "limits.v_max")),
+        margin=float(_get(values, "limits.margin")),
+    )
+
+
+def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits] = None) -> ControllerConfig:
+    """The :class:`~octo_ros.control.ControllerConfig` of ``controller.*`` values.
+
+    :param values: ``{name: value}``; missing names take the spec defaults.
+    :param limits: leg limits for the controller (None: unlimited).
+    :raises ValueError: values that do not fit together (gain * dt >= 1).
+    """
+    return ControllerConfig(
+        mode=_get(values, "controller.mode"),
+        resolution=_get(values, "controller.resolution"),
+        gain=float(_get(values, "controller.gain")),
+        gamma=float(_get(values, "controller.gamma")),
+        waypoints=int(_get(values, "controller.waypoints")),
+        duration=float(_get(values, "controller.duration")),
+        dt=float(_get(values, "controller.dt")),
+        start_tolerance=float(_get(values, "controller.start_tolerance")),
+        regulate_timeout=float(_get(values, "controller.regulate_timeout")),
+        limits=limits,
+        nullspace_gain=float(_get(values, "controller.nullspace_gain")),
+        fold_gain=float(_get(values, "controller.fold_gain")),
+        frozen_radii=bool(_get(values, "controller.frozen_radii")),
+        epsilon=float(_get(values, "controller.epsilon")),
+        lambda_max=float(_get(values, "controller.lambda_max")),
+        error_limit=float(_get(values, "controller.error_limit")),
+    )
+
+
+def specs_for(prefixes: Sequence[str]) -> list[ParamSpec]:
+    """The specs whose names start with one of ``prefixes`` (e.g. ``("arm.", "limits.")``)."""
+    return [s for s in ALL_SPECS if s.name.startswith(tuple(prefixes))]
