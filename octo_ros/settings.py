@@ -53,51 +53,55 @@ __all__ = [
 #: Node name used to pick sections out of the parameter files (``/**`` sections match it).
 DEFAULT_NODE_NAME = "/octo/controller"
 
+# Defaults come from the dataclasses, so the library, the CLIs and the nodes cannot drift apart.
+_C = ControllerConfig()
+_L = LegLimits()
+
 CONTROLLER_SPECS: list[ParamSpec] = [
-    ParamSpec("controller.mode", "switching",
+    ParamSpec("controller.mode", _C.mode,
               "Reference mode: switching (Eq. 21, waypoints), tracking (time-parametrised with "
               "feed-forward over duration), regulate (Eq. 17 to the trajectory's end point).",
               choices=MODES),
-    ParamSpec("controller.resolution", "twist",
+    ParamSpec("controller.resolution", _C.resolution,
               "Redundancy resolution: twist (minimum-norm segment twists, passes the fold) or "
               "leg_pinv (the paper's Qdot = -K J_v^+ E on the legs).",
               choices=RESOLUTIONS),
-    ParamSpec("controller.gain", 20.0, "Controller gain K of Eq. 17, 1/s (gain * dt must be < 1).",
+    ParamSpec("controller.gain", _C.gain, "Controller gain K of Eq. 17, 1/s (gain * dt must be < 1).",
               min=1e-3, max=1e4),
-    ParamSpec("controller.gamma", 0.05, "Switching radius gamma of Eq. 21, m.", min=1e-6, max=10.0),
-    ParamSpec("controller.waypoints", 21, "Number m of waypoints of Eq. 20, start and end included.",
+    ParamSpec("controller.gamma", _C.gamma, "Switching radius gamma of Eq. 21, m.", min=1e-6, max=10.0),
+    ParamSpec("controller.waypoints", _C.waypoints, "Number m of waypoints of Eq. 20, start and end included.",
               min=2, max=100000),
-    ParamSpec("controller.duration", 5.0, "Duration T of the tracking phase (tracking mode), s.",
+    ParamSpec("controller.duration", _C.duration, "Duration T of the tracking phase (tracking mode), s.",
               min=1e-3, max=3600.0),
-    ParamSpec("controller.dt", 1e-3, "Control period (and simulation step), s.", min=1e-6, max=1.0),
-    ParamSpec("controller.start_tolerance", 1e-5,
+    ParamSpec("controller.dt", _C.dt, "Control period (and simulation step), s.", min=1e-6, max=1.0),
+    ParamSpec("controller.start_tolerance", _C.start_tolerance,
               "Tracking starts once the tip is this close to p_d(0); regulate ends this close to "
               "the target, m.", min=1e-9, max=1.0),
-    ParamSpec("controller.regulate_timeout", 10.0,
+    ParamSpec("controller.regulate_timeout", _C.regulate_timeout,
               "Give up regulating to the start point after this long, s.", min=1e-3, max=3600.0),
-    ParamSpec("controller.nullspace_gain", 5.0,
+    ParamSpec("controller.nullspace_gain", _C.nullspace_gain,
               "Gain of the null-space task keeping legs inside [l_min + margin, l_max - margin] "
               "(twist resolution; 0 = off), 1/s.", min=0.0, max=1e4),
-    ParamSpec("controller.fold_gain", 0.0,
+    ParamSpec("controller.fold_gain", _C.fold_gain,
               "Gain of the null-space task keeping segments off the fold (twist resolution; 0 = off), m/s.",
               min=0.0, max=100.0),
-    ParamSpec("controller.frozen_radii", False,
+    ParamSpec("controller.frozen_radii", _C.frozen_radii,
               "leg_pinv with the paper's frozen-radius Jacobian (Eq. 11) instead of the exact one."),
-    ParamSpec("controller.epsilon", 1e-3,
+    ParamSpec("controller.epsilon", _C.epsilon,
               "Damped least squares: smallest singular value below which damping starts, m.",
               min=0.0, max=1.0),
-    ParamSpec("controller.lambda_max", 0.05, "Damped least squares: damping at a singularity, m.",
+    ParamSpec("controller.lambda_max", _C.lambda_max, "Damped least squares: damping at a singularity, m.",
               min=0.0, max=1.0),
-    ParamSpec("controller.error_limit", 100.0,
+    ParamSpec("controller.error_limit", _C.error_limit,
               "Tip error beyond which the controller stops as diverging, m.", min=1e-6, max=1e6),
 ]
 
 LIMIT_SPECS: list[ParamSpec] = [
-    ParamSpec("limits.l_min", 0.08, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
-    ParamSpec("limits.l_max", 1.5, "Longest leg length, m; also bounds the reach checked before a run.",
+    ParamSpec("limits.l_min", _L.l_min, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
+    ParamSpec("limits.l_max", _L.l_max, "Longest leg length, m; also bounds the reach checked before a run.",
               min=1e-4, max=100.0),
-    ParamSpec("limits.v_max", 200.0, "Largest leg speed |dl/dt|, m/s.", min=1e-6, max=1e6),
-    ParamSpec("limits.margin", 0.02,
+    ParamSpec("limits.v_max", _L.v_max, "Largest leg speed |dl/dt|, m/s.", min=1e-6, max=1e6),
+    ParamSpec("limits.margin", _L.margin,
               "Band inside each length limit where the null-space task acts, m (2 margin < l_max - l_min).",
               min=0.0, max=10.0),
 ]

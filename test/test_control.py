@@ -54,6 +54,17 @@ def _no_nan(result):
 
 # --------------------------------------------------------------------------- acceptance
 
+def _check_default_limits(preset, name, s):
+    """The default leg limits (v_max = 10 m/s) touch only the first ~0.4 s of reach from the paper home,
+    where K |E| = 90 m/s asks segment 1 for 133 m/s: the controller scales those steps, the actuators
+    never clamp, and every other run is untouched."""
+    assert s["clamped_leg_steps"] == 0
+    if (preset, name) == ("paper", "reach"):
+        assert 0 < s["limited_steps"] < 600
+    else:
+        assert s["limited_steps"] == 0
+
+
 @pytest.mark.parametrize("preset", PRESETS)
 @pytest.mark.parametrize("name", BUILTIN_NAMES)
 def test_switching_reaches_every_waypoint(preset, name):
@@ -65,8 +76,7 @@ def test_switching_reaches_every_waypoint(preset, name):
     assert s["rmse_curve_m"] <= 0.020
     assert s["rmse_curve_pct_L0"] <= 0.4
     assert s["volume_drift_max"] <= 1e-9
-    # the default leg limits leave the run untouched
-    assert s["limited_steps"] == 0 and s["clamped_leg_steps"] == 0
+    _check_default_limits(preset, name, s)
     _no_nan(res)
 
 
@@ -79,7 +89,7 @@ def test_tracking_follows_the_timed_reference(preset, name):
     assert s["rmse_time_m"] <= 1e-4
     assert s["max_error_m"] <= 1e-3
     assert s["volume_drift_max"] <= 1e-9
-    assert s["limited_steps"] == 0 and s["clamped_leg_steps"] == 0
+    _check_default_limits(preset, name, s)
     # the tracking phase lasts T = 5 s and ends on the curve's end point
     tracking = np.flatnonzero(np.isin(np.asarray(res.status), ("tracking", "done")))
     assert res.t[tracking[-1]] - res.t[tracking[0]] == pytest.approx(5.0, abs=2e-3)
@@ -120,13 +130,20 @@ def test_dwell_times_follow_eq25(preset, name):
     c = K * dt / -math.log(1.0 - K * dt)
     assert len(res.dwell) == 21
     exact = 0
+    checked = 0
     for d in res.dwell:
         pred, obs = d["predicted_s"], d["observed_s"]
+        if (preset, name) == ("paper", "reach") and d["index"] == 0:
+            # the approach to the first waypoint is slowed by the leg speed limit (v_max = 10 m/s, see
+            # _check_default_limits): Eq. 25 assumes the unconstrained loop, so it can only be late
+            assert obs > pred
+            continue
+        checked += 1
         assert pred > 0.05, d  # every waypoint starts outside its ball (gamma <= ||E_ti||, as Eq. 25 needs)
         assert -0.1 * dt <= obs - c * pred <= dt + 0.015 * pred, d
         assert abs(obs - pred) <= (1.0 - c) * pred + dt + 0.015 * pred, d
         exact += -0.1 * dt <= obs - c * pred <= 1.1 * dt
-    assert exact >= 20
+    assert exact >= checked - 1
     # the dwell times add up to the completion time
     assert sum(d["observed_s"] for d in res.dwell) == pytest.approx(res.dwell[-1]["t_reached"], abs=1e-9)
 

@@ -1,6 +1,10 @@
 """Leg limits: length range and speed limit, and the null-space task that keeps legs inside.
 
-The defaults let all five paper trajectories run from both presets (measured; see README).
+The defaults let all five paper trajectories run from both presets (measured without limits over the
+20 runs of N = 20, K = 20, dt = 1 ms: legs 0.140 m to 1.133 m; leg speeds below 3.7 m/s except the
+first 40 ms of ``reach`` from the ``paper`` home, where K |E| = 90 m/s asks segment 1 for 133 m/s).
+With v_max = 10 m/s that approach is slowed by the controller (it scales the step and reports it), the
+run still reaches all waypoints, and nothing else is touched.
 """
 from dataclasses import dataclass
 
@@ -16,9 +20,9 @@ class LegLimits:
     :ivar margin: width of the band inside each length limit where the null-space task acts, m.
     """
 
-    l_min: float = 0.05
-    l_max: float = 2.0
-    v_max: float = 50.0
+    l_min: float = 0.08
+    l_max: float = 1.5
+    v_max: float = 10.0
     margin: float = 0.02
 
     def __post_init__(self):
