@@ -30,7 +30,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence, Union
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
-from octo_ros.nodes.params import ParamSpec, load_params_file
+from octo_ros.params import ParamSpec, load_params_file
 
 __all__ = [
     "ARM_SPECS",
