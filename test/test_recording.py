@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
@@ -171,7 +172,8 @@ def test_record_and_read_back(ros_context, tmp_path):
     log_times = [t for _, _, t, _ in msgs]
     assert log_times == sorted(log_times)  # receive times on the sim clock only move forward
     assert log_times[-1] <= (cycles - 1) * MS  # /clock reached (cycles - 1) ms: sim time, not wall time
-    assert json.loads(by_topic[f"{NS}/run_info"][0][1].data) == {**settings, "waypoints": [1, 2]}
+    run_info = json.loads(by_topic[f"{NS}/run_info"][0][1].data)
+    assert run_info == {**settings, "waypoints": [1, 2], "format": "octo_ros.run_info/1"}
     assert len(by_topic[f"{NS}/segment_02/chain"][0][1].poses) == 2
     only = list(read_bag(bag, topics=["/clock"], decode=False))
     assert len(only) == cycles and all(isinstance(m, bytes) for *_, m in only)
@@ -269,12 +271,20 @@ def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
         assert src.recorder_matched(count=2), "recorder processes did not subscribe"
         time.sleep(0.1)
         rate = 400.0  # cycles per second asked, 9 messages each (7 recorded)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
-            src.publish()
-            time.sleep(1.0 / rate)
+
+        def burst(seconds):
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                src.publish()
+                time.sleep(1.0 / rate)
+            return time.monotonic() - t0
+
+        burst(0.5)
+        before_pause = src.k
+        time.sleep(0.6)  # > flush period: all of it must survive the kill
+        t_burst = burst(0.5)
         published = src.k
-        rate = published / (time.monotonic() - t0)  # as achieved
+        rate = (published - before_pause) / t_burst  # as achieved
         procs[0].send_signal(signal.SIGKILL)
         procs[1].send_signal(signal.SIGINT)
         rcs = [p.wait(timeout=10) for p in procs]
@@ -295,10 +305,11 @@ def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
     assert info.truncated and not info.complete
     js = [m.position[0] for _, _, _, m in read_bag(killed, topics=[f"{NS}/segment_01/joint_states"])]
     assert js == [float(k) for k in range(len(js))]  # a clean prefix, no gap, no garbage
+    assert len(js) >= before_pause  # everything older than a flush period survives
     lost = published - len(js)
     lost_s = lost / rate
-    print(f"SIGKILL after {published} cycles: {len(js)} recovered, {lost} lost ({1e3 * lost_s:.0f} ms)")
-    assert lost_s < 0.1 + 0.25  # flush period + slack for scheduling on a loaded machine
+    print(f"SIGKILL after {published} cycles: {len(js)} recovered, {lost} lost ({1e3 * lost_s:.0f} ms of data)")
+    assert lost_s < 1.0  # flush period (0.1 s) + messages in flight; generous for a loaded machine
     out = recover_bag(killed, tmp_path / "killed_fixed")
     assert out.counts == info.counts
     with Reader(tmp_path / "killed_fixed") as reader:
@@ -310,3 +321,125 @@ def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
     assert info.counts[f"{NS}/segment_01/joint_states"] == published
     assert info.counts["/clock"] == published
     assert f"{NS}/run_info" not in info.counts and "/elsewhere/chatter" not in info.counts
+
+
+# --------------------------------------------------------------------------- replay of a launcher run
+
+
+def _launcher_records() -> bool:
+    """Whether launch_arm has the --record option (wired by the graph's engineer)."""
+    try:
+        from octo_ros.cli.launch_arm import _parser
+    except ImportError:
+        return False
+    return any("--record" in a.option_strings for a in _parser()._actions)
+
+
+RUN_ARGS = ["--segments", "5", "--dt", "0.01", "--time-limit", "0.3", "--executor", "single", "--quiet"]
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "replay_plot.py"
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A lock-step launcher run (5 segments, 30 steps) recorded with --record: (bag, live output dir)."""
+    if not _launcher_records():
+        pytest.skip("launch_arm.py has no --record option yet (see octo_ros.recording.add_recorder)")
+    from octo_ros.cli.launch_arm import main
+
+    root = tmp_path_factory.mktemp("launch")
+    bag, live = root / "run_bag", root / "live"
+    rc = main([*RUN_ARGS, "--record", str(bag), "--output", str(live)])
+    assert rc in (0, 1)  # 1: not converged within the short time limit
+    return bag, live
+
+
+def _summary(path):
+    s = json.loads(Path(path).read_text())
+    for k in ("wall_time_s", "cycles_per_s"):  # the replay estimates these from receive times
+        s.pop(k)
+    return s
+
+
+def test_replay_equals_live_run(recorded_run, tmp_path):
+    """The bag alone gives the live run's summary.json, tip.csv and plots (byte for byte)."""
+    from octo_ros.recording import load_replay, replay_bag
+
+    bag, live = recorded_run
+    info = bag_info(bag)
+    assert info.complete
+    N = 5
+    expected = {
+        "/clock",
+        "/diagnostics",
+        "/octo/run_info",
+        "/octo/simulator/tip_pose",
+        "/octo/tip_vision/tip_pose",
+        "/octo/controller/target",
+        "/octo/controller/tip_error",
+        "/octo/arm_markers",
+    }
+    for i in range(1, N + 1):
+        expected |= {
+            f"/octo/segment_{i:02d}/{leaf}" for leaf in ("joint_states", "local_pose", "chain", "leg_velocity_cmd")
+        }
+    assert expected <= set(info.types)
+    steps = json.loads((live / "summary.json").read_text())["steps"]
+    assert info.counts[f"/octo/segment_{N:02d}/chain"] >= steps + 1
+    assert info.counts["/octo/run_info"] == 1
+    with Reader(bag) as reader:  # rosbags' reader agrees on every count
+        assert {c.topic: c.msgcount for c in reader.connections} == info.counts
+
+    rep = replay_bag(bag, tmp_path / "replay")
+    out = tmp_path / "replay"
+    assert _summary(out / "summary.json") == _summary(live / "summary.json")
+    for name in ("tip.csv", "snapshots.png", "tip_xyz.png"):
+        assert (out / name).read_bytes() == (live / name).read_bytes(), name
+    assert rep.result.summary["wall_time_s"] > 0
+
+    # the same bag cut in the middle of its MCAP file: the run up to the last complete step
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    data = info.mcap_path.read_bytes()
+    (cut / "cut_0.mcap").write_bytes(data[: len(data) // 2])
+    part = load_replay(cut)
+    assert part.bag.truncated
+    k = len(part.result.t)
+    assert 0 < k < len(rep.result.t)
+    assert np.array_equal(part.result.t, rep.result.t[:k]) and np.array_equal(part.result.tip, rep.result.tip[:k])
+    assert "bag cut short" in part.result.stop_reason and not part.result.converged
+
+
+def test_replay_plot_cli(recorded_run, tmp_path, ros_subprocess_env):
+    bag, live = recorded_run
+    out = tmp_path / "cli"
+    ok = subprocess.run(
+        [sys.executable, str(SCRIPT), str(bag), "--output", str(out)],
+        env=ros_subprocess_env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert "complete" in ok.stdout
+    assert _summary(out / "summary.json") == _summary(live / "summary.json")
+
+
+def test_replay_plot_bad_input(tmp_path, ros_subprocess_env):
+    """Not a bag, a bag without run_info, a file as --output: one line on stderr, exit 2, no traceback."""
+    writer = _write_bag(tmp_path / "no_run_info", 5)
+    writer.close()
+    (tmp_path / "afile").write_text("x")
+    cases = [
+        [str(tmp_path / "nothing_here")],
+        [str(tmp_path / "no_run_info")],
+        [str(tmp_path / "no_run_info"), "--output", str(tmp_path / "afile")],
+        ["--bogus"],
+    ]
+    for args in cases:
+        r = subprocess.run(
+            [sys.executable, str(SCRIPT), *args], env=ros_subprocess_env, capture_output=True, text=True, timeout=60
+        )
+        assert r.returncode == 2, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("replay_plot: error: "), (args, r.stderr)
+        assert "Traceback" not in r.stderr

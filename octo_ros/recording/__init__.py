@@ -17,15 +17,19 @@ import importlib
 _WHERE = {
     "BagError": "bag",
     "BagInfo": "bag",
+    "BagMessage": "bag",
     "BagWriter": "bag",
     "bag_info": "bag",
     "read_bag": "bag",
+    "read_messages": "bag",
     "recover_bag": "bag",
     "Recorder": "recorder",
     "add_recorder": "recorder",
     "publish_run_info": "recorder",
+    "run_info_dict": "recorder",
     "run_info_topic": "recorder",
     "ReplayError": "replay",
+    "load_replay": "replay",
     "replay_bag": "replay",
 }
 

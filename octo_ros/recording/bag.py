@@ -28,7 +28,7 @@ import os
 import struct
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Iterable, Iterator, Optional, Union
+from typing import Iterable, Iterator, NamedTuple, Optional, Union
 
 import yaml
 from mcap.exceptions import McapError
@@ -44,12 +44,14 @@ from rosbags.typesys import Stores, get_typestore
 __all__ = [
     "BagError",
     "BagInfo",
+    "BagMessage",
     "BagWriter",
     "DEFAULT_CHUNK_SIZE",
     "bag_info",
     "message_class",
     "qos_from_rclpy",
     "read_bag",
+    "read_messages",
     "recover_bag",
     "resolve_mcap",
 ]
@@ -104,8 +106,9 @@ class _FlushableMcapStorage:
             metadata,
         )
 
-    def write(self, connection, timestamp: int, data) -> None:
-        self._mcap.add_message(self._channel_ids[connection.id], int(timestamp), bytes(data), int(timestamp))
+    def write(self, connection, timestamp: int, data, publish_time: Optional[int] = None) -> None:
+        publish = int(timestamp) if publish_time is None else int(publish_time)
+        self._mcap.add_message(self._channel_ids[connection.id], int(timestamp), bytes(data), publish)
         self.unflushed += 1
 
     def flush(self) -> None:
@@ -157,6 +160,23 @@ class BagWriter(Rosbag2Writer):
         """Close the current chunk and hand all bytes to the OS: they survive a SIGKILL of this process."""
         if self.storage is not None:
             self.storage.flush()
+
+    def write(self, connection, timestamp: int, data, publish_time: Optional[int] = None) -> None:
+        """Write one message (CDR bytes) at log time ``timestamp`` (ns).
+
+        :param publish_time: the MCAP publish time, ns (default: ``timestamp``). The recorder gives its
+            system-clock receive time here, as rosbag2 records the send time beside the receive time.
+        """
+        if publish_time is None:
+            super().write(connection, timestamp, data)
+            return
+        if self.storage is None or connection not in self.connections:
+            super().write(connection, timestamp, data)  # raises rosbags' WriterError
+            return
+        self.storage.write(connection, timestamp, data, publish_time)
+        self.counts[connection.id] += 1
+        self.min_timestamp = min(timestamp, self.min_timestamp)
+        self.max_timestamp = max(timestamp, self.max_timestamp)
 
 
 _TYPESTORE = None
@@ -365,6 +385,40 @@ def _open(path: PathLike) -> BagInfo:
     return BagInfo(path=bag, mcap_path=mcap_path, metadata=meta)
 
 
+class BagMessage(NamedTuple):
+    """One recorded message.
+
+    :ivar topic: the topic. :ivar type: ``pkg/msg/Type``.
+    :ivar log_time: the recorder's receive time on its ROS clock (sim time), ns.
+    :ivar publish_time: the recorder's system-clock receive time, ns since the epoch (= log_time for
+        bags written without it).
+    :ivar msg: the rclpy message (a rosbags dataclass for a type not installed) or the CDR bytes.
+    """
+
+    topic: str
+    type: str
+    log_time: int
+    publish_time: int
+    msg: object
+
+
+def read_messages(
+    path: PathLike, topics: Optional[Iterable[str]] = None, decode: bool = True, info: Optional[BagInfo] = None
+) -> Iterator[BagMessage]:
+    """Messages of a bag as :class:`BagMessage`, in recording order; see :func:`read_bag`."""
+    opened = _open(path)
+    if info is not None:
+        for f in fields(BagInfo):
+            setattr(info, f.name, getattr(opened, f.name))
+        opened = info
+    wanted = None if topics is None else set(topics)
+    decoder = _Decoder() if decode else None
+    for ch, sch, rec in _scan(opened.mcap_path, opened, wanted):
+        msgtype = sch.name if sch is not None else ""
+        msg = decoder(msgtype, sch, rec.data) if decoder else rec.data
+        yield BagMessage(ch.topic, msgtype, rec.log_time, rec.publish_time, msg)
+
+
 def read_bag(
     path: PathLike, topics: Optional[Iterable[str]] = None, decode: bool = True, info: Optional[BagInfo] = None
 ) -> Iterator[tuple[str, str, int, object]]:
@@ -377,23 +431,13 @@ def read_bag(
     :param topics: only these topics (default: all).
     :param decode: True: rclpy message objects (a rosbags dataclass for a type not installed);
         False: the raw CDR bytes.
-    :param info: a :class:`BagInfo` to fill while reading (counts of all topics, complete/truncated).
-        Make one with ``BagInfo`` or take it from :func:`bag_info`; its values are final once the
-        iterator is exhausted.
+    :param info: a :class:`BagInfo` to fill while reading (counts of all topics, complete/truncated);
+        its values are final once the iterator is exhausted.
     :return: iterator of (topic, type ``pkg/msg/Type``, log time ns, message or bytes).
     :raises BagError: at the first ``next()`` if the path is not a bag.
     """
-    opened = _open(path)
-    if info is not None:
-        for f in fields(BagInfo):
-            setattr(info, f.name, getattr(opened, f.name))
-        opened = info
-    wanted = None if topics is None else set(topics)
-    decoder = _Decoder() if decode else None
-    for ch, sch, rec in _scan(opened.mcap_path, opened, wanted):
-        msgtype = sch.name if sch is not None else ""
-        msg = decoder(msgtype, sch, rec.data) if decoder else rec.data
-        yield ch.topic, msgtype, rec.log_time, msg
+    for m in read_messages(path, topics, decode, info):
+        yield m.topic, m.type, m.log_time, m.msg
 
 
 def bag_info(path: PathLike) -> BagInfo:
@@ -437,7 +481,7 @@ def recover_bag(path: PathLike, output: Optional[PathLike] = None) -> BagInfo:
                     ch.topic, sch.name, typestore=store, msgdef=msgdef, rihs01=digest, serialization_format="cdr"
                 )
                 conns[ch.id] = conn
-            writer.write(conn, rec.log_time, rec.data)
+            writer.write(conn, rec.log_time, rec.data, rec.publish_time)
         writer.close()
     except BaseException:
         writer.abort()

@@ -3,7 +3,8 @@
 :class:`Recorder` polls the ROS graph (``get_topic_names_and_types``) and subscribes, with
 ``raw=True``, to each topic of the run's namespace, ``/clock``, ``/diagnostics`` and any extra topic
 given; it writes the CDR bytes as they arrive, stamped with its receive time on the ROS clock (sim
-time by default: the simulator's ``/clock``). The subscription QoS follows the publishers found
+time by default: the simulator's ``/clock``) as MCAP log time, and with the system-clock receive time
+(ns since the epoch) as MCAP publish time. The subscription QoS follows the publishers found
 (reliable unless one is best effort; transient_local if all are, so that latched topics such as
 ``run_info`` arrive), with a deep keep-last history. The bag is flushed on a steady-clock timer,
 so a killed recorder loses at most the last ``flush_period`` s (or one chunk, 256 KiB); ``close()``
@@ -17,6 +18,7 @@ In-process use (the launcher)::
     rec = add_recorder(executor, "runs/ellipse", namespace="/octo", context=context)
     rec.wait_until_ready()           # all topics seen so far are subscribed and matched
     ...                              # spin the run
+    rec.drain(executor)              # the last messages still queued
     rec.close()                      # at the end, on Ctrl-C too
 
 As its own process (multi-process runs; SIGINT/SIGTERM close the bag)::
@@ -43,11 +45,13 @@ from .bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, jazzy_typestore, messa
 
 __all__ = [
     "DEFAULT_EXCLUDE",
+    "RUN_INFO_FORMAT",
     "RUN_INFO_QOS",
     "RUN_INFO_TYPE",
     "Recorder",
     "add_recorder",
     "publish_run_info",
+    "run_info_dict",
     "run_info_topic",
 ]
 
@@ -95,21 +99,49 @@ def _jsonable(value):
     return str(value)
 
 
-def publish_run_info(node: Node, settings: Mapping, namespace: Optional[str] = None):
+#: Format tag of the run_info JSON.
+RUN_INFO_FORMAT = "octo_ros.run_info/1"
+
+
+def run_info_dict(settings, **extra) -> dict:
+    """The run_info JSON of a run: from RunSettings (``values``, ``info``, ``dt``, ``time_limit``) or a mapping.
+
+    :param settings: :class:`octo_ros.cli.common.RunSettings` (or any object with ``values``, ``info``,
+        ``dt``, ``time_limit``), or a mapping used as it is.
+    :param extra: more top-level entries, e.g. ``graph={"realtime": False, "namespace": "/octo", ...}``.
+    :return: a JSON-ready dict with ``format`` = :data:`RUN_INFO_FORMAT`.
+    """
+    if isinstance(settings, Mapping):
+        out = dict(settings)
+    else:
+        out = {
+            "values": dict(settings.values),
+            "info": dict(settings.info),
+            "dt": float(settings.dt),
+            "time_limit": float(settings.time_limit),
+        }
+    out.setdefault("format", RUN_INFO_FORMAT)
+    out.update(extra)
+    return _jsonable(out)
+
+
+def publish_run_info(node: Node, settings, namespace: Optional[str] = None, **extra):
     """Latch the run's settings (JSON) on ``<namespace>/run_info`` for recorders and replays.
 
     One call before the run starts; keep the node alive for the run (the publisher holds the sample
     for late subscribers: transient_local, depth 1).
 
     :param node: any node of the run (its publisher carries the sample).
-    :param settings: JSON-ready mapping of the run settings (numpy values, tuples, Paths and
-        dataclasses are converted); :mod:`octo_ros.recording.replay` rebuilds the arm and controller from it.
+    :param settings: RunSettings or a JSON-ready mapping (see :func:`run_info_dict`; numpy values,
+        tuples, Paths and dataclasses are converted); :mod:`octo_ros.recording.replay` rebuilds the arm,
+        controller and reference from it.
     :param namespace: the run's namespace (default: the node's).
+    :param extra: more entries (``graph={...}``: realtime, namespace, executor, processes).
     :return: the publisher.
     """
     topic = run_info_topic(node.get_namespace() if namespace is None else namespace)
     pub = node.create_publisher(String, topic, RUN_INFO_QOS)
-    pub.publish(String(data=json.dumps(_jsonable(dict(settings)), sort_keys=True)))
+    pub.publish(String(data=json.dumps(run_info_dict(settings, **extra), sort_keys=True)))
     return pub
 
 
@@ -145,7 +177,7 @@ class Recorder(Node):
         flush_period: float = 0.2,
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         depth: int = 200,
-        node_name: str = "recorder",
+        node_name: str = "bag_recorder",
         context=None,
     ) -> None:
         path = Path(os.fspath(path))
@@ -174,10 +206,11 @@ class Recorder(Node):
         self._skipped: set = set()  # topics that cannot be recorded (warned once)
         self._closed = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._system = Clock(clock_type=ClockType.SYSTEM_TIME)  # wall receive time, as MCAP publish_time
         for topic, msgtype in (topics or {}).items():
             self._subscribe(topic, msgtype, [])
-        self._poll()
-        self._poll_timer = self.create_timer(poll_period, self._poll, clock=self._steady)
+        self.poll()
+        self._poll_timer = self.create_timer(poll_period, self.poll, clock=self._steady)
         self._flush_timer = self.create_timer(flush_period, self._flush, clock=self._steady)
         self.get_logger().info(f"recording {ns} to {path} ({len(self._subs)} topics so far)")
 
@@ -210,7 +243,7 @@ class Recorder(Node):
 
         Matching runs in the middleware's threads: no spinning is needed to get there.
         """
-        self._poll()
+        self.poll()
         names = self._subs.keys() if topics is None else list(topics)
         for topic in names:
             sub = self._subs.get(topic)
@@ -235,9 +268,30 @@ class Recorder(Node):
             self._steady.sleep_for(Duration(seconds=0.01))
         return True
 
+    def drain(self, executor, quiet: float = 0.25, timeout: float = 3.0) -> int:
+        """Spin ``executor`` until no message has arrived for ``quiet`` s, or for ``timeout`` s (steady clock).
+
+        Call it when the run has ended and before :meth:`close`: the messages of the last steps may
+        still wait in the recorder's queues (the run's own nodes are served first).
+
+        :return: the messages recorded while draining.
+        """
+        start = total = sum(self._counts.values())
+        now = self._steady.now()
+        deadline, last_new = now + Duration(seconds=timeout), now
+        while not self._closed:
+            executor.spin_once(timeout_sec=0.02)
+            now, count = self._steady.now(), sum(self._counts.values())
+            if count != total:
+                total, last_new = count, now
+            elif now - last_new >= Duration(seconds=quiet) or now >= deadline:
+                break
+        return total - start
+
     # ------------------------------------------------------------------ discovery
 
-    def _poll(self) -> None:
+    def poll(self) -> None:
+        """Look at the graph now and subscribe to every new topic to record (the timer does it periodically)."""
         if self._closed:
             return
         for topic, types in self.get_topic_names_and_types():
@@ -282,7 +336,7 @@ class Recorder(Node):
         def callback(data: bytes, conn=conn, topic=topic) -> None:
             if self._closed:
                 return
-            self._writer.write(conn, self.get_clock().now().nanoseconds, data)
+            self._writer.write(conn, self.get_clock().now().nanoseconds, data, self._system.now().nanoseconds)
             self._counts[topic] += 1
 
         self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos(pubs), raw=True)
@@ -322,21 +376,28 @@ class Recorder(Node):
             super().destroy_node()
 
 
-def add_recorder(executor, path, namespace: str = "/octo", context=None, **kwargs) -> Recorder:
+def add_recorder(executor, path, namespace: str = "/octo", context=None, run_info=None, **kwargs) -> Recorder:
     """Create a :class:`Recorder` for ``--record DIR`` and add it to an executor.
 
     Create it after the run's nodes (their topics are subscribed at once), call
-    ``wait_until_ready()`` before the run starts, and ``close()`` (or ``destroy_node()``) at the end.
+    ``wait_until_ready()`` before the run starts, ``drain(executor)`` when it has ended, and
+    ``close()`` (or ``destroy_node()``) at the end, on Ctrl-C too.
 
     :param executor: the rclpy executor that spins the run.
     :param path: the bag directory to create.
     :param namespace: the run's namespace.
-    :param context: the rclpy Context of the run.
+    :param context: the rclpy Context of the run (default: the executor's).
+    :param run_info: RunSettings or a mapping: published (latched) by the recorder node on
+        ``<namespace>/run_info`` and so recorded, for :mod:`octo_ros.recording.replay`; may carry
+        ``graph`` details as a mapping entry (see :func:`run_info_dict`).
     :param kwargs: more :class:`Recorder` options.
     :return: the recorder.
     """
     rec = Recorder(namespace, path, context=context or executor.context, **kwargs)
     executor.add_node(rec)
+    if run_info is not None:
+        rec.run_info_publisher = publish_run_info(rec, run_info, namespace)
+        rec.poll()
     return rec
 
 
