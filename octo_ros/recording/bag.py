@@ -113,7 +113,10 @@ class _FlushableMcapStorage:
 
     def flush(self) -> None:
         """End the current chunk and pass everything to the operating system (no fsync)."""
-        self._mcap.flush()
+        if hasattr(self._mcap, "flush"):  # mcap >= 1.6
+            self._mcap.flush()
+        else:  # older mcap: only the closed chunks (at most chunk_size bytes behind)
+            self._file.flush()
         self.unflushed = 0
 
     def close(self, version: int, metadata: str) -> None:
