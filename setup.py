@@ -20,7 +20,9 @@ setup(
     # outside one, the `ros` extra brings the PyPI wheels of ROS 2 Jazzy.
     install_requires=["setuptools", "numpy>=1.24", "scipy>=1.10", "PyYAML>=6", "matplotlib>=3.7"],
     extras_require={
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        # rosbags writes rosbag2 bags (metadata.yaml, Jazzy message definitions); mcap writes and
+        # stream-reads the MCAP file under it (octo_ros.recording)
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "rosbags>=0.11,<0.12", "mcap>=1.6,<2"],
         "test": ["pytest>=7"],
     },
     zip_safe=True,
