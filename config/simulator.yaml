@@ -1,0 +1,20 @@
+# The simulator node (octo_ros/nodes/simulator.py), in ROS 2 parameter-file format:
+#   python -m octo_ros.nodes.simulator --ros-args --params-file config/arm.yaml --params-file config/limits.yaml \
+#       --params-file config/simulator.yaml
+# Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml; these are its own parameters,
+# with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator dt`).
+# scripts/launch_arm.py reads this file too; its --dt, --time-limit, --trajectory and --realtime win.
+/**/simulator:
+  ros__parameters:
+    dt: 0.001  # Simulation step, s. ([1e-06, 1]) [read-only]
+    realtime: false  # Step on a timer at 1/dt instead of lock-step. [read-only]
+    trajectory: "ellipse"  # Reference curve published on simulator/reference: a builtin name (line, ellipse, sinusoid, reach, fetch) or a CSV path. [read-only]
+    reference_points: 400  # Points of the published reference Path. ([2, 100000])
+    time_limit: 0.0  # Stop stepping at this simulated time, s (0: never). (>= 0)
+    max_command_age: 0.02  # Real-time: a command older than this is stale and its segment held, sim s. (>= 0)
+    resend_period: 1.0  # Lock-step: publish the current state again when not all commands arrived within this long, wall s. (>= 0.01)
+    autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
+    markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
+    clock_period: 0.0  # Simulated seconds between /clock messages (0: every step). (>= 0)
+    diagnostics_period: 0.0  # Simulated seconds between /diagnostics reports (0: every step; warnings and errors are always sent). (>= 0)
+    qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

@@ -1,0 +1,114 @@
+"""``launch_arm``: the closed loop through the ROS 2 node graph (simulator, N segments, tip_vision, controller).
+
+    python scripts/launch_arm.py                                   # 20 segments, ellipse, switching, in-process
+    python scripts/launch_arm.py --trajectory reach --controller tracking
+    python scripts/launch_arm.py --processes                       # one OS process per node over DDS
+    python scripts/launch_arm.py --realtime --executor single --namespace /arm2
+
+Same options, outputs and exit statuses as ``scripts/simulate.py`` (summary table on stdout, progress on
+stderr, summary.json, tip.csv, snapshots.png, tip_xyz.png; 0 converged, 1 not converged, 2 bad input,
+130 interrupted). In lock-step (the default) the numbers equal the ROS-free run's. Parameters of the
+nodes that are not run settings (tip_vision noise, simulator markers period, ...) come from the
+``--config`` files' sections matching each node (default: the package's config/*.yaml).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from typing import Optional, Sequence
+
+from octo_ros.cli.common import (
+    UserError,
+    build_parser,
+    print_summary,
+    progress_printer,
+    run_main,
+    settings_from_args,
+    write_outputs,
+)
+
+PROG = "launch_arm"
+DESCRIPTION = ("Run the octopus arm's node graph (simulator, one node per segment, tip camera, controller; "
+               "DESIGN.md section 3) on a reference trajectory, print the metrics of DESIGN.md section 4 and "
+               "write the run's files, as scripts/simulate.py does without ROS.")
+NODE_CONFIG_FILES = ("simulator.yaml", "segment.yaml", "tip_vision.yaml")
+_NAMESPACE = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def _parser():
+    from octo_ros.nodes import DEFAULT_NAMESPACE, EXECUTORS
+
+    p = build_parser(PROG, DESCRIPTION)
+    p.add_argument("--processes", action="store_true",
+                   help="one OS process per node (python -m octo_ros.nodes.X) over DDS; this process hosts the "
+                        "run collector (default: every node in this process on one executor)")
+    p.add_argument("--realtime", action="store_true",
+                   help="the simulator steps on a timer at 1/dt and holds segments whose command is stale "
+                        "(default: lock-step, deterministic, equal to the ROS-free run)")
+    p.add_argument("--executor", choices=EXECUTORS, default="events",
+                   help="rclpy executor: events (rclpy.experimental.EventsExecutor, measured fastest) or single "
+                        "(SingleThreadedExecutor)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node and topic")
+    return p
+
+
+def _node_config_files(args, s):
+    """Parameter files read for the nodes: --config as given, else the package's config/*.yaml."""
+    if getattr(args, "config", None):
+        return list(args.config)
+    from octo_ros.settings import config_dir
+
+    d = config_dir()
+    files = list(s.info.get("config_files", []))
+    if d is not None:
+        files += [str(d / f) for f in NODE_CONFIG_FILES if (d / f).is_file()]
+    return files
+
+
+def _launch(argv: Optional[Sequence[str]]) -> int:
+    args = _parser().parse_args(None if argv is None else list(argv))
+    if not _NAMESPACE.match(args.namespace):
+        raise UserError(f"argument --namespace: {args.namespace!r} is not a ROS namespace (letters, digits and "
+                        "underscores, segments separated by '/', not starting with a digit)")
+    s = settings_from_args(args)
+    try:
+        from octo_ros.nodes.graph import GraphError, GraphOptions, run_graph
+    except ImportError as exc:   # rclpy / message packages missing
+        raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
+                        "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None
+    namespace = args.namespace if args.namespace.startswith("/") else "/" + args.namespace
+    progress = None if s.quiet else progress_printer(sys.stderr)
+    options = GraphOptions(processes=args.processes, realtime=args.realtime, executor=args.executor,
+                           namespace=namespace, progress=progress, config_files=_node_config_files(args, s))
+    try:
+        try:
+            result = run_graph(s, options)
+        except GraphError as exc:
+            sys.stderr.write(f"{PROG}: error: {' '.join(str(exc).split())}\n")
+            return 1
+        except ValueError as exc:   # a node refused its parameters (e.g. from a --config file)
+            raise UserError(str(exc)) from None
+    finally:
+        if progress is not None:
+            progress.done()
+    if not s.quiet:
+        print_summary(result.summary, sys.stdout)
+    if s.output is not None:
+        paths = write_outputs(s, result, s.output)
+        if not s.quiet:
+            print(f"  wrote {', '.join(str(p) for p in paths.values())}")
+    if not result.converged:
+        reason = " ".join((result.stop_reason or "no reason given").split())
+        sys.stderr.write(f"{PROG}: not converged: {reason}\n")
+        return 1
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point (console_scripts ``launch_arm = octo_ros.cli.launch_arm:main``): returns the exit status."""
+    return run_main(lambda: _launch(argv), prog=PROG)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,615 @@
+"""Orchestration of the node graph: in one process on one executor, or one OS process per node over DDS.
+
+>>> from octo_ros.nodes.graph import GraphOptions, run_graph
+>>> result = run_graph(settings, GraphOptions(executor="events"))      # an octo_ros.sim.RunResult
+
+Either way the launcher's own process hosts a :class:`Collector` node that listens to the run like any
+observer (the ground-truth tip pose, the distal chain, the controller's target and /diagnostics, the
+simulator's /diagnostics) and rebuilds the run record of :func:`octo_ros.sim.run` step by step (times,
+tips, targets, statuses, waypoints, snapshots, dwell, clamped and limited steps, volume drift, fold
+crossings), so that :func:`octo_ros.sim.summarize` gives the same summary. In lock-step mode the numbers
+equal the ROS-free run's (to round-off of the quaternions on the wire, far below 1e-9 m).
+
+Start-up: the simulator is created with ``autostart: false``; the collector waits until every expected
+publisher/subscriber pair of the graph is discovered, then starts it (a direct call in-process, the
+``simulator/start`` std_srvs/Trigger service across processes).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import (
+    CONTROLLER_PATH,
+    CONTROLLER_TARGET,
+    DEFAULT_NAMESPACE,
+    DIAGNOSTICS,
+    SIMULATOR_TIP,
+    VISION_TIP,
+    make_executor,
+    segment_name,
+    segment_topic,
+    state_qos,
+    step_seconds,
+)
+
+__all__ = ["GraphOptions", "GraphError", "make_collector", "node_parameters", "run_graph", "benchmark"]
+
+
+class GraphError(RuntimeError):
+    """The graph could not be brought up or died (a child process exited, discovery timed out)."""
+
+
+@dataclass
+class GraphOptions:
+    """How to run the graph.
+
+    :ivar processes: one OS process per node (``python -m octo_ros.nodes.X``) instead of one executor.
+    :ivar realtime: the simulator steps on a timer at 1/dt instead of lock-step.
+    :ivar executor: ``events`` (rclpy.experimental.EventsExecutor) or ``single`` (SingleThreadedExecutor).
+    :ivar namespace: namespace of every node.
+    :ivar progress: callable(sim_t, text) (see octo_ros.cli.common.progress_printer) or None.
+    :ivar discovery_timeout: wall seconds allowed for the graph to come up.
+    :ivar stall_timeout: wall seconds without a recorded state before the run is declared stalled.
+    :ivar extra: per-node parameter overrides ``{"tip_vision": {"noise_position": 0.001}, ...}``.
+    :ivar config_files: ROS 2 parameter files read for every node (sections matched by node name).
+    :ivar log_dir: where child processes write their output (default: a temporary directory).
+    """
+
+    processes: bool = False
+    realtime: bool = False
+    executor: str = "events"
+    namespace: str = DEFAULT_NAMESPACE
+    progress: Optional[Callable[[float, str], None]] = None
+    discovery_timeout: float = 60.0
+    stall_timeout: float = 30.0
+    extra: dict = field(default_factory=dict)
+    config_files: list = field(default_factory=list)
+    log_dir: Optional[str] = None
+
+
+# --------------------------------------------------------------------------- parameters
+
+def node_parameters(settings, options: GraphOptions) -> dict:
+    """Parameter values of every node: ``{node name: {param: value}}``.
+
+    Sections of ``options.config_files`` matching the node's fully qualified name come first, then the run
+    settings (arm, controller, limits, dt, trajectory, time limit: the command line wins), then
+    ``options.extra``.
+    """
+    from .params import load_params_file
+
+    ns = options.namespace.rstrip("/") or ""
+    values = dict(settings.values)
+    arm = {k: v for k, v in values.items() if k.startswith("arm.")}
+    limits = {k: v for k, v in values.items() if k.startswith("limits.")}
+    ctrl = {k: v for k, v in values.items() if k.startswith("controller.")}
+    source = str(settings.info.get("trajectory_source", settings.trajectory.name))
+    N = settings.arm.N
+    own = {
+        "simulator": {**arm, **limits, "dt": float(settings.dt), "realtime": bool(options.realtime),
+                      "trajectory": source, "time_limit": float(settings.time_limit), "autostart": False,
+                      "diagnostics_period": 0.0},
+        "tip_vision": {},
+        "controller": {**arm, **ctrl, **limits, "trajectory": source, "diagnostics_period": 0.0},
+    }
+    for i in range(1, N + 1):
+        own[segment_name(i)] = {**arm, "index": i}
+    out = {}
+    for name, vals in own.items():
+        merged = {}
+        for path in options.config_files:
+            merged.update(load_params_file(path, f"{ns}/{name}"))
+        merged.update(vals)
+        merged.update(options.extra.get(name, {}))
+        if name.startswith("segment_"):
+            merged.update(options.extra.get("segment", {}))
+            merged["index"] = vals["index"]
+        out[name] = merged
+    return out
+
+
+# --------------------------------------------------------------------------- the collector
+
+def make_collector(settings, options: GraphOptions, context, require_sim_diag=True):
+    """The collector node: observes a run and rebuilds its record (see the module docstring).
+
+    :param settings: RunSettings (arm, trajectory, controller_config, dt, time_limit, info).
+    :param options: :class:`GraphOptions` (namespace, realtime, progress, stall_timeout).
+    :param context: rclpy Context.
+    :param require_sim_diag: in lock-step, wait for the simulator's report of every state (its clamped
+        leg-step count), as the simulator is run with ``diagnostics_period: 0``.
+    :return: the node; ``.future`` completes with the :class:`~octo_ros.sim.RunResult`.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseArray, PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from rclpy.task import Future
+
+    from ..sim.run import RunLog, RunResult, plate_radii, summarize
+    from . import chain_header, decode_pose_array, pq_to_matrices
+    from .controller import parse_report, trajectory_from_path
+    from .conversions import time_to_ns
+    from .diagnostics import level_name, values_of
+
+    class Collector(Node):
+        def __init__(self):
+            super().__init__("collector", namespace=options.namespace, context=context)
+            self.arm = settings.arm
+            self.N = settings.arm.N
+            self.cfg = settings.controller_config
+            self.trajectory = settings.trajectory
+            self.dt = float(settings.dt)
+            self.time_limit = float(settings.time_limit)
+            self.info = dict(settings.info)
+            self.realtime = bool(options.realtime)
+            self.require_sim_diag = bool(require_sim_diag and not options.realtime)
+            self.progress = options.progress
+            qos = state_qos(100000)
+            self._subs = [
+                self.create_subscription(PoseStamped, SIMULATOR_TIP, self._on_tip, qos),
+                self.create_subscription(PoseArray, segment_topic(self.N, "chain"), self._on_chain, qos, raw=True),
+                self.create_subscription(PoseStamped, CONTROLLER_TARGET, self._on_target, qos),
+                self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, qos),
+                self.create_subscription(PathMsg, CONTROLLER_PATH, self._on_path, state_qos(10)),
+            ]
+            self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.future = Future()
+            self.pending = {}            # stamp ns -> {"tip", "chain", "target", "ctrl", "sim"}
+            self.sim_fail = {}           # stamp ns -> (reason, segment)
+            self.sim_clamped = {}        # stamp ns -> cumulative clamped leg-steps
+            self.neighbour_reports = {}  # segment name -> last (level, message)
+            self.log = RunLog()
+            self.dwell = []
+            self.last_ns = -1
+            self.last_step = None
+            self.vol0 = None
+            self.branch = None
+            self.vol_drift = 0.0
+            self.fold_crossings = 0
+            self.next_snap = 0.0
+            self.next_progress = 0.0
+            self.stop_reason = ""
+            self.stop_segment = 0
+            self.converged = False
+            self.finished = False
+            self.wall0 = None
+            self.wall = 0.0
+            self.last_record_wall = None
+            self.result = None
+            self._watch = self.create_timer(0.5, self._check_stall, clock=self.steady)
+
+        # ---------------------------------------------------------- graph readiness
+        def expected_endpoints(self):
+            """(topic, kind, minimum count) of every endpoint the run needs."""
+            N = self.N
+            base = self.get_namespace().rstrip("/")
+
+            def t(name):
+                return name if name.startswith("/") else f"{base}/{name}"
+
+            need = []
+            for i in range(1, N + 1):
+                need += [(t(segment_topic(i, "joint_states")), "sub", 1),
+                         (t(segment_topic(i, "local_pose")), "sub", (i > 1) + (i < N)),
+                         (t(segment_topic(i, "chain")), "sub", 1 if i < N else 2),
+                         (t(segment_topic(i, "chain")), "pub", 1),
+                         (t(segment_topic(i, "leg_velocity_cmd")), "pub", 1),
+                         (t(segment_topic(i, "leg_velocity_cmd")), "sub", 1)]
+            need += [(t(SIMULATOR_TIP), "sub", 2), (t(SIMULATOR_TIP), "pub", 1), (t(VISION_TIP), "sub", 1),
+                     (t(VISION_TIP), "pub", 1), (t(CONTROLLER_TARGET), "pub", 1), (DIAGNOSTICS, "pub", N + 2)]
+            return need
+
+        def missing_endpoints(self):
+            """The expected endpoints not discovered yet (list of one-line texts)."""
+            miss = []
+            for topic, kind, n in self.expected_endpoints():
+                have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
+                if have < n:
+                    miss.append(f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}")
+            return miss
+
+        # ---------------------------------------------------------- inputs
+        def _entry(self, ns):
+            return self.pending.setdefault(ns, {})
+
+        def _on_tip(self, msg):
+            ns = time_to_ns(msg.header.stamp)
+            if ns > self.last_ns:
+                self._entry(ns)["tip"] = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+                self._advance()
+
+        def _on_chain(self, data):
+            ns, count = chain_header(data)
+            if ns > self.last_ns and count == self.N:
+                self._entry(ns)["chain"] = data
+                self._advance()
+
+        def _on_target(self, msg):
+            ns = time_to_ns(msg.header.stamp)
+            if ns > self.last_ns:
+                p = msg.pose.position
+                self._entry(ns)["target"] = np.array([p.x, p.y, p.z])
+                self._advance()
+
+        def _on_diag(self, msg):
+            ns = time_to_ns(msg.header.stamp)
+            for st in msg.status:
+                if st.name == "controller":
+                    if ns > self.last_ns:
+                        self._entry(ns)["ctrl"] = parse_report(values_of(st))
+                elif st.name == "simulator":
+                    v = values_of(st)
+                    if "clamped_leg_steps" in v:
+                        self.sim_clamped[ns] = int(v["clamped_leg_steps"])
+                    if level_name(st.level) == "ERROR":
+                        self.sim_fail[ns] = (st.message, int(v.get("stop_segment", 0)))
+                    elif ns > self.last_ns:
+                        self._entry(ns)["sim"] = True
+                elif st.name.startswith("segment_"):
+                    self.neighbour_reports[st.name] = (level_name(st.level), st.message)
+            self._advance()
+
+        def _on_path(self, msg):
+            try:
+                self.trajectory = trajectory_from_path(msg)
+            except ValueError:
+                pass
+
+        # ---------------------------------------------------------- recording
+        def _complete(self, e):
+            keys = ("tip", "chain", "target", "ctrl") + (("sim",) if self.require_sim_diag else ())
+            return all(k in e for k in keys)
+
+        def _advance(self):
+            while not self.finished and self.pending:
+                ready = [ns for ns, e in self.pending.items() if self._complete(e)]
+                if not ready:
+                    break
+                first = min(self.pending)
+                ns = first if self._complete(self.pending[first]) else (min(ready) if self.realtime else None)
+                if ns is None:
+                    break
+                for old in [s for s in self.pending if s < ns]:
+                    del self.pending[old]      # real-time: states the controller did not answer
+                self._record(ns, self.pending.pop(ns))
+            if not self.finished and self.last_ns in self.sim_fail and self.last_step is not None:
+                reason, seg = self.sim_fail[self.last_ns]
+                self._finish(f"step {self.last_step}: {reason}", seg)
+
+        def _record(self, ns, e):
+            arm, log = self.arm, self.log
+            if self.wall0 is None:
+                self.wall0 = self.steady.now()
+            self.last_record_wall = self.steady.now()
+            c = e["ctrl"]
+            t = step_seconds(ns, self.dt)
+            local_T = pq_to_matrices(decode_pose_array(e["chain"])[2])
+            status = c["status"]
+            self.dwell.extend(c.get("dwell_new", []))
+            log.t.append(t)
+            log.tip.append(e["tip"])
+            log.target.append(e["target"])
+            log.status.append(status)
+            log.waypoint.append(int(c["waypoint"]))
+            if self.vol0 is None:
+                self.vol0 = arm.volumes(local_T)
+                self.branch = arm.branch(local_T)
+            else:
+                self.vol_drift = max(self.vol_drift, float(np.max(np.abs(arm.volumes(local_T) / self.vol0 - 1.0))))
+                b = arm.branch(local_T)
+                self.fold_crossings += int(np.count_nonzero(b != self.branch))
+                self.branch = b
+            done, stopped = status == "done", status == "stopped"
+            if t >= self.next_snap - 1e-12 or done or stopped:
+                log.snapshots.append((t, arm.chain(local_T), plate_radii(arm, local_T)))
+                self.next_snap += 0.05
+            if self.progress is not None and t >= self.next_progress - 1e-12:
+                wp = f" waypoint {c['waypoint'] + 1}" if c["waypoint"] >= 0 else ""
+                self.progress(t, f"{status}{wp} |e| = {1e3 * c['tip_error_m']:.3f} mm")
+                self.next_progress += 0.25
+            self.last_ns = ns
+            self.last_step = int(c["step"])
+            clamped = [v for s, v in self.sim_clamped.items() if s <= ns]
+            if clamped:
+                log.clamped = self.sim_clamped[max(s for s in self.sim_clamped if s <= ns)]
+            for s in [s for s in self.sim_clamped if s < ns]:
+                del self.sim_clamped[s]
+            if stopped:
+                self._finish(c["reason"], int(c["segment"]))
+            elif done:
+                self.converged = True
+                self._finish("", 0)
+            elif t >= self.time_limit - 1e-12:
+                self._finish(f"time limit {self.time_limit:g} s reached at step {c['step']}", 0)
+            elif c.get("limited_by"):
+                log.limited += 1
+
+        def _finish(self, reason, segment):
+            if self.finished:
+                return
+            self.finished = True
+            self.stop_reason, self.stop_segment = reason, segment
+            self.wall = (self.steady.now() - self.wall0).nanoseconds * 1e-9 if self.wall0 is not None else 0.0
+            log = self.log
+            res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
+                            np.asarray(log.waypoint), log.snapshots, {}, list(self.dwell), self.converged,
+                            reason)
+            ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
+            res.summary = summarize(self.arm, ctrl, res, self.wall, self.vol_drift, self.fold_crossings, log,
+                                    segment, self.info)
+            self.result = res
+            if not self.future.done():
+                self.future.set_result(res)
+
+        def fail(self, reason):
+            """End the run now (a child died, Ctrl-C, a stall) with ``reason``."""
+            self._finish(reason, 0)
+
+        def _check_stall(self):
+            if self.finished or self.last_record_wall is None:
+                return
+            quiet = (self.steady.now() - self.last_record_wall).nanoseconds * 1e-9
+            if quiet > options.stall_timeout:
+                silent = [f"{k}: {m}" for k, (lvl, m) in sorted(self.neighbour_reports.items()) if lvl != "OK"]
+                extra = f"; {'; '.join(silent[:4])}" if silent else ""
+                self.fail(f"graph stalled: no state recorded for {quiet:.0f} s after t = "
+                          f"{step_seconds(self.last_ns, self.dt):g} s{extra}")
+
+    return Collector()
+
+
+# --------------------------------------------------------------------------- running
+
+def _spin_until(executor, collector, predicate, timeout, what):
+    """Spin until predicate() or timeout (wall s); raises GraphError naming ``what`` on timeout."""
+    t_end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > t_end:
+            missing = collector.missing_endpoints()
+            raise GraphError(f"{what} not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
+                             f"{' ...' if len(missing) > 6 else ''}")
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_graph(settings, options: Optional[GraphOptions] = None):
+    """Run the closed loop through the node graph.
+
+    :param settings: :class:`octo_ros.cli.common.RunSettings` (arm, trajectory, controller_config, limits,
+        dt, time_limit, info, values).
+    :param options: :class:`GraphOptions`.
+    :return: an :class:`octo_ros.sim.RunResult` (summary of DESIGN.md section 4 plus ``graph`` details).
+    :raises GraphError: the graph did not come up or a node process died.
+    :raises KeyboardInterrupt: on Ctrl-C, after every node was destroyed and every child ended.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    options = options or GraphOptions()
+    if not options.namespace.startswith("/"):
+        options.namespace = "/" + options.namespace
+    params = node_parameters(settings, options)
+    context = rclpy.Context()
+    rclpy.init(args=["launch_arm"], context=context)
+    nodes, procs, executor = [], [], None
+    interrupted = False
+    try:
+        executor = make_executor(options.executor, context)
+        collector = make_collector(settings, options, context)
+        nodes.append(collector)
+        executor.add_node(collector)
+        if options.processes:
+            procs = _spawn(params, options)
+            sim = None
+        else:
+            sim = _build_in_process(params, options, context, executor, nodes)
+        _spin_until(executor, collector, lambda: not _dead(procs) and not collector.missing_endpoints(),
+                    options.discovery_timeout, "the node graph")
+        if sim is not None:
+            sim.start()
+        else:
+            _start_remote(executor, collector, options)
+        while not collector.future.done():
+            executor.spin_once(timeout_sec=0.1)
+            dead = _dead(procs)
+            if dead:
+                collector.fail(f"node process {dead} exited")
+        res = collector.result
+        res.summary["graph"] = {"mode": "processes" if options.processes else "in-process",
+                                "timing": "realtime" if options.realtime else "lockstep",
+                                "executor": options.executor, "namespace": options.namespace,
+                                "nodes": len(params)}
+        return res
+    except (KeyboardInterrupt, ExternalShutdownException):
+        interrupted = True
+        raise KeyboardInterrupt from None
+    finally:
+        if executor is not None:
+            try:
+                executor.shutdown()
+            except Exception:  # noqa: BLE001 - teardown must go on
+                pass
+        for n in nodes:
+            try:
+                n.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown(context=context)
+        _stop_children(procs, quick=interrupted)
+
+
+def _build_in_process(params, options, context, executor, nodes):
+    from .controller import ControllerNode
+    from .params import to_parameters
+    from .segment import SegmentNode
+    from .simulator import SimulatorNode
+    from .tip_vision import TipVisionNode
+
+    kw = {"context": context, "namespace": options.namespace}
+    sim = SimulatorNode(parameter_overrides=to_parameters(params["simulator"]), **kw)
+    made = [sim]
+    for name, vals in params.items():
+        if name.startswith("segment_"):
+            made.append(SegmentNode(vals["index"], parameter_overrides=to_parameters(vals), **kw))
+    made.append(TipVisionNode(parameter_overrides=to_parameters(params["tip_vision"]), **kw))
+    made.append(ControllerNode(parameter_overrides=to_parameters(params["controller"]), **kw))
+    for n in made:
+        nodes.append(n)
+        executor.add_node(n)
+    return sim
+
+
+# --------------------------------------------------------------------------- processes
+
+_MODULES = {"simulator": "simulator", "tip_vision": "tip_vision", "controller": "controller"}
+
+
+def _params_file(params, options, directory):
+    """One ROS 2 parameter file with a section per node (fully qualified names)."""
+    import yaml
+
+    doc = {}
+    ns = options.namespace.rstrip("/")
+    for name, vals in params.items():
+        tree = {}
+        for key, value in vals.items():
+            level = tree
+            parts = key.split(".")
+            for part in parts[:-1]:
+                level = level.setdefault(part, {})
+            level[parts[-1]] = value
+        doc[f"{ns}/{name}"] = {"ros__parameters": tree}
+    path = Path(directory) / "graph_params.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _child_preexec():  # pragma: no cover - runs in the child
+    """Linux: the child gets SIGTERM (a clean rclpy shutdown) if the launcher dies."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - not Linux: no parent-death signal
+        pass
+
+
+def _spawn(params, options):
+    """Start one ``python -m octo_ros.nodes.X`` per node; returns [(name, Popen, log path)]."""
+    log_dir = Path(options.log_dir or tempfile.mkdtemp(prefix="octo_graph_"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    pfile = _params_file(params, options, log_dir)
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    procs = []
+    try:
+        for name in params:
+            module = "segment" if name.startswith("segment_") else _MODULES[name]
+            cmd = [sys.executable, "-m", f"octo_ros.nodes.{module}", "--executor", options.executor, "--ros-args",
+                   "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
+            if module == "segment":
+                cmd += ["-p", f"index:={params[name]['index']}"]
+            log_path = log_dir / f"{name}.log"
+            with open(log_path, "w") as log:
+                p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                     preexec_fn=_child_preexec if sys.platform.startswith("linux") else None)
+            procs.append((name, p, log_path))
+    except BaseException:
+        _stop_children(procs, quick=True)
+        raise
+    return procs
+
+
+def _dead(procs):
+    """Name and last output line of the first child that exited, or ''."""
+    for name, p, log_path in procs:
+        if p.poll() is not None:
+            try:
+                tail = [ln for ln in Path(log_path).read_text().splitlines() if ln.strip()][-1:]
+            except OSError:
+                tail = []
+            return f"{name} (exit code {p.returncode}{': ' + tail[0].strip() if tail else ''})"
+    return ""
+
+
+def _start_remote(executor, collector, options):
+    from std_srvs.srv import Trigger
+
+    client = collector.create_client(Trigger, "simulator/start")
+    try:
+        _spin_until(executor, collector, client.service_is_ready, options.discovery_timeout,
+                    "the simulator/start service")
+        fut = client.call_async(Trigger.Request())
+        t_end = time.monotonic() + options.discovery_timeout
+        while not fut.done():
+            if time.monotonic() > t_end:
+                raise GraphError("simulator/start did not answer")
+            executor.spin_once(timeout_sec=0.05)
+        if not fut.result().success:
+            raise GraphError(f"simulator/start refused: {fut.result().message}")
+    finally:
+        collector.destroy_client(client)
+
+
+def _stop_children(procs, quick=False, timeout=10.0):
+    """SIGINT every child (by pid), wait, then SIGTERM / SIGKILL the ones still running."""
+    if not procs:
+        return
+    for _, p, _ in procs:
+        if p.poll() is None:
+            try:
+                p.send_signal(signal.SIGINT)
+            except OSError:
+                pass
+    t_end = time.monotonic() + (3.0 if quick else timeout)
+    for sig in (None, signal.SIGTERM, signal.SIGKILL):
+        for _, p, _ in procs:
+            if p.poll() is None:
+                if sig is not None:
+                    try:
+                        p.send_signal(sig)
+                    except OSError:
+                        pass
+                try:
+                    p.wait(timeout=max(0.05, t_end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        if all(p.poll() is not None for _, p, _ in procs):
+            return
+        t_end = time.monotonic() + 2.0
+
+
+# --------------------------------------------------------------------------- benchmark
+
+def benchmark(duration=1.0, segments=20, executors=("single", "events"), processes=False, dt=1e-3):
+    """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
+
+    :param duration: simulated seconds per run.  :param executors: the executors to measure.
+    :param processes: also measure one process per node (with the first executor).
+    :return: ``{"segments": N, "duration_s": ..., "<mode>/<executor>": {"cycles_per_s", "steps", "wall_time_s"}}``.
+    """
+    from ..cli.common import build_parser, settings_from_args
+
+    argv = ["--segments", str(segments), "--dt", str(dt), "--time-limit", str(duration), "--no-output"]
+    s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+    out = {"segments": segments, "duration_s": duration}
+    runs = [(False, ex) for ex in executors] + ([(True, executors[0])] if processes else [])
+    for proc, ex in runs:
+        res = run_graph(s, GraphOptions(processes=proc, executor=ex))
+        sm = res.summary
+        out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
+            "cycles_per_s": sm["cycles_per_s"], "steps": sm["steps"], "wall_time_s": sm["wall_time_s"]}
+    return out

@@ -1,0 +1,395 @@
+"""The ``simulator`` node: the arm's true state (an :class:`~octo_ros.sim.ArmSimulator`) behind ROS 2 topics.
+
+It owns simulated time: it publishes ``/clock`` and stamps every state it publishes with the state's time
+``k dt`` (integer nanoseconds). Per state k it publishes, all with the stamp t_k:
+
+- ``segment_NN/joint_states`` (sensor_msgs/JointState, names ``segNN_leg1..6``): leg lengths (m) as
+  position, the leg rates applied to reach this state (m/s) as velocity;
+- ``simulator/tip_pose`` (geometry_msgs/PoseStamped in ``world``): the ground-truth tip pose G_T_N;
+- ``/diagnostics``: step, sim time, clamped legs, held segments;
+- every ``markers_period`` s: ``arm_markers`` (visualization_msgs/MarkerArray: plates, legs, tip).
+
+The reference curve is published once (transient-local) on ``simulator/reference`` (nav_msgs/Path), and
+again whenever a new one arrives on ``controller/path``.
+
+Timing modes:
+
+- **lock-step** (default): the simulator advances one step once it holds, from every segment, the
+  ``segment_NN/leg_velocity_cmd`` stamped t_k (the command answering the current state); the run is
+  deterministic and equals :func:`octo_ros.sim.run`. If the commands do not all arrive within
+  ``resend_period`` wall seconds (start-up discovery, a lost message) it publishes state k again; every
+  node answers a repeated stamp with its cached answer.
+- **real-time** (``realtime: true``): it steps on a timer at 1/dt; a segment whose newest command is older
+  than ``max_command_age`` (sim s) is held still and reported on /diagnostics.
+
+It starts once its own endpoints are matched (``autostart``), or when ``simulator/start``
+(std_srvs/Trigger) is called.
+"""
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..kinematics.forward import UnreachableLegsError
+from ..settings import ARM_SPECS, LIMIT_SPECS, arm_from, leg_limits_from
+from ..sim import ArmSimulator, plate_radii
+from ..trajectories import get_trajectory
+from . import (
+    CLOCK,
+    CONTROLLER_PATH,
+    DIAGNOSTICS,
+    MARKERS,
+    SIMULATOR_REFERENCE,
+    SIMULATOR_TIP,
+    WORLD_FRAME,
+    decode_joint_state,
+    encode_joint_state,
+    joint_names_blob,
+    latched_qos,
+    node_main,
+    pose_stamped_msg,
+    segment_topic,
+    state_qos,
+)
+from . import diagnostics as diag
+from .conversions import (
+    check_path,
+    leg_joint_names,
+    matrices_to_path,
+    matrix_to_pose,
+    ns_to_time,
+)
+from .params import ParamSpec, declare
+
+__all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
+
+#: Parameters of the simulator besides ``arm.*`` and ``limits.*`` (octo_ros.settings).
+SIMULATOR_SPECS = [
+    ParamSpec("dt", 1e-3, "Simulation step, s.", min=1e-6, max=1.0, read_only=True),
+    ParamSpec("realtime", False, "Step on a timer at 1/dt instead of lock-step.", read_only=True),
+    ParamSpec("trajectory", "ellipse", "Reference curve published on simulator/reference: a builtin name "
+              "(line, ellipse, sinusoid, reach, fetch) or a CSV path.", read_only=True),
+    ParamSpec("reference_points", 400, "Points of the published reference Path.", min=2, max=100000),
+    ParamSpec("time_limit", 0.0, "Stop stepping at this simulated time, s (0: never).", min=0.0),
+    ParamSpec("max_command_age", 0.02, "Real-time: a command older than this is stale and its segment held, "
+              "sim s.", min=0.0),
+    ParamSpec("resend_period", 1.0, "Lock-step: publish the current state again when not all commands "
+              "arrived within this long, wall s.", min=0.01),
+    ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
+              "matched (false: wait for the simulator/start service).", read_only=True),
+    ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
+    ParamSpec("clock_period", 0.0, "Simulated seconds between /clock messages (0: every step).", min=0.0),
+    ParamSpec("diagnostics_period", 0.0, "Simulated seconds between /diagnostics reports (0: every step; "
+              "warnings and errors are always sent).", min=0.0),
+    ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
+]
+
+
+def _color(r, g, b, a=1.0):
+    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+
+
+def arm_markers(arm, G_T, local_T, stamp_ns, frame=WORLD_FRAME):
+    """RViz markers of the arm: the N+1 plates (cylinders), the 6N legs (one line list) and the tip (sphere).
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
+    :param G_T: (N+1, 4, 4) global poses of the base and every end plate.
+    :param local_T: (N, 4, 4) local poses (for the radii and the joint points).
+    :param stamp_ns: stamp, ns.  :param frame: frame of G_T.
+    :return: visualization_msgs/MarkerArray.
+    """
+    stamp = ns_to_time(stamp_ns)
+    radii = plate_radii(arm, local_T)
+    markers = []
+    for i in range(arm.N + 1):
+        m = Marker(ns="plates", id=i, type=Marker.CYLINDER, action=Marker.ADD, pose=matrix_to_pose(G_T[i]),
+                   color=_color(0.85, 0.45, 0.2, 0.8))
+        m.header.stamp, m.header.frame_id = stamp, frame
+        m.scale.x = m.scale.y = float(2.0 * radii[i])
+        m.scale.z = 0.005
+        markers.append(m)
+    a, b = arm.joint_points(local_T)                                   # (N, 6, 3) in F_{i-1} / F_i
+    Ra, pa = G_T[:-1, :3, :3], G_T[:-1, :3, 3]
+    Rb, pb = G_T[1:, :3, :3], G_T[1:, :3, 3]
+    wa = np.einsum("nij,nkj->nki", Ra, a) + pa[:, None, :]
+    wb = np.einsum("nij,nkj->nki", Rb, b) + pb[:, None, :]
+    pts = np.stack([wa, wb], axis=2).reshape(-1, 3)                    # a_1 b_1 a_2 b_2 ...
+    legs = Marker(ns="legs", id=0, type=Marker.LINE_LIST, action=Marker.ADD, color=_color(0.2, 0.5, 0.9))
+    legs.header.stamp, legs.header.frame_id = stamp, frame
+    legs.pose.orientation.w = 1.0
+    legs.scale.x = 0.006
+    legs.points = [type(legs.pose.position)(x=x, y=y, z=z) for x, y, z in pts.tolist()]
+    markers.append(legs)
+    tip = Marker(ns="tip", id=0, type=Marker.SPHERE, action=Marker.ADD, pose=matrix_to_pose(G_T[-1]),
+                 color=_color(0.1, 0.8, 0.2))
+    tip.header.stamp, tip.header.frame_id = stamp, frame
+    tip.scale.x = tip.scale.y = tip.scale.z = 0.05
+    markers.append(tip)
+    return MarkerArray(markers=markers)
+
+
+class SimulatorNode(Node):
+    """The simulated arm as a node (see the module docstring).
+
+    :param kwargs: passed to rclpy Node (context, namespace, parameter_overrides, ...).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__("simulator", **kwargs)
+        values = declare(self, list(ARM_SPECS) + list(LIMIT_SPECS) + SIMULATOR_SPECS)
+        self.values = values
+        self.arm = arm_from(values)
+        self.limits = leg_limits_from(values)
+        self.dt = float(values["dt"])
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.realtime = bool(values["realtime"])
+        self.sim = ArmSimulator(self.arm, self.dt, limits=self.limits)
+        self.trajectory = get_trajectory(values["trajectory"])
+        N = self.arm.N
+        depth = int(values["qos_depth"])
+        qos = state_qos(depth)
+        self._pub_clock = self.create_publisher(ClockMsg, CLOCK, qos)
+        self._pub_joint = [self.create_publisher(JointState, segment_topic(i, "joint_states"), qos)
+                           for i in range(1, N + 1)]
+        self._pub_tip = self.create_publisher(PoseStamped, SIMULATOR_TIP, qos)
+        self._pub_markers = self.create_publisher(MarkerArray, MARKERS, state_qos(10))
+        self._pub_ref = self.create_publisher(Path, SIMULATOR_REFERENCE, latched_qos())
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self._names = [leg_joint_names(i) for i in range(1, N + 1)]
+        self._blobs = [joint_names_blob(n) for n in self._names]
+        self._subs = [self.create_subscription(JointState, segment_topic(i, "leg_velocity_cmd"),
+                                               lambda data, i=i: self._on_command(i, data), qos, raw=True)
+                      for i in range(1, N + 1)]
+        self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
+        self._srv = self.create_service(Trigger, "simulator/start", self._on_start)
+        # per segment: rates answering the current state (lock-step) / newest (stamp ns, rates) (real-time)
+        self._cmd = np.full((N, 6), np.nan)
+        self._have = np.zeros(N, dtype=bool)
+        self._latest_ns = np.full(N, -1, dtype=np.int64)
+        self._latest = np.zeros((N, 6))
+        self._rates = np.zeros((N, 6))      # rates that produced the current state (velocity of joint_states)
+        self.clamped = 0
+        self.started = False
+        self.failed = ""
+        self._held_prev = ()
+        self._next_markers = 0.0
+        self._next_clock = 0.0
+        self._next_diag = 0.0
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._state_wall = None
+        self._resends = 0
+        self._limit_logged = False
+        self._publish_reference(self.trajectory.dense(int(values["reference_points"])))
+        if values["autostart"]:
+            self._gate = self.create_timer(0.02, self._check_gate, clock=self._steady)
+        self._watchdog = None
+        if not self.realtime:
+            period = max(0.01, 0.25 * float(values["resend_period"]))
+            self._watchdog = self.create_timer(period, self._check_resend, clock=self._steady)
+        wait = "waiting for the graph" if values["autostart"] else "waiting for simulator/start"
+        self.get_logger().info(f"{N} segments, dt = {self.dt:g} s, "
+                               f"{'real-time' if self.realtime else 'lock-step'}; {wait}")
+
+    # ------------------------------------------------------------------ start
+    @property
+    def state_ns(self) -> int:
+        """Stamp of the current state, ns."""
+        return self.sim.k * self.dt_ns
+
+    def graph_ready(self) -> bool:
+        """Whether every joint_states topic has a subscriber, every command topic a publisher, and the tip
+        pose a subscriber (graph introspection)."""
+        N = self.arm.N
+        for i in range(1, N + 1):
+            if self.count_subscribers(self._pub_joint[i - 1].topic_name) < 1:
+                return False
+            if self.count_publishers(self._subs[i - 1].topic_name) < 1:
+                return False
+        return self.count_subscribers(self._pub_tip.topic_name) >= 1
+
+    def _check_gate(self):
+        if self.started:
+            self._gate.cancel()
+            return
+        if self.graph_ready():
+            self._gate.cancel()
+            self.start()
+
+    def _on_start(self, request, response):
+        response.success = self.start()
+        response.message = f"started at t = {self.sim.t:g} s" if response.success else (
+            self.failed or "already started")
+        return response
+
+    def start(self) -> bool:
+        """Publish state 0 (lock-step) / start the step timer (real-time). False if already started."""
+        if self.started:
+            return False
+        self.started = True
+        self.get_logger().info(f"starting at t = {self.sim.t:g} s")
+        self.publish_state()
+        if self.realtime:
+            self._timer = self.create_timer(self.dt, self._on_tick)
+        return True
+
+    # ------------------------------------------------------------------ state
+    def publish_state(self, resend=False):
+        """Publish the current state k: /clock, joint_states of every segment, tip pose, diagnostics,
+        markers (as due)."""
+        sim = self.sim
+        ns = self.state_ns
+        stamp = ns_to_time(ns)
+        t = sim.t
+        if resend or self.clock_due(t):
+            self._pub_clock.publish(ClockMsg(clock=stamp))
+        legs, rates, blobs = sim.legs, self._rates, self._blobs
+        for i, pub in enumerate(self._pub_joint):
+            pub.publish(encode_joint_state(ns, blobs[i], legs[i], rates[i]))
+        self._pub_tip.publish(pose_stamped_msg(sim.G_T[-1], ns, WORLD_FRAME))
+        if not resend:
+            self._report(t, ns)
+            mp = float(self.values["markers_period"])
+            if mp > 0 and t >= self._next_markers - 1e-12:
+                self._next_markers = t + mp
+                self._pub_markers.publish(arm_markers(self.arm, sim.G_T, sim.local_T, ns))
+        self._state_wall = self._steady.now()
+
+    def clock_due(self, t):
+        period = float(self.values["clock_period"])
+        if period <= 0 or t >= self._next_clock - 1e-12:
+            self._next_clock = t + period
+            return True
+        return False
+
+    def _report(self, t, ns, level=diag.OK, message=None, extra=None):
+        period = float(self.values["diagnostics_period"])
+        if level == diag.OK and period > 0 and t < self._next_diag - 1e-12:
+            return
+        self._next_diag = t + period
+        values = {"step": self.sim.k, "sim_time_s": float(t), "mode": "realtime" if self.realtime else "lockstep",
+                  "clamped_leg_steps": int(self.clamped), "held": list(self._held_prev)}
+        values.update(extra or {})
+        st = diag.status("simulator", "simulator", level, message or f"step {self.sim.k}", values)
+        self._pub_diag.publish(diag.array(ns, st))
+
+    def _advance(self, rates, hold=None):
+        """sim.step + bookkeeping; returns False (and reports) when the legs are unreachable."""
+        if self.failed:
+            return False
+        limit = float(self.values["time_limit"])
+        if limit > 0 and self.sim.t >= limit - 1e-12:
+            if not self._limit_logged:
+                self._limit_logged = True
+                self.get_logger().info(f"time limit {limit:g} s reached; holding the arm")
+            return False
+        legs_before = self.sim.legs
+        try:
+            rep = self.sim.step(rates, hold=hold)
+        except UnreachableLegsError as exc:
+            if self.realtime:
+                # hold the offending segments still and go on
+                mask = np.zeros(self.arm.N, dtype=bool)
+                mask[np.asarray(exc.segments) - 1] = True
+                self.get_logger().warning(f"step {self.sim.k}: {exc}; holding those segments")
+                self._report(self.sim.t, self.state_ns, diag.WARN, f"step {self.sim.k}: simulator: {exc}",
+                             {"stop_segment": int(exc.segments[0])})
+                return self._advance(np.where(mask[:, None], 0.0, rates),
+                                     mask if hold is None else (np.asarray(hold) | mask))
+            self.failed = f"simulator: {exc}"
+            self.get_logger().error(f"step {self.sim.k}: {exc}; the simulator stops")
+            self._report(self.sim.t, self.state_ns, diag.ERROR, self.failed,
+                         {"stop_segment": int(exc.segments[0])})
+            return False
+        self.clamped += int(rep.speed_clamped.sum() + rep.length_clamped.sum())
+        self._rates = (self.sim.legs - legs_before) / self.dt     # what the legs really did, m/s
+        return True
+
+    # ------------------------------------------------------------------ lock-step
+    def _on_command(self, i, data):
+        """A leg_velocity_cmd of segment i (serialized JointState): rates (6,) m/s stamped with the state
+        they answer."""
+        ns, names, _, rates = decode_joint_state(data)
+        if len(rates) != 6 or names != self._names[i - 1] or not np.all(np.isfinite(rates)):
+            self.get_logger().warning(f"segment_{i:02d}/leg_velocity_cmd: malformed command ignored (need 6 "
+                                      f"finite velocities named seg{i:02d}_leg1..6)", throttle_duration_sec=1.0)
+            return
+        if self.realtime:
+            if ns >= self._latest_ns[i - 1]:
+                self._latest_ns[i - 1] = ns
+                self._latest[i - 1] = rates
+            return
+        if not self.started or ns != self.state_ns:
+            return                      # a repeat answer to an earlier state, or not started
+        self._cmd[i - 1] = rates
+        self._have[i - 1] = True
+        if self._have.all():
+            cmd = self._cmd.copy()
+            self._have[:] = False
+            if self._advance(cmd):
+                self.publish_state()
+
+    def _check_resend(self):
+        if not self.started or self.failed or self._state_wall is None:
+            return
+        limit = float(self.values["time_limit"])
+        if limit > 0 and self.sim.t >= limit - 1e-12:
+            return
+        waited = (self._steady.now() - self._state_wall).nanoseconds * 1e-9
+        if waited >= float(self.values["resend_period"]):
+            missing = [f"segment_{i + 1:02d}" for i in np.flatnonzero(~self._have)]
+            self._resends += 1
+            self.get_logger().warning(
+                f"t = {self.sim.t:g} s: no command yet from {', '.join(missing[:5])}"
+                f"{' ...' if len(missing) > 5 else ''} after {waited:.2f} s; publishing the state again",
+                throttle_duration_sec=5.0)
+            self.publish_state(resend=True)
+
+    # ------------------------------------------------------------------ real-time
+    def _on_tick(self):
+        ns = self.state_ns
+        max_age = int(round(float(self.values["max_command_age"]) * 1e9))
+        fresh = (self._latest_ns >= 0) & (self._latest_ns <= ns) & (ns - self._latest_ns <= max_age)
+        held = tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(~fresh))
+        if held != self._held_prev:
+            self._held_prev = held
+            if held:
+                self.get_logger().warning(f"t = {self.sim.t:g} s: holding {len(held)} segment(s) without a fresh "
+                                          f"command: {', '.join(held[:5])}{' ...' if len(held) > 5 else ''}",
+                                          throttle_duration_sec=1.0)
+                self._report(self.sim.t, ns, diag.WARN, f"holding {len(held)} segment(s): stale or missing "
+                             "command", {})
+        rates = np.where(fresh[:, None], self._latest, 0.0)
+        if self._advance(rates, hold=~fresh):
+            self.publish_state()
+
+    # ------------------------------------------------------------------ reference
+    def _publish_reference(self, points):
+        T = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
+        T[:, :3, 3] = points
+        self._pub_ref.publish(matrices_to_path(T, self.state_ns, WORLD_FRAME))
+
+    def _on_path(self, msg):
+        reason = check_path(msg)
+        if reason:
+            return                      # the controller reports bad paths
+        pts = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses])
+        self._publish_reference(pts)
+
+
+def main(args=None):
+    """``python -m octo_ros.nodes.simulator [--executor events|single] --ros-args ...``"""
+    return node_main(lambda context: SimulatorNode(context=context), args, prog="simulator",
+                     description="Simulated octopus arm (ground truth, /clock owner).")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
