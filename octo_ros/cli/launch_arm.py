@@ -80,7 +80,8 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     namespace = args.namespace if args.namespace.startswith("/") else "/" + args.namespace
     progress = None if s.quiet else progress_printer(sys.stderr)
     options = GraphOptions(processes=args.processes, realtime=args.realtime, executor=args.executor,
-                           namespace=namespace, progress=progress, config_files=_node_config_files(args, s))
+                           namespace=namespace, progress=progress, config_files=_node_config_files(args, s),
+                           quiet=s.quiet)
     try:
         try:
             result = run_graph(s, options)

@@ -34,17 +34,19 @@ the nodes: a payload that is not little-endian plain CDR is parsed by rclpy's de
 from __future__ import annotations
 
 import argparse
+import signal
 import struct
 import sys
+import threading
 
 import numpy as np
 
 __all__ = [
     "DEFAULT_NAMESPACE", "EXECUTORS", "WORLD_FRAME", "BASE_FRAME", "segment_name", "segment_topic", "segment_frame",
-    "state_qos", "latched_qos", "step_seconds", "make_executor", "default_use_sim_time", "node_main",
+    "state_qos", "latched_qos", "step_seconds", "make_executor", "default_use_sim_time", "StopFlag", "node_main",
     "quaternion_xyzw", "matrix_pq", "pose_stamped_msg", "joint_names_blob", "encode_joint_state",
-    "decode_joint_state", "encode_transform_stamped", "decode_transform_stamped", "encode_pose_array",
-    "decode_pose_array", "chain_append", "chain_header", "pq_to_matrices",
+    "decode_joint_state", "decode_leg_values", "encode_transform_stamped", "decode_transform_stamped",
+    "encode_pose_array", "decode_pose_array", "chain_append", "chain_header", "pq_to_matrices",
 ]
 
 #: Namespace of the graph when none is given.
@@ -121,6 +123,16 @@ def make_executor(kind: str = "events", context=None):
     if kind == "events":
         from rclpy.experimental import EventsExecutor
 
+        # EventsExecutor() calls faulthandler.enable(), which needs sys.stderr to have a file descriptor;
+        # under a captured stderr (pytest's capsys, a notebook) lend it the process's real one
+        try:
+            sys.stderr.fileno()
+        except (AttributeError, ValueError, OSError):
+            saved, sys.stderr = sys.stderr, sys.__stderr__
+            try:
+                return EventsExecutor(context=context)
+            finally:
+                sys.stderr = saved
         return EventsExecutor(context=context)
     if kind == "single":
         from rclpy.executors import SingleThreadedExecutor
@@ -141,6 +153,38 @@ def default_use_sim_time(node) -> None:
         node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
 
 
+class StopFlag:
+    """SIGINT / SIGTERM as a flag instead of an exception.
+
+    A KeyboardInterrupt raised inside a callback is caught and logged as FATAL with a stack by the
+    EventsExecutor; with this handler installed the spin loops check ``flag`` between callbacks and end
+    cleanly. A second signal raises KeyboardInterrupt at once. Use as a context manager (the previous
+    handlers come back on exit); outside the main thread it installs nothing.
+    """
+
+    def __init__(self):
+        self.flag = False
+        self.signum = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.flag:
+            raise KeyboardInterrupt
+        self.flag, self.signum = True, signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+        self._old.clear()
+        return False
+
+
 def node_main(factory, args=None, prog="node", description=""):
     """Run one node alone: ``python -m octo_ros.nodes.X [--executor events|single] --ros-args ...``.
 
@@ -159,35 +203,37 @@ def node_main(factory, args=None, prog="node", description=""):
     parser = argparse.ArgumentParser(prog=prog, description=description)
     parser.add_argument("--executor", choices=EXECUTORS, default="events", help="rclpy executor (default events)")
     opts = parser.parse_args(remove_ros_args(args)[1:])
+    from rclpy.signals import SignalHandlerOptions
+
     context = rclpy.Context()
     node = None
     executor = None
-    code = 0
-    try:
-        rclpy.init(args=args, context=context)
+    with StopFlag() as stop:
         try:
-            node = factory(context)
-        except ValueError as exc:
-            sys.stderr.write(f"{prog}: error: {exc}\n")
-            return 2
-        executor = make_executor(opts.executor, context)
-        executor.add_node(node)
-        # EventsExecutor.spin() of rclpy 7.1.6 runs no callback and ignores SIGINT for a node of a
-        # non-default context (measured); spin_once in a loop works with both executors
-        while context.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if executor is not None:
+            rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
             try:
-                executor.shutdown()
-            except Exception:  # noqa: BLE001 - teardown after Ctrl-C must not raise
-                pass
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return code
+                node = factory(context)
+            except ValueError as exc:
+                sys.stderr.write(f"{prog}: error: {' '.join(str(exc).split())}\n")
+                return 2
+            executor = make_executor(opts.executor, context)
+            executor.add_node(node)
+            # EventsExecutor.spin() of rclpy 7.1.6 busy-loops without running callbacks and ignores
+            # signals (measured); spin_once in a loop works with both executors
+            while context.ok() and not stop.flag:
+                executor.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if executor is not None:
+                try:
+                    executor.shutdown()
+                except Exception:  # noqa: BLE001 - teardown after Ctrl-C must not raise
+                    pass
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+    return 0
 
 
 # --------------------------------------------------------------------------- wire codecs (plain CDR, LE)
@@ -380,6 +426,21 @@ def decode_joint_state(data: bytes):
     pos = r.doubles()
     vel = r.doubles()
     return _stamp_ns(data), names, pos, vel
+
+
+def decode_leg_values(data: bytes, names_blob: bytes, names):
+    """(stamp ns, position, velocity) of a serialized JointState whose names are ``names`` (the blob of
+    :func:`joint_names_blob`), or None if they are not. The usual message (from :func:`encode_joint_state`)
+    is recognised by its bytes; any other is decoded in full.
+    """
+    n = len(names_blob)
+    if _plain_cdr(data) and data[12:12 + n] == names_blob:
+        r = _In(data)
+        r.o = 12 + n
+        pos = r.doubles()
+        return _stamp_ns(data), pos, r.doubles()
+    ns, got, pos, vel = decode_joint_state(data)
+    return (ns, pos, vel) if got == list(names) else None
 
 
 def encode_transform_stamped(stamp_ns: int, frame_id: str, child_frame_id: str, pq) -> bytes:

@@ -36,6 +36,7 @@ from . import (
     DIAGNOSTICS,
     SIMULATOR_TIP,
     VISION_TIP,
+    StopFlag,
     make_executor,
     segment_name,
     segment_topic,
@@ -43,7 +44,7 @@ from . import (
     step_seconds,
 )
 
-__all__ = ["GraphOptions", "GraphError", "make_collector", "node_parameters", "run_graph", "benchmark"]
+__all__ = ["GraphOptions", "GraphError", "build_nodes", "make_collector", "node_parameters", "run_graph", "benchmark"]
 
 
 class GraphError(RuntimeError):
@@ -64,6 +65,7 @@ class GraphOptions:
     :ivar extra: per-node parameter overrides ``{"tip_vision": {"noise_position": 0.001}, ...}``.
     :ivar config_files: ROS 2 parameter files read for every node (sections matched by node name).
     :ivar log_dir: where child processes write their output (default: a temporary directory).
+    :ivar quiet: in-process nodes log warnings and errors only.
     """
 
     processes: bool = False
@@ -76,6 +78,7 @@ class GraphOptions:
     extra: dict = field(default_factory=dict)
     config_files: list = field(default_factory=list)
     log_dir: Optional[str] = None
+    quiet: bool = False
 
 
 # --------------------------------------------------------------------------- parameters
@@ -373,10 +376,13 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
 
 # --------------------------------------------------------------------------- running
 
-def _spin_until(executor, collector, predicate, timeout, what):
-    """Spin until predicate() or timeout (wall s); raises GraphError naming ``what`` on timeout."""
+def _spin_until(executor, collector, predicate, timeout, what, stop):
+    """Spin until predicate() or timeout (wall s); raises GraphError naming ``what`` on timeout,
+    KeyboardInterrupt on Ctrl-C (``stop.flag``)."""
     t_end = time.monotonic() + timeout
     while not predicate():
+        if stop.flag:
+            raise KeyboardInterrupt
         if time.monotonic() > t_end:
             missing = collector.missing_endpoints()
             raise GraphError(f"{what} not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
@@ -396,13 +402,16 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.logging import LoggingSeverity
+    from rclpy.signals import SignalHandlerOptions
 
     options = options or GraphOptions()
     if not options.namespace.startswith("/"):
         options.namespace = "/" + options.namespace
     params = node_parameters(settings, options)
     context = rclpy.Context()
-    rclpy.init(args=["launch_arm"], context=context)
+    stop = StopFlag().__enter__()
+    rclpy.init(args=["launch_arm"], context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes, procs, executor = [], [], None
     interrupted = False
     try:
@@ -414,14 +423,24 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             procs = _spawn(params, options)
             sim = None
         else:
-            sim = _build_in_process(params, options, context, executor, nodes)
-        _spin_until(executor, collector, lambda: not _dead(procs) and not collector.missing_endpoints(),
-                    options.discovery_timeout, "the node graph")
+            made = build_nodes(params, options, context)
+            sim = made[0]
+            for n in made:
+                nodes.append(n)
+                executor.add_node(n)
+                if options.quiet:
+                    n.get_logger().set_level(LoggingSeverity.WARN)
+        _spin_until(executor, collector, lambda: bool(_dead(procs)) or not collector.missing_endpoints(),
+                    options.discovery_timeout, "the node graph", stop)
+        if _dead(procs):
+            raise GraphError(f"node process {_dead(procs)} exited")
         if sim is not None:
             sim.start()
         else:
-            _start_remote(executor, collector, options)
+            _start_remote(executor, collector, options, stop)
         while not collector.future.done():
+            if stop.flag or not context.ok():
+                raise KeyboardInterrupt
             executor.spin_once(timeout_sec=0.1)
             dead = _dead(procs)
             if dead:
@@ -448,9 +467,14 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                 pass
         rclpy.try_shutdown(context=context)
         _stop_children(procs, quick=interrupted)
+        stop.__exit__(None, None, None)
 
 
-def _build_in_process(params, options, context, executor, nodes):
+def build_nodes(params, options, context):
+    """Every node of the graph in one context: [simulator, segment_01 .. segment_NN, tip_vision, controller].
+
+    :param params: :func:`node_parameters`.  :param options: :class:`GraphOptions` (namespace).
+    """
     from .controller import ControllerNode
     from .params import to_parameters
     from .segment import SegmentNode
@@ -465,10 +489,7 @@ def _build_in_process(params, options, context, executor, nodes):
             made.append(SegmentNode(vals["index"], parameter_overrides=to_parameters(vals), **kw))
     made.append(TipVisionNode(parameter_overrides=to_parameters(params["tip_vision"]), **kw))
     made.append(ControllerNode(parameter_overrides=to_parameters(params["controller"]), **kw))
-    for n in made:
-        nodes.append(n)
-        executor.add_node(n)
-    return sim
+    return made
 
 
 # --------------------------------------------------------------------------- processes
@@ -545,16 +566,18 @@ def _dead(procs):
     return ""
 
 
-def _start_remote(executor, collector, options):
+def _start_remote(executor, collector, options, stop):
     from std_srvs.srv import Trigger
 
     client = collector.create_client(Trigger, "simulator/start")
     try:
         _spin_until(executor, collector, client.service_is_ready, options.discovery_timeout,
-                    "the simulator/start service")
+                    "the simulator/start service", stop)
         fut = client.call_async(Trigger.Request())
         t_end = time.monotonic() + options.discovery_timeout
         while not fut.done():
+            if stop.flag:
+                raise KeyboardInterrupt
             if time.monotonic() > t_end:
                 raise GraphError("simulator/start did not answer")
             executor.spin_once(timeout_sec=0.05)

@@ -34,11 +34,12 @@ from . import (
     DIAGNOSTICS,
     chain_append,
     chain_header,
-    decode_joint_state,
+    decode_leg_values,
     decode_transform_stamped,
     default_use_sim_time,
     encode_pose_array,
     encode_transform_stamped,
+    joint_names_blob,
     matrix_pq,
     node_main,
     segment_frame,
@@ -47,6 +48,7 @@ from . import (
     state_qos,
 )
 from . import diagnostics as diag
+from .conversions import leg_joint_names
 from .params import ParamSpec, declare
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -91,7 +93,8 @@ class SegmentNode(Node):
         self.index = i
         self.N = arm.N
         self.model = arm.subset(i - 1)
-        self.names = [f"seg{i:02d}_leg{k}" for k in range(1, 7)]
+        self.names = leg_joint_names(i)
+        self._blob = joint_names_blob(self.names)
         depth = int(values["qos_depth"])
         qos = state_qos(depth)
         self._frame, self._child = segment_frame(i - 1), segment_frame(i)
@@ -108,14 +111,15 @@ class SegmentNode(Node):
         if i > 1:
             self._sub_chain = self.create_subscription(PoseArray, segment_topic(i - 1, "chain"), self._on_chain,
                                                        qos, raw=True)
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.reset()
-        self._nb_ns = {j: -1 for j in self._neighbours}
-        self._nb_wall = {j: None for j in self._neighbours}
-        self._own_wall = None            # steady time of the last / first own joint state
-        self._own_first_wall = None
+        self._nb_ns = {j: -1 for j in self._neighbours}        # newest stamp heard from each neighbour
+        self._nb_heard = {j: False for j in self._neighbours}  # heard during this watch period
+        self._nb_quiet = {j: 0 for j in self._neighbours}      # watch periods without a word
+        self._own_heard = False
+        self._own_started = False
         self._reported = ()
-        self._watch = self.create_timer(float(values["watch_period"]), self._check_neighbours, clock=self._steady)
+        self._watch = self.create_timer(float(values["watch_period"]), self._watch_tick,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     # ------------------------------------------------------------------ proprioception
     def reset(self):
@@ -130,10 +134,13 @@ class SegmentNode(Node):
 
     def _on_joint(self, data):
         """Own joint state (serialized JointState): FK of the six leg lengths, then local_pose and chain."""
-        ns, names, legs, _ = decode_joint_state(data)
-        self._own_wall = self._steady.now()
-        if self._own_first_wall is None:
-            self._own_first_wall = self._own_wall
+        got = decode_leg_values(data, self._blob, self.names)
+        self._own_heard = True
+        if got is None:
+            self.get_logger().warning("malformed joint_states ignored (need 6 positions named "
+                                      f"{self.names[0]}..{self.names[-1]})", throttle_duration_sec=1.0)
+            return
+        ns, legs, _ = got
         if ns == self.stamp_ns:
             # the simulator resent this state: answer again with the cached pose and chain
             if self._pose_bytes is not None:
@@ -145,7 +152,7 @@ class SegmentNode(Node):
             self.get_logger().info(f"joint state stamped {ns * 1e-9:g} s is older than the last one "
                                    f"({self.stamp_ns * 1e-9:g} s): the simulator restarted; starting over")
             self.reset()
-        if names != self.names or len(legs) != 6:
+        if len(legs) != 6:
             self.get_logger().warning("malformed joint_states ignored (need 6 positions named "
                                       f"{self.names[0]}..{self.names[-1]})", throttle_duration_sec=1.0)
             return
@@ -206,25 +213,39 @@ class SegmentNode(Node):
         if child != segment_frame(j) or frame != segment_frame(j - 1):
             self.get_logger().warning(f"{segment_name(j)}/local_pose has frames {frame!r} -> {child!r}, expected "
                                       f"{segment_frame(j - 1)!r} -> {segment_frame(j)!r}", throttle_duration_sec=5.0)
-        self._nb_ns[j] = max(self._nb_ns[j], ns)
-        self._nb_wall[j] = self._steady.now()
+        if ns > self._nb_ns[j]:
+            self._nb_ns[j] = ns
+        self._nb_heard[j] = True
+
+    def _watch_tick(self):
+        """Every watch_period: count the periods each neighbour stayed quiet while our own states came."""
+        if self._own_heard:
+            self._own_started = True
+            for j in self._neighbours:
+                self._nb_quiet[j] = 0 if self._nb_heard[j] else self._nb_quiet[j] + 1
+        self._own_heard = False
+        for j in self._neighbours:
+            self._nb_heard[j] = False
+        self._check_neighbours()
 
     def neighbour_report(self):
         """Problems with the neighbours: list of (neighbour index, "silent" | "lagging", one-line text); empty
-        if all is well."""
+        if all is well.
+
+        A neighbour is silent when no local_pose came from it for ``silence_timeout`` wall s (counted in
+        watch periods) while our own joint states kept coming; it lags when its newest pose is more than
+        ``neighbour_timeout`` sim s behind our own state.
+        """
         problems = []
-        if self._own_wall is None:
+        if not self._own_started:
             return problems              # the arm has not started
-        now = self._steady.now()
+        period = float(self.values["watch_period"])
         silence = float(self.values["silence_timeout"])
         lag_ns = int(round(float(self.values["neighbour_timeout"]) * 1e9))
-        own_quiet = (now - self._own_wall).nanoseconds * 1e-9
-        running = (now - self._own_first_wall).nanoseconds * 1e-9
         for j in self._neighbours:
-            heard = self._nb_wall[j]
-            quiet = running if heard is None else (now - heard).nanoseconds * 1e-9
-            if own_quiet < silence and quiet > silence:
-                since = "never heard" if heard is None else f"silent for {quiet:.1f} s"
+            quiet = self._nb_quiet[j] * period
+            if quiet >= silence:
+                since = "never heard" if self._nb_ns[j] < 0 else f"silent for {quiet:.1f} s"
                 problems.append((j, "silent", f"{segment_name(j)} {since}"))
             elif self._nb_ns[j] >= 0 and self.stamp_ns - self._nb_ns[j] > lag_ns:
                 lag = (self.stamp_ns - self._nb_ns[j]) * 1e-9

@@ -51,7 +51,7 @@ from . import (
     SIMULATOR_REFERENCE,
     SIMULATOR_TIP,
     WORLD_FRAME,
-    decode_joint_state,
+    decode_leg_values,
     encode_joint_state,
     joint_names_blob,
     latched_qos,
@@ -317,8 +317,9 @@ class SimulatorNode(Node):
     def _on_command(self, i, data):
         """A leg_velocity_cmd of segment i (serialized JointState): rates (6,) m/s stamped with the state
         they answer."""
-        ns, names, _, rates = decode_joint_state(data)
-        if len(rates) != 6 or names != self._names[i - 1] or not np.all(np.isfinite(rates)):
+        got = decode_leg_values(data, self._blobs[i - 1], self._names[i - 1])
+        ns, rates = (got[0], got[2]) if got is not None else (-1, ())
+        if len(rates) != 6 or not np.isfinite(rates).all():
             self.get_logger().warning(f"segment_{i:02d}/leg_velocity_cmd: malformed command ignored (need 6 "
                                       f"finite velocities named seg{i:02d}_leg1..6)", throttle_duration_sec=1.0)
             return

@@ -1,0 +1,171 @@
+"""The node graph end to end over real DDS: lock-step equals the ROS-free loop, every trajectory is tracked,
+one process per node gives the same numbers, and the graph has the shape of DESIGN.md section 3.
+
+Settings are coarser than the acceptance runs of test_control.py, to keep the suite short on 2 cores:
+N = 10 segments, dt = 5 ms, tracking duration T = 1 s. The thresholds are those the ROS-free run meets at
+these settings (measured: switching rmse to the curve 6-18 mm, tracking rmse in time 0.4-3.4 mm, max
+error 0.4-6 mm; the tracking error grows as dt / T^2), and every graph run must also equal the ROS-free
+run to 1e-9 m.
+"""
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
+from octo_ros.control import ArmController  # noqa: E402
+from octo_ros.nodes.graph import GraphOptions, run_graph  # noqa: E402
+from octo_ros.sim import run  # noqa: E402
+from octo_ros.trajectories import BUILTIN_NAMES  # noqa: E402
+
+COARSE = ["--segments", "10", "--dt", "0.005", "--duration", "1.0", "--no-output"]
+#: what the ROS-free run meets at the coarse settings (and the graph run, being equal to it)
+SWITCHING_RMSE_CURVE = 0.020
+TRACKING_RMSE_TIME = 5e-3
+TRACKING_MAX_ERROR = 1e-2
+TOL = 1e-9          # m, graph vs ROS-free at every step
+
+_cache = {}
+
+
+def settings(trajectory, mode, *extra):
+    argv = ["--trajectory", trajectory, "--controller", mode] + COARSE + list(extra)
+    return settings_from_args(build_parser("test_graph", "").parse_args(argv))
+
+
+def ros_free(trajectory, mode):
+    key = ("ros_free", trajectory, mode)
+    if key not in _cache:
+        s = settings(trajectory, mode)
+        _cache[key] = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt,
+                          time_limit=s.time_limit, info=s.info)
+    return _cache[key]
+
+
+def graph(trajectory, mode, processes=False, executor="events"):
+    key = ("graph", trajectory, mode, processes, executor)
+    if key not in _cache:
+        _cache[key] = run_graph(settings(trajectory, mode), GraphOptions(processes=processes, executor=executor))
+    return _cache[key]
+
+
+def assert_same_run(g, r, tol=TOL):
+    """The graph run ``g`` equals the ROS-free run ``r``: every step, every snapshot, the summary."""
+    assert len(g.t) == len(r.t), (len(g.t), len(r.t))
+    assert np.array_equal(g.t, r.t)
+    assert np.abs(g.tip - r.tip).max() <= tol
+    assert np.abs(g.target - r.target).max() <= tol
+    assert list(g.status) == list(r.status)
+    assert np.array_equal(g.waypoint, r.waypoint)
+    assert len(g.snapshots) == len(r.snapshots)
+    for (tg, Gg, rg), (tr, Gr, rr) in zip(g.snapshots, r.snapshots):
+        assert tg == tr and np.abs(Gg - Gr).max() <= tol and np.abs(rg - rr).max() <= tol
+    assert [d["index"] for d in g.dwell] == [d["index"] for d in r.dwell]
+    assert [d["t_reached"] for d in g.dwell] == [d["t_reached"] for d in r.dwell]
+    assert g.converged == r.converged and g.stop_reason == r.stop_reason
+    for k, v in r.summary.items():
+        if k in ("wall_time_s", "cycles_per_s"):
+            continue
+        w = g.summary[k]
+        if isinstance(v, float):
+            assert w == pytest.approx(v, abs=tol, rel=0), k
+        elif k == "dwell":
+            assert len(w) == len(v)
+            for a, b in zip(w, v):
+                assert a["index"] == b["index"] and a["t_reached"] == b["t_reached"]
+                assert a["observed_s"] == pytest.approx(b["observed_s"], abs=1e-12)
+                assert a["predicted_s"] == pytest.approx(b["predicted_s"], abs=1e-6)
+        else:
+            assert w == v, k
+
+
+def assert_thresholds(res, mode):
+    s = res.summary
+    assert res.converged and s["converged"], res.stop_reason
+    assert s["volume_drift_max"] <= 1e-9
+    assert s["limited_steps"] == 0 and s["clamped_leg_steps"] == 0
+    if mode == "switching":
+        assert s["waypoints_reached"] == 21
+        assert s["rmse_curve_m"] <= SWITCHING_RMSE_CURVE
+    else:
+        assert s["rmse_time_m"] <= TRACKING_RMSE_TIME
+        assert s["max_error_m"] <= TRACKING_MAX_ERROR
+
+
+# --------------------------------------------------------------------------- lock-step = ROS-free
+
+def test_lockstep_equals_ros_free_at_every_step():
+    g, r = graph("ellipse", "switching"), ros_free("ellipse", "switching")
+    assert_same_run(g, r)
+    assert g.summary["graph"]["timing"] == "lockstep"
+
+
+def test_two_lockstep_runs_give_identical_numbers():
+    a = graph("ellipse", "switching")
+    b = run_graph(settings("ellipse", "switching"), GraphOptions())
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.tip, b.tip) and np.array_equal(a.target, b.target)
+    assert list(a.status) == list(b.status) and a.dwell == b.dwell
+    for k, v in a.summary.items():
+        if k not in ("wall_time_s", "cycles_per_s"):
+            assert b.summary[k] == v, k
+
+
+# --------------------------------------------------------------------------- every trajectory
+
+@pytest.mark.parametrize("name", BUILTIN_NAMES)
+def test_tracking_controller_through_the_graph(name):
+    g, r = graph(name, "tracking"), ros_free(name, "tracking")
+    assert_thresholds(r, "tracking")
+    assert_thresholds(g, "tracking")
+    assert_same_run(g, r)
+
+
+@pytest.mark.parametrize("name", BUILTIN_NAMES)
+def test_switching_controller_through_the_graph(name):
+    g, r = graph(name, "switching"), ros_free(name, "switching")
+    assert_thresholds(r, "switching")
+    assert_thresholds(g, "switching")
+    assert_same_run(g, r)
+
+
+# --------------------------------------------------------------------------- one process per node
+
+def test_processes_give_the_same_result_as_in_process():
+    p = graph("line", "switching", processes=True)
+    assert p.summary["graph"]["mode"] == "processes"
+    assert_thresholds(p, "switching")
+    assert_same_run(p, ros_free("line", "switching"))
+    i = graph("line", "switching")
+    assert np.array_equal(p.tip, i.tip) and np.array_equal(p.target, i.target) and p.dwell == i.dwell
+
+
+# --------------------------------------------------------------------------- the launcher
+
+def test_launch_arm_writes_the_outputs_of_simulate(tmp_path, capsys):
+    from octo_ros.cli.launch_arm import main
+
+    out = tmp_path / "run"
+    argv = ["--trajectory", "line", "--controller", "switching"] + [a for a in COARSE if a != "--no-output"]
+    assert main(argv + ["--output", str(out), "--quiet"]) == 0
+    for f in ("summary.json", "tip.csv", "snapshots.png", "tip_xyz.png"):
+        assert (out / f).is_file(), f
+    s = json.loads((out / "summary.json").read_text())
+    r = ros_free("line", "switching").summary
+    assert s["converged"] and s["steps"] == r["steps"] and s["waypoints_reached"] == 21
+    assert s["rmse_curve_m"] == pytest.approx(r["rmse_curve_m"], abs=TOL, rel=0)
+    assert s["graph"]["mode"] == "in-process"
+
+
+def test_launch_arm_exit_statuses(capsys):
+    from octo_ros.cli.launch_arm import main
+
+    assert main(["--namespace", "9bad", "--no-output"]) == 2
+    assert "--namespace" in capsys.readouterr().err
+    assert main(["--segments", "0", "--no-output"]) == 2
+    # not converged within the time limit: 1, with the reason on one line
+    argv = ["--trajectory", "line"] + COARSE + ["--time-limit", "0.05", "--quiet"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "not converged: time limit 0.05 s reached at step 10" in err and "Traceback" not in err

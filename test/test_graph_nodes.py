@@ -1,0 +1,351 @@
+"""The nodes one by one over real DDS: graph shape by introspection, standalone mains, the camera's
+effects, the real-time mode's held segments, the neighbour watch, a new reference on controller/path,
+the wire codecs against rclpy's serializer."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseArray, PoseStamped, TransformStamped  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
+from octo_ros.kinematics import exp_so3  # noqa: E402
+from octo_ros.kinematics.quaternion import rotation_to_quaternion  # noqa: E402
+from octo_ros.nodes import (  # noqa: E402
+    chain_append,
+    decode_joint_state,
+    decode_leg_values,
+    decode_pose_array,
+    decode_transform_stamped,
+    encode_joint_state,
+    encode_pose_array,
+    encode_transform_stamped,
+    joint_names_blob,
+    make_executor,
+    quaternion_xyzw,
+    state_qos,
+)
+from octo_ros.nodes.controller import ControllerNode, trajectory_from_path  # noqa: E402
+from octo_ros.nodes.conversions import matrices_to_path  # noqa: E402
+from octo_ros.nodes.graph import GraphOptions, build_nodes, node_parameters, run_graph  # noqa: E402
+from octo_ros.nodes.segment import SegmentNode  # noqa: E402
+from octo_ros.nodes.simulator import SimulatorNode  # noqa: E402
+from octo_ros.nodes.tip_vision import TipVisionNode  # noqa: E402
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: message packages of common_interfaces, plus rosgraph_msgs (/clock)
+STANDARD = {"geometry_msgs", "sensor_msgs", "nav_msgs", "visualization_msgs", "diagnostic_msgs", "std_msgs",
+            "rosgraph_msgs"}
+#: what every rclpy node has
+INFRASTRUCTURE = {"/rosout", "/parameter_events"}
+
+
+def spin_until(executor, predicate, timeout=10.0):
+    t_end = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < t_end:
+        executor.spin_once(timeout_sec=0.02)
+    return predicate()
+
+
+def wait_for(predicate, timeout=10.0):
+    t_end = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    return predicate()
+
+
+def coarse(n=6, *extra):
+    argv = ["--segments", str(n), "--dt", "0.005", "--no-output", "--trajectory", "ellipse"] + list(extra)
+    return settings_from_args(build_parser("t", "").parse_args(argv))
+
+
+# --------------------------------------------------------------------------- graph shape
+
+def test_graph_shape_by_introspection(ros_context):
+    """N segment nodes + tip_vision + controller + simulator; each local_pose has exactly its neighbours as
+    subscribers; the controller subscribes to no local_pose; every topic type is standard."""
+    N = 6
+    s = coarse(N)
+    opts = GraphOptions()
+    graph_ctx = rclpy.Context()
+    rclpy.init(context=graph_ctx)
+    nodes = build_nodes(node_parameters(s, opts), opts, graph_ctx)
+    observer = Node("observer", context=ros_context)
+    try:
+        expected = {"simulator", "tip_vision", "controller"} | {f"segment_{i:02d}" for i in range(1, N + 1)}
+
+        def names():
+            return {n for n, ns in observer.get_node_names_and_namespaces() if ns == "/octo"}
+
+        assert wait_for(lambda: expected <= names()), names()
+        assert names() == expected
+
+        def subs(topic):
+            return sorted(i.node_name for i in observer.get_subscriptions_info_by_topic(topic))
+
+        def pubs(topic):
+            return sorted(i.node_name for i in observer.get_publishers_info_by_topic(topic))
+
+        for i in range(1, N + 1):
+            neighbours = sorted(f"segment_{j:02d}" for j in (i - 1, i + 1) if 1 <= j <= N)
+            topic = f"/octo/segment_{i:02d}/local_pose"
+            assert wait_for(lambda t=topic, n=neighbours: subs(t) == n), (topic, subs(topic))
+            assert pubs(topic) == [f"segment_{i:02d}"]
+            assert subs(f"/octo/segment_{i:02d}/joint_states") == [f"segment_{i:02d}"]
+            assert pubs(f"/octo/segment_{i:02d}/joint_states") == ["simulator"]
+            assert pubs(f"/octo/segment_{i:02d}/leg_velocity_cmd") == ["controller"]
+            assert subs(f"/octo/segment_{i:02d}/leg_velocity_cmd") == ["simulator"]
+            up = ["controller"] if i == N else [f"segment_{i + 1:02d}"]
+            assert subs(f"/octo/segment_{i:02d}/chain") == up
+        assert subs("/octo/tip_vision/tip_pose") == ["controller"]
+        assert subs("/octo/simulator/tip_pose") == ["tip_vision"]
+        ctrl_subs = {t for t, _ in observer.get_subscriber_names_and_types_by_node("controller", "/octo")}
+        assert not [t for t in ctrl_subs if t.endswith("/local_pose")], ctrl_subs
+        assert {"/octo/segment_06/chain", "/octo/tip_vision/tip_pose", "/octo/controller/path"} <= ctrl_subs
+        topics = dict(observer.get_topic_names_and_types())
+        for t in ["/clock", "/diagnostics", "/octo/arm_markers", "/octo/simulator/reference", "/octo/controller/target",
+                  "/octo/controller/tip_error"]:
+            assert t in topics, t
+        for topic, types in topics.items():
+            if topic in INFRASTRUCTURE:
+                continue
+            for ty in types:
+                assert ty.split("/")[0] in STANDARD, (topic, ty)
+    finally:
+        observer.destroy_node()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=graph_ctx)
+
+
+# --------------------------------------------------------------------------- standalone nodes
+
+def test_standalone_segment_node_runs_alone_and_stops_on_sigint(ros_context, ros_subprocess_env):
+    p = subprocess.Popen([sys.executable, "-m", "octo_ros.nodes.segment", "--ros-args", "-p", "index:=5"],
+                         cwd=REPO, env=ros_subprocess_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    observer = Node("observer", context=ros_context)
+    try:
+        assert wait_for(lambda: ("segment_05", "/") in observer.get_node_names_and_namespaces(), 20.0)
+        subs = {t for t, _ in observer.get_subscriber_names_and_types_by_node("segment_05", "/")}
+        assert {"/segment_05/joint_states", "/segment_04/local_pose", "/segment_06/local_pose",
+                "/segment_04/chain"} <= subs
+    finally:
+        observer.destroy_node()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err
+    assert "Traceback" not in err and "FATAL" not in err
+
+
+def test_standalone_node_with_a_bad_parameter_exits_2(ros_subprocess_env):
+    p = subprocess.run([sys.executable, "-m", "octo_ros.nodes.segment", "--ros-args", "-p", "index:=30"],
+                       cwd=REPO, env=ros_subprocess_env, capture_output=True, text=True, timeout=30)
+    assert p.returncode == 2
+    assert "index = 30 is outside 1..20" in p.stderr and "Traceback" not in p.stderr
+
+
+# --------------------------------------------------------------------------- tip_vision
+
+def _camera_run(ros_context, params, stamps_ns):
+    """Feed ground-truth poses stamped ``stamps_ns`` to a tip_vision node; return what it published."""
+    cam = TipVisionNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    io = Node("io", context=ros_context)
+    got = []
+    pub = io.create_publisher(PoseStamped, "simulator/tip_pose", state_qos())
+    io.create_subscription(PoseStamped, "tip_vision/tip_pose", got.append, state_qos())
+    ex = make_executor("events", ros_context)
+    ex.add_node(cam)
+    ex.add_node(io)
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() and cam._pub.get_subscription_count())
+        for ns in stamps_ns:
+            m = PoseStamped()
+            m.header.frame_id = "world"
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 10**9)
+            m.pose.position.x, m.pose.orientation.w = 1.0, 1.0
+            pub.publish(m)
+            assert spin_until(ex, lambda n=int(ns): cam._last_ns == n)
+        spin_until(ex, lambda: False, 0.2)
+    finally:
+        cam.destroy_node()
+        io.destroy_node()
+    return got
+
+
+def _ns(m):
+    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+
+
+def test_tip_vision_passes_the_ground_truth_by_default(ros_context):
+    got = _camera_run(ros_context, {}, [k * 10**6 for k in range(20)])
+    assert [_ns(m) for m in got] == [k * 10**6 for k in range(20)]
+    assert all(m.pose.position.x == 1.0 and m.pose.orientation.w == 1.0 for m in got)
+
+
+def test_tip_vision_noise_is_seeded_rate_latency_and_dropout(ros_context):
+    stamps = [k * 10**6 for k in range(200)]
+    a = _camera_run(ros_context, {"noise_position": 0.01, "noise_orientation": 0.01, "seed": 7}, stamps)
+    b = _camera_run(ros_context, {"noise_position": 0.01, "noise_orientation": 0.01, "seed": 7}, stamps)
+    xa = np.array([m.pose.position.x for m in a])
+    assert len(a) == 200 and np.array_equal(xa, [m.pose.position.x for m in b])
+    assert 0.005 < np.std(xa - 1.0) < 0.02
+    assert all(abs(np.linalg.norm([m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+                                   m.pose.orientation.w]) - 1.0) < 1e-12 for m in a)
+    r = _camera_run(ros_context, {"rate": 100.0, "latency": 0.02}, stamps)
+    # one measurement per 10 ms, the last two still in flight (latency 20 ms)
+    assert [_ns(m) for m in r] == [k * 10**7 for k in range(18)]
+    d = _camera_run(ros_context, {"dropout": 0.5, "seed": 1}, stamps)
+    assert 60 < len(d) < 140
+
+
+# --------------------------------------------------------------------------- simulator, segments
+
+def _diag_listener(node, reports):
+    def cb(msg):
+        for st in msg.status:
+            reports.append((st.name, st.level, st.message, {kv.key: kv.value for kv in st.values}))
+
+    return node.create_subscription(DiagnosticArray, "/diagnostics", cb, state_qos())
+
+
+def test_realtime_simulator_holds_segments_without_commands(ros_context):
+    """Real time: no controller, so every segment's command is missing: held still and reported."""
+    params = {"arm.segments": 3, "realtime": True, "dt": 0.01, "autostart": False, "trajectory": "reach"}
+    sim = SimulatorNode(context=ros_context, namespace="/octo",
+                        parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    io = Node("io", context=ros_context)
+    reports = []
+    _diag_listener(io, reports)
+    ex = make_executor("events", ros_context)
+    ex.add_node(sim)
+    ex.add_node(io)
+    try:
+        legs0 = sim.sim.legs.copy()
+        sim.start()
+        assert spin_until(ex, lambda: sim.sim.k >= 10)
+        assert spin_until(ex, lambda: any(lvl == b"\x01" or lvl == 1 for _, lvl, _, _ in reports))
+        warn = [r for r in reports if r[1] in (b"\x01", 1)][0]
+        assert warn[0] == "simulator" and "holding 3 segment(s)" in warn[2]
+        assert "segment_01" in warn[3]["held"] and "segment_03" in warn[3]["held"]
+        assert np.array_equal(sim.sim.legs, legs0)      # held still
+    finally:
+        sim.destroy_node()
+        io.destroy_node()
+
+
+def test_a_silent_neighbour_is_reported_by_name(ros_context):
+    """Segments 1 and 2 of a 3-segment arm run, segment 3 never comes: segment 2 reports it."""
+    base = {"arm.segments": 3, "silence_timeout": 0.3, "watch_period": 0.1}
+    sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
+        Parameter(k, value=v) for k, v in {"arm.segments": 3, "realtime": True, "dt": 0.01, "autostart": False,
+                                           "trajectory": "reach"}.items()])
+    segs = [SegmentNode(i, context=ros_context, namespace="/octo",
+                        parameter_overrides=[Parameter(k, value=v) for k, v in base.items()]) for i in (1, 2)]
+    io = Node("io", context=ros_context)
+    reports = []
+    _diag_listener(io, reports)
+    ex = make_executor("events", ros_context)
+    for n in [sim, io] + segs:
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: all(sim.count_subscribers(f"/octo/segment_0{i}/joint_states") for i in (1, 2)))
+        sim.start()
+        assert spin_until(ex, lambda: any(n == "segment_02" and "segment_03" in m for n, _, m, _ in reports), 10)
+        r = [x for x in reports if x[0] == "segment_02"][-1]
+        assert "segment_03 never heard" in r[2] and "segment_03" in r[3]["silent"]
+        assert segs[0].neighbour_report() == [] and segs[1].neighbour_report()[0][:2] == (3, "silent")
+        assert not [x for x in reports if x[0] == "segment_01" and x[1] != b"\x00"]
+    finally:
+        for n in [sim, io] + segs:
+            n.destroy_node()
+
+
+def test_realtime_graph_runs(ros_context):
+    s = coarse(6, "--time-limit", "0.3")
+    res = run_graph(s, GraphOptions(realtime=True))
+    assert res.summary["graph"]["timing"] == "realtime"
+    assert len(res.t) > 10 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
+    assert res.stop_reason.startswith("time limit 0.3 s reached")
+
+
+# --------------------------------------------------------------------------- controller/path
+
+def test_trajectory_from_path_uses_stamps_or_uniform_spacing():
+    pts = np.array([[0.0, 0.0, 4.0], [0.5, 0.0, 4.0], [1.0, 0.5, 4.0], [1.0, 1.0, 4.5]])
+    T = np.broadcast_to(np.eye(4), (4, 4, 4)).copy()
+    T[:, :3, 3] = pts
+    timed = trajectory_from_path(matrices_to_path(T, 0, "world", stamps=[0, 10**9, 3 * 10**9, 4 * 10**9]))
+    assert np.allclose(timed.position(1.0 / 4.0), pts[1]) and np.allclose(timed.position(0.75), pts[2])
+    uniform = trajectory_from_path(matrices_to_path(T, 0, "world"))
+    assert np.allclose(uniform.position(1.0 / 3.0), pts[1])
+    with pytest.raises(ValueError, match="at least 2 poses"):
+        trajectory_from_path(matrices_to_path(T[:1], 0, "world"))
+
+
+def test_controller_takes_a_new_reference_from_controller_path(ros_context):
+    s = coarse()
+    params = node_parameters(s, GraphOptions())["controller"]
+    ctrl = ControllerNode(context=ros_context, namespace="/octo",
+                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    io = Node("io", context=ros_context, namespace="/octo")
+    pub = io.create_publisher(Path, "controller/path", state_qos(10))
+    ex = make_executor("events", ros_context)
+    ex.add_node(ctrl)
+    ex.add_node(io)
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0)
+        T = np.broadcast_to(np.eye(4), (3, 4, 4)).copy()
+        T[:, :3, 3] = [[0.5, 0.0, 3.0], [1.0, 0.0, 3.0], [1.0, 1.0, 3.0]]
+        pub.publish(matrices_to_path(T, 0, "world"))
+        assert spin_until(ex, lambda: ctrl.controller.trajectory.name == "path")
+        assert np.allclose(ctrl.controller.P[-1], [1.0, 1.0, 3.0]) and ctrl.controller.k == 0
+    finally:
+        ctrl.destroy_node()
+        io.destroy_node()
+
+
+# --------------------------------------------------------------------------- wire codecs
+
+def test_wire_codecs_match_rclpy_serialization():
+    rng = np.random.default_rng(3)
+    names = [f"seg07_leg{k}" for k in range(1, 7)]
+    blob = joint_names_blob(names)
+    for pos, vel in [(rng.random(6), rng.random(6)), (None, rng.random(6)), (rng.random(6), None)]:
+        data = encode_joint_state(12 * 10**9 + 345, blob, pos, vel)
+        m = deserialize_message(data, JointState)
+        assert list(m.name) == names and (m.header.stamp.sec, m.header.stamp.nanosec) == (12, 345)
+        assert np.array_equal(m.position, [] if pos is None else pos)
+        assert np.array_equal(m.velocity, [] if vel is None else vel)
+        ref = serialize_message(m)                      # rclpy's bytes (padding may differ)
+        ns, got_names, p, v = decode_joint_state(ref)
+        assert ns == 12 * 10**9 + 345 and got_names == names and np.array_equal(p, m.position)
+        assert decode_leg_values(ref, blob, names)[0] == ns
+    assert decode_leg_values(encode_joint_state(0, joint_names_blob(["a"] * 6), None, np.ones(6)), blob, names) is None
+    pq = rng.random(7)
+    m = deserialize_message(encode_transform_stamped(5, "segment_06", "segment_07", pq), TransformStamped)
+    assert (m.header.frame_id, m.child_frame_id) == ("segment_06", "segment_07")
+    assert m.transform.translation.z == pq[2] and m.transform.rotation.w == pq[6]
+    assert np.array_equal(decode_transform_stamped(serialize_message(m))[3], pq)
+    for frame in ("base", "", "a_longer_frame"):
+        for n in (0, 1, 4):
+            P = rng.random((n, 7))
+            m = deserialize_message(encode_pose_array(9, frame, P), PoseArray)
+            assert m.header.frame_id == frame and len(m.poses) == n
+            grown = chain_append(serialize_message(m), pq)
+            m2 = deserialize_message(grown, PoseArray)
+            assert len(m2.poses) == n + 1 and m2.poses[-1].orientation.z == pq[5]
+            assert np.array_equal(decode_pose_array(grown)[2], np.vstack([P, pq[None]]))
+    for _ in range(300):
+        R = exp_so3(rng.normal(size=3) * rng.choice([1e-3, 1.0, 3.1]))
+        assert np.abs(np.array(quaternion_xyzw(R)) - rotation_to_quaternion(R)).max() <= 1e-15
