@@ -349,3 +349,14 @@ def test_wire_codecs_match_rclpy_serialization():
     for _ in range(300):
         R = exp_so3(rng.normal(size=3) * rng.choice([1e-3, 1.0, 3.1]))
         assert np.abs(np.array(quaternion_xyzw(R)) - rotation_to_quaternion(R)).max() <= 1e-15
+
+
+def test_a_late_slow_camera_does_not_stall_the_lockstep_graph():
+    """latency 10 ms, 100 Hz: the controller uses the newest tip pose within tip_max_age (set by the
+    launcher) and holds the arm until the first one arrives."""
+    s = coarse(10)
+    res = run_graph(s, GraphOptions(extra={"tip_vision": {"latency": 0.01, "rate": 100.0}}, quiet=True))
+    assert res.converged, res.stop_reason
+    assert res.summary["waypoints_reached"] == 21
+    held = [k for k, st in enumerate(res.status) if st == "holding"]
+    assert held and held == list(range(len(held)))        # only at the start, before the first image

@@ -161,7 +161,7 @@ class ControllerNode(Node):
 
     def _on_tip(self, msg):
         ns = time_to_ns(msg.header.stamp)
-        if ns < self._answered_ns and ns != 0:
+        if ns < self._answered_ns - self.max_age_ns and ns != 0:
             return
         reason = check_pose_stamped(msg, WORLD_FRAME)
         if reason:
@@ -173,10 +173,12 @@ class ControllerNode(Node):
                 del self._tips[old]
         if ns in self._chains:
             self._try(ns)
-        elif self.max_age_ns > 0 and self._chains:
-            self._try(max(self._chains))
 
     def _try(self, ns):
+        """Answer the state ``ns`` if its chain and a tip pose are there.
+
+        tip_max_age = 0: the tip pose of the same stamp is needed (lock-step waits for it). tip_max_age > 0:
+        the newest tip pose at most that old is used at once; without one the arm is held (zero rates)."""
         chain = self._chains.get(ns)
         if chain is None:
             return
@@ -184,14 +186,48 @@ class ControllerNode(Node):
         if tip is None and self.max_age_ns > 0:
             older = [s for s in self._tips if ns - self.max_age_ns <= s <= ns]
             tip = self._tips[max(older)] if older else None
+            if tip is None:
+                self._forget(ns)
+                self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s")
+                return
         if tip is None:
             return
-        # answer only the newest complete state; forget anything older
+        self._forget(ns)
+        self.control(ns, chain, tip)
+
+    def _forget(self, ns):
+        """Drop the chains up to ``ns`` and the tip poses too old for any later state."""
         for s in [s for s in self._chains if s <= ns]:
             del self._chains[s]
         for s in [s for s in self._tips if s < ns - self.max_age_ns]:
             del self._tips[s]
-        self.control(ns, chain, tip)
+
+    def hold(self, ns, why):
+        """Answer the state ``ns`` with zero rates (the arm held still) without a control step; reported."""
+        zero = np.zeros(6)
+        cmds = [encode_joint_state(ns, b, None, zero) for b in self._blobs]
+        for pub, msg in zip(self._pub_cmd, cmds):
+            pub.publish(msg)
+        stamp = ns_to_time(ns)
+        last = self.last_output
+        tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
+        target = PoseStamped(header=Header(stamp=stamp, frame_id=WORLD_FRAME),
+                             pose=Pose(position=Point(x=tx, y=ty, z=tz), orientation=Quaternion(w=1.0)))
+        error = vector_to_vector3_stamped(np.zeros(3), stamp, WORLD_FRAME)
+        self._pub_target.publish(target)
+        self._pub_error.publish(error)
+        st = diag.status("controller", "controller", diag.WARN, f"holding: {why}", {
+            "step": int(self.controller.k), "sim_time_s": step_seconds(ns, self.dt), "status": "holding",
+            "waypoint": int(last.waypoint) if last is not None else -1, "tip_error_m": 0.0, "condition": 0.0,
+            "damping": 0.0, "scale": 0.0, "limited_by": "", "reason": "", "segment": 0, "base_error_m": 0.0,
+            "dwell_count": len(self.controller.dwell), "dwell_new": []})
+        report = diag.array(ns, st)
+        self._pub_diag.publish(report)
+        self._answered_ns = ns
+        self._answer = (cmds, target, error, report)
+        if self._last_status != "holding":
+            self.get_logger().warning(f"t = {ns * 1e-9:g} s: holding the arm: {why}")
+        self._last_status = "holding"
 
     def _restart(self, why):
         self.get_logger().info(f"{why}; the controller starts over")

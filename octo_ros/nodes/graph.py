@@ -119,6 +119,11 @@ def node_parameters(settings, options: GraphOptions) -> dict:
             merged.update(options.extra.get("segment", {}))
             merged["index"] = vals["index"]
         out[name] = merged
+    cam, ctrl_p = out["tip_vision"], out["controller"]
+    late = float(cam.get("latency", 0.0)) + (1.0 / float(cam["rate"]) if float(cam.get("rate", 0.0)) > 0 else 0.0)
+    if "tip_max_age" not in ctrl_p and (late > 0 or float(cam.get("dropout", 0.0)) > 0):
+        # a camera that is late, slow or lossy: the controller must not wait for the tip of each state
+        ctrl_p["tip_max_age"] = late + 3.0 * float(settings.dt)
     return out
 
 
@@ -617,22 +622,25 @@ def _stop_children(procs, quick=False, timeout=10.0):
 
 # --------------------------------------------------------------------------- benchmark
 
-def benchmark(duration=1.0, segments=20, executors=("single", "events"), processes=False, dt=1e-3):
+def benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
+              single_duration=0.1):
     """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
 
-    :param duration: simulated seconds per run.  :param executors: the executors to measure.
+    :param duration: simulated seconds per run (``single_duration`` for the SingleThreadedExecutor, about
+        ten times slower).
+    :param executors: the executors to measure in one process.
     :param processes: also measure one process per node (with the first executor).
-    :return: ``{"segments": N, "duration_s": ..., "<mode>/<executor>": {"cycles_per_s", "steps", "wall_time_s"}}``.
+    :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "steps", "wall_time_s"}, ...}``.
     """
     from ..cli.common import build_parser, settings_from_args
 
-    argv = ["--segments", str(segments), "--dt", str(dt), "--time-limit", str(duration), "--no-output"]
-    s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
-    out = {"segments": segments, "duration_s": duration}
+    out = {"segments": segments, "dt_s": dt}
     runs = [(False, ex) for ex in executors] + ([(True, executors[0])] if processes else [])
     for proc, ex in runs:
-        res = run_graph(s, GraphOptions(processes=proc, executor=ex))
-        sm = res.summary
+        limit = single_duration if ex == "single" else duration
+        argv = ["--segments", str(segments), "--dt", str(dt), "--time-limit", str(limit), "--no-output"]
+        s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+        sm = run_graph(s, GraphOptions(processes=proc, executor=ex, quiet=True)).summary
         out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
             "cycles_per_s": sm["cycles_per_s"], "steps": sm["steps"], "wall_time_s": sm["wall_time_s"]}
     return out
