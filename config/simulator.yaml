@@ -4,7 +4,10 @@
 # Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml; these are its own parameters,
 # with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator dt`).
 # scripts/launch_arm.py reads this file too; its --dt, --time-limit, --trajectory and --realtime win.
-/**/simulator:
+# The section is /** (every node), as in arm.yaml: a node-specific section (/**/simulator) would not be
+# overridden by a later `-p name:=value` in rcl once a /** file came first. The controller declares
+# trajectory, diagnostics_period and qos_depth too and shares these values; no other node declares the rest.
+/**:
   ros__parameters:
     dt: 0.001  # Simulation step, s. ([1e-06, 1]) [read-only]
     realtime: false  # Step on a timer at 1/dt instead of lock-step. [read-only]
@@ -16,5 +19,5 @@
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.0  # Simulated seconds between /clock messages (0: every step). (>= 0)
-    diagnostics_period: 0.0  # Simulated seconds between /diagnostics reports (0: every step; warnings and errors are always sent). (>= 0)
+    diagnostics_period: 0.1  # Simulated seconds between /diagnostics reports (0: every step, as the launcher's run collector needs; warnings and errors are always sent). (>= 0)
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

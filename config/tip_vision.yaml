@@ -1,8 +1,9 @@
 # The tip_vision node (octo_ros/nodes/tip_vision.py), in ROS 2 parameter-file format:
 #   python -m octo_ros.nodes.tip_vision --ros-args --params-file config/tip_vision.yaml
 # Every effect is off by default: the measurement is the simulator's ground truth. scripts/launch_arm.py
-# reads this file too (e.g. noise_position: 0.001 for 1 mm of camera noise per axis).
-/**/tip_vision:
+# reads this file too (e.g. noise_position: 0.001 for 1 mm of camera noise per axis). The section is /**
+# (every node; only tip_vision declares these names, qos_depth is shared by every node of the graph).
+/**:
   ros__parameters:
     noise_position: 0.0  # Standard deviation of the position noise per axis, m. (>= 0)
     noise_orientation: 0.0  # Standard deviation of the orientation noise per axis of the rotation vector, rad. (>= 0)

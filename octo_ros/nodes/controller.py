@@ -77,8 +77,9 @@ CONTROLLER_NODE_SPECS = [
               "fetch) or a CSV path (t,x,y,z); replaced by a Path on controller/path.", read_only=True),
     ParamSpec("tip_max_age", 0.0, "0: wait for the tip pose of the chain's stamp (lock-step); > 0: use the "
               "newest tip pose at most this old, sim s.", min=0.0),
-    ParamSpec("diagnostics_period", 0.0, "Simulated seconds between /diagnostics reports (0: every control "
-              "step; a status change, a waypoint reached or a stop is always reported).", min=0.0),
+    ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
+              "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
+              "always reported).", min=0.0),
     ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
 ]
 

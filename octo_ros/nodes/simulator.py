@@ -88,8 +88,8 @@ SIMULATOR_SPECS = [
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
     ParamSpec("clock_period", 0.0, "Simulated seconds between /clock messages (0: every step).", min=0.0),
-    ParamSpec("diagnostics_period", 0.0, "Simulated seconds between /diagnostics reports (0: every step; "
-              "warnings and errors are always sent).", min=0.0),
+    ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
+              "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
     ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
 ]
 
