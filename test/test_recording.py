@@ -326,15 +326,6 @@ def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
 # --------------------------------------------------------------------------- replay of a launcher run
 
 
-def _launcher_records() -> bool:
-    """Whether launch_arm has the --record option (wired by the graph's engineer)."""
-    try:
-        from octo_ros.cli.launch_arm import _parser
-    except ImportError:
-        return False
-    return any("--record" in a.option_strings for a in _parser()._actions)
-
-
 RUN_ARGS = ["--segments", "5", "--dt", "0.01", "--time-limit", "0.3", "--executor", "single", "--quiet"]
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "replay_plot.py"
 
@@ -342,8 +333,6 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "replay_plot.py"
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
     """A lock-step launcher run (5 segments, 30 steps) recorded with --record: (bag, live output dir)."""
-    if not _launcher_records():
-        pytest.skip("launch_arm.py has no --record option yet (see octo_ros.recording.add_recorder)")
     from octo_ros.cli.launch_arm import main
 
     root = tmp_path_factory.mktemp("launch")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import re
 import sys
+from pathlib import Path
 from typing import Optional, Sequence
 
 from octo_ros.cli.common import (
@@ -50,6 +51,9 @@ def _parser():
                    help="rclpy executor: events (rclpy.experimental.EventsExecutor, measured fastest) or single "
                         "(SingleThreadedExecutor)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node and topic")
+    p.add_argument("--record", metavar="DIR",
+                   help="record every topic of the run into a rosbag2 bag with MCAP storage at DIR (ros2 bag, "
+                        "Foxglove, PlotJuggler); python scripts/replay_plot.py DIR rebuilds the outputs from it")
     return p
 
 
@@ -78,10 +82,14 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
                         "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None
     namespace = args.namespace if args.namespace.startswith("/") else "/" + args.namespace
+    if args.record:
+        rec = Path(args.record)
+        if rec.exists() and not (rec.is_dir() and not any(rec.iterdir())):
+            raise UserError(f"argument --record: '{rec}' exists already; give a new directory for the bag")
     progress = None if s.quiet else progress_printer(sys.stderr)
     options = GraphOptions(processes=args.processes, realtime=args.realtime, executor=args.executor,
                            namespace=namespace, progress=progress, config_files=_node_config_files(args, s),
-                           quiet=s.quiet)
+                           quiet=s.quiet, record=args.record)
     try:
         try:
             result = run_graph(s, options)

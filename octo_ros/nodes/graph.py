@@ -66,6 +66,7 @@ class GraphOptions:
     :ivar config_files: ROS 2 parameter files read for every node (sections matched by node name).
     :ivar log_dir: where child processes write their output (default: a temporary directory).
     :ivar quiet: in-process nodes log warnings and errors only.
+    :ivar record: directory of a rosbag2 (MCAP) bag recording every topic of the run (None: no bag).
     """
 
     processes: bool = False
@@ -79,6 +80,7 @@ class GraphOptions:
     config_files: list = field(default_factory=list)
     log_dir: Optional[str] = None
     quiet: bool = False
+    record: Optional[str] = None
 
 
 # --------------------------------------------------------------------------- parameters
@@ -419,6 +421,10 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     rclpy.init(args=["launch_arm"], context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes, procs, executor = [], [], None
     interrupted = False
+    bag = None
+    graph_info = {"mode": "processes" if options.processes else "in-process",
+                  "timing": "realtime" if options.realtime else "lockstep",
+                  "executor": options.executor, "namespace": options.namespace, "nodes": len(params)}
     try:
         executor = make_executor(options.executor, context)
         collector = make_collector(settings, options, context)
@@ -439,6 +445,12 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                     options.discovery_timeout, "the node graph", stop)
         if _dead(procs):
             raise GraphError(f"node process {_dead(procs)} exited")
+        if options.record:
+            from ..recording import add_recorder, run_info_dict
+
+            bag = add_recorder(executor, options.record, namespace=options.namespace, context=context,
+                               run_info=run_info_dict(settings, graph=graph_info))
+            bag.wait_until_ready(timeout=options.discovery_timeout)
         if sim is not None:
             sim.start()
         else:
@@ -450,16 +462,18 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             dead = _dead(procs)
             if dead:
                 collector.fail(f"node process {dead} exited")
+        if bag is not None:
+            bag.drain(executor)
         res = collector.result
-        res.summary["graph"] = {"mode": "processes" if options.processes else "in-process",
-                                "timing": "realtime" if options.realtime else "lockstep",
-                                "executor": options.executor, "namespace": options.namespace,
-                                "nodes": len(params)}
+        res.summary["graph"] = graph_info
         return res
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
         raise KeyboardInterrupt from None
     finally:
+        if bag is not None:
+            bag.close()  # a complete bag (index, metadata.yaml) on Ctrl-C too
+            nodes.append(bag)
         if executor is not None:
             try:
                 executor.shutdown()
