@@ -364,6 +364,11 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             if not self.future.done():
                 self.future.set_result(res)
 
+        def armed(self):
+            """The simulator was started: from now on a silence of stall_timeout is a stall."""
+            if self.last_record_wall is None:
+                self.last_record_wall = self.steady.now()
+
         def fail(self, reason):
             """End the run now (a child died, Ctrl-C, a stall) with ``reason``."""
             self._finish(reason, 0)
@@ -375,8 +380,8 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             if quiet > options.stall_timeout:
                 silent = [f"{k}: {m}" for k, (lvl, m) in sorted(self.neighbour_reports.items()) if lvl != "OK"]
                 extra = f"; {'; '.join(silent[:4])}" if silent else ""
-                self.fail(f"graph stalled: no state recorded for {quiet:.0f} s after t = "
-                          f"{step_seconds(self.last_ns, self.dt):g} s{extra}")
+                at = "since the start" if self.last_ns < 0 else f"after t = {step_seconds(self.last_ns, self.dt):g} s"
+                self.fail(f"graph stalled: no state recorded for {quiet:.0f} s {at}{extra}")
 
     return Collector()
 
@@ -455,6 +460,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             sim.start()
         else:
             _start_remote(executor, collector, options, stop)
+        collector.armed()
         while not collector.future.done():
             if stop.flag or not context.ok():
                 raise KeyboardInterrupt
@@ -554,6 +560,10 @@ def _spawn(params, options):
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    # Fast DDS shared memory drops data between processes that a loaded machine does not schedule within its
+    # port health check (seen here: a run stalled at t = 0 with every endpoint discovered); UDP on the
+    # loopback does not. A value given by the user wins.
+    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
     procs = []
     try:
         for name in params:
