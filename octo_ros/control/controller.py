@@ -190,12 +190,14 @@ class ArmController:
         return float(-np.log(self.config.gamma / e) / self.config.gain) if e > self.config.gamma else 0.0
 
     # ------------------------------------------------------------------ step
-    def step(self, t, G_T_tip, local_T):
+    def step(self, t, G_T_tip, local_T, locked=None):
         """One control step.
 
         :param t: time of the measurement, s.
         :param G_T_tip: (4, 4) measured tip pose in the world.
         :param local_T: (N, 4, 4) local poses reported by the segments.
+        :param locked: (N,) bool, segments held still (e.g. lost: their legs do not move, their rates are
+            zero and the others share the tip task), or None.
         :return: a :class:`ControlOutput`.
         """
         arm = self.arm
@@ -233,10 +235,10 @@ class ArmController:
         try:
             if cfg.resolution == "twist":
                 res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
-                                    cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max)
+                                    cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)
             else:
                 res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
-                                       epsilon=cfg.epsilon, lambda_max=cfg.lambda_max)
+                                       epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)
         except ResolutionError as exc:
             return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero, target, err)
         if not np.all(np.isfinite(res.leg_rates)):

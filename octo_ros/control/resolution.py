@@ -74,8 +74,16 @@ def _limit_reason(limits, legs, legs_next, rates):
     return ""
 
 
+def _lock(A, locked, width):
+    """A copy of the (3, width N) matrix A with the columns of the locked segments zeroed (A if none)."""
+    if locked is None or not np.any(locked):
+        return A
+    keep = np.repeat(~np.asarray(locked, dtype=bool), width)
+    return A * keep[None, :]
+
+
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
-                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05):
+                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -88,10 +96,12 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     :param fold_gain: gain (m/s) of the secondary task pushing segment heights away from the fold
         height h* when within ``fold_band`` (m) of it (0: off).
     :param epsilon: singular value where damping starts, m.  :param lambda_max: damping at 0, m.
+    :param locked: (N,) bool, segments held still (their twists and leg rates are zero; the others share the
+        tip task), or None.
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
-    Lam = stack_blocks(blocks)
+    Lam = _lock(stack_blocks(blocks), locked, 6)
     sol = damped_solve(Lam, v_des, epsilon, lambda_max)
     xi = sol.x
     xi0 = None
@@ -108,6 +118,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
             xi0 = np.zeros((arm.N, 6)) if xi0 is None else xi0
             xi0[:, :3] += fold_gain * w[:, None] * local_T[:, :3, 3] / h[:, None]
     if xi0 is not None:
+        if locked is not None:
+            xi0[np.asarray(locked, dtype=bool)] = 0.0
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
@@ -131,12 +143,13 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
-                     lambda_max=0.05, check_reachable=True):
+                     lambda_max=0.05, check_reachable=True, locked=None):
     """The paper's ``leg_pinv`` resolution, Qdot = J_v^+ v with damped least squares.
 
     :param frozen_radii: use the paper's frozen-radius Eq. 11 for J_v instead of the exact one.
     :param check_reachable: verify by forward kinematics that the commanded legs are reachable after
         dt, and raise :class:`ResolutionError` naming the segment otherwise.
+    :param locked: (N,) bool, segments held still (zero leg rates), or None.
     Other parameters as :func:`resolve_twist` (epsilon, lambda_max in m/m).
     :return: a :class:`Resolution`.
     :raises ResolutionError: the command would drive a segment's legs where no pose exists.
@@ -150,7 +163,7 @@ def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_rad
             seg = int(np.argmin(np.abs(np.linalg.det(M)))) + 1
             raise ResolutionError(f"segment {arm.index[seg - 1]} inverse Jacobian is singular (fold)",
                                   int(arm.index[seg - 1])) from None
-    J = stack_blocks(Jb)
+    J = _lock(stack_blocks(Jb), locked, 6)
     sol = damped_solve(J, v_des, epsilon, lambda_max)
     rates = sol.x.reshape(arm.N, 6)
     if not np.all(np.isfinite(rates)):

@@ -22,6 +22,31 @@ increase, else over uniform spacing; the controller starts over on it.
 After ``done`` or ``stopped`` it keeps answering every state with zero rates (the arm is held).
 With ``tip_max_age`` > 0 it does not wait for the tip pose of the chain's stamp but uses the newest one
 at most that old (for a camera with rate or latency).
+
+Faults (wall-clock timeouts, as in lock-step the simulated time waits for the controller):
+
+- **a lost segment**: a segment that falls silent is bridged by the one above it, which relays the chain
+  with a gap there (all-NaN pose, :mod:`octo_ros.nodes.segment`). The controller never commands a segment
+  it cannot hear (the simulator then holds it still, see its ``command_timeout``), and by
+  ``on_segment_loss``: ``hold`` (default) answers every state with zero rates for the segments it hears, the
+  whole arm held, until the chain is whole again; ``continue`` keeps tracking with the others: the lost
+  segment's legs are held, so its pose is fixed, recovered once, when it is first missed, by Eq. 15 from the
+  tip pose and the other N-1 poses when it is the only gap (else its last pose heard), and the tip task is
+  shared by the other segments (``locked`` in :meth:`~octo_ros.control.ArmController.step`). The last
+  segment N has no segment above it: when its chain stays away ``chain_timeout`` while tip poses keep
+  coming, the controller listens to segment N-1's chain too, and uses it with a gap at N once N-1's chain has
+  been ahead of N's for ``chain_timeout``. When the gap closes the lost segment is commanded again.
+- **tip_vision silent**: a state whose chain came but no tip pose within ``tip_timeout`` is answered by
+  holding the arm (zero rates), reported, and so is every later state until a tip pose comes again;
+  tracking then resumes from the next state.
+- **target out of reach within the leg limits**: steps scaled by the limits for ``stuck_time`` sim s
+  without the tip error falling by 1 % are reported (``unreachable``, WARN); the controller keeps trying.
+
+Bad input (:mod:`octo_ros.nodes.guard`): a chain of the wrong length or frame, with a NaN (other than a
+gap) or a non-unit quaternion, a tip pose with NaN, a non-unit quaternion or another frame than ``world``,
+a stamp from the past (older than the newest on its stream) or the future (``stamp_tolerance`` ahead of
+the ROS clock), and a Path that :func:`reference_from_path` refuses are rejected, counted and reported as
+``controller/inputs`` on /diagnostics; none of them moves the arm.
 """
 from __future__ import annotations
 
@@ -31,6 +56,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Vector3Stamped
 from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
@@ -39,19 +65,21 @@ from ..control import ArmController
 from ..settings import ARM_SPECS, CONTROLLER_SPECS, LIMIT_SPECS, arm_from, controller_config_from, leg_limits_from
 from ..trajectories import Trajectory, TrajectoryError, get_trajectory
 from . import (
+    BASE_FRAME,
     CONTROLLER_ERROR,
     CONTROLLER_PATH,
     CONTROLLER_TARGET,
     DIAGNOSTICS,
     VISION_TIP,
     WORLD_FRAME,
-    chain_header,
     decode_pose_array,
     default_use_sim_time,
     encode_joint_state,
     joint_names_blob,
+    matrix_pq,
     node_main,
     pq_to_matrices,
+    segment_name,
     segment_topic,
     state_qos,
     step_seconds,
@@ -67,6 +95,7 @@ from .conversions import (
     time_to_ns,
     vector_to_vector3_stamped,
 )
+from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, chain_rows_problem
 from .params import ParamSpec, declare
 
 __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "trajectory_from_path", "main"]
@@ -77,6 +106,20 @@ CONTROLLER_NODE_SPECS = [
               "fetch) or a CSV path (t,x,y,z); replaced by a Path on controller/path.", read_only=True),
     ParamSpec("tip_max_age", 0.0, "0: wait for the tip pose of the chain's stamp (lock-step); > 0: use the "
               "newest tip pose at most this old, sim s.", min=0.0),
+    ParamSpec("on_segment_loss", "hold", "What to do while a segment is lost (a gap in the chain): hold (the "
+              "whole arm still) or continue (track with the segments still heard, the lost one held).",
+              choices=("hold", "continue")),
+    ParamSpec("tip_timeout", 1.0, "Hold the arm when a state's tip pose has not come this long after its chain "
+              "(tip_vision silent), wall s.", min=0.01),
+    ParamSpec("chain_timeout", 1.0, "Listen to segment N-1's chain when segment N's has not come this long "
+              "while tip poses keep coming; use it (gap at N) once it has been ahead this long, wall s.",
+              min=0.01),
+    ParamSpec("startup_grace", 3.0, "tip_timeout and chain_timeout are at least this long while no tip pose / "
+              "no chain was ever heard (start-up discovery), wall s.", min=0.0),
+    ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
+              "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
+    ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
+              "from the future, sim s.", min=0.0),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
@@ -102,6 +145,28 @@ def trajectory_from_path(msg: Path, name: str = "path") -> Trajectory:
         return Trajectory.from_points(name, t, xyz)
     except TrajectoryError as exc:
         raise ValueError(f"controller/path: {exc}") from None
+
+
+def reference_from_path(msg: Path, arm, l_max: float, name: str = "path") -> Trajectory:
+    """:func:`trajectory_from_path`, and every pose and point of the curve within the arm's reach.
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.  :param l_max: longest leg, m (the reach is the
+        straight arm with every leg at l_max, :meth:`~octo_ros.kinematics.ArmModel.max_length`).
+    :raises ValueError: (one line) as trajectory_from_path, or naming the first pose out of reach.
+    """
+    traj = trajectory_from_path(msg, name)
+    reach = float(arm.max_length(l_max))
+    base = np.asarray(arm.G_T_0, dtype=float)[:3, 3]
+    for what, pts in (("pose", np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                                         for p in msg.poses])), ("curve point", traj.dense(2001))):
+        d = np.linalg.norm(pts - base, axis=1)
+        if np.any(d > reach):
+            i = int(np.argmax(d > reach))
+            x, y, z = pts[i]
+            raise ValueError(f"controller/path: {what} {i} at ({x:.4g}, {y:.4g}, {z:.4g}) m is {d[i]:.4g} m from "
+                             f"the base, beyond the arm's reach of {reach:.4g} m (every leg at limits.l_max = "
+                             f"{l_max:g} m)")
+    return traj
 
 
 class ControllerNode(Node):
@@ -133,7 +198,29 @@ class ControllerNode(Node):
         self._blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, N + 1)]
         self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos)
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
-        self._chains = {}                # stamp ns -> PoseArray waiting for its tip pose
+        self._qos = qos
+        self.guard = InputGuard(self, self._pub_diag, lambda: max(self._answered_ns, 0))
+        self._stamps = StampGate(self, float(values["stamp_tolerance"]))
+        self.policy = str(values["on_segment_loss"])
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._known = np.full((N, 7), np.nan)   # newest pose heard of each segment (a lost one: as held)
+        self.lost = np.zeros(N, dtype=bool)      # segments missing from the chain (gaps), as last answered
+        self.vision_silent = False
+        self.n_silent = False                    # segment N's chain stays away: use N-1's with a gap at N
+        self._bypass = None                      # subscription to segment_{N-1}/chain
+        self._bypass_chains = {}                 # stamp ns -> (pq, gaps) from the bypass, not used yet
+        self._newest_tip_ns = -1                 # stamp of the newest tip pose
+        self._newest_chain_ns = -1               # stamp of the newest chain of segment N
+        self._chain_wall = {}                    # stamp ns -> steady ns the chain arrived
+        self._limited = None                     # (sim t, |e|) when the limits began to scale the steps
+        self.unreachable = False
+        self._tip_ahead = None                   # steady ns since a tip pose is newer than every chain
+        self._bypass_ahead = None                # steady ns since segment N-1's chain is newer than N's
+        self._lost_changed = False
+        self._lost_residual = 0.0                # |p| Eq. 15 recovery - last pose heard of a lost segment, m
+        self._hold_why = ""
+        self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
+        self._chains = {}                # stamp ns -> (pq (N, 7), gaps (N,)) waiting for its tip pose
         self._tips = {}                  # stamp ns -> PoseStamped waiting for its chain
         self._answered_ns = -1           # stamp of the last state answered
         self._answer = None              # the messages of that answer, for resends
@@ -143,30 +230,99 @@ class ControllerNode(Node):
         self.last_output = None
 
     # ------------------------------------------------------------------ inputs
+    def _decode_chain(self, data, key, count, topic):
+        """(stamp ns, verdict, pq (count, 7), gaps (count,)) of a valid serialized chain, or None (rejected)."""
+        try:
+            ns, frame, pq = decode_pose_array(data)
+            reason = None
+            if len(pq) != count:
+                reason = f"{len(pq)} poses, expected {count}"
+            elif frame != BASE_FRAME:
+                reason = f"frame_id {frame!r}, expected {BASE_FRAME!r}"
+            else:
+                reason = chain_rows_problem(pq)
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            ns, reason = None, "undecodable PoseArray payload"
+        verdict = None
+        if reason is None:
+            verdict = self._stamps.check(key, ns)
+            if verdict not in (NEW, SAME, RESTART):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(topic, reason)
+            return None
+        pq = np.array(pq, dtype=float)
+        return ns, verdict, pq, np.all(np.isnan(pq), axis=1)
+
     def _on_chain(self, data):
-        """The distal chain (serialized PoseArray of the N local poses)."""
-        ns, count = chain_header(data)
-        if ns == self._answered_ns:
+        """The distal chain (serialized PoseArray of the N local poses; a gap: a pose of NaN)."""
+        got = self._decode_chain(data, "chain", self.arm.N, self._sub_chain.topic_name)
+        if got is None:
+            return
+        ns, verdict, pq, gaps = got
+        self._newest_chain_ns = max(ns, self._newest_chain_ns) if verdict != RESTART else ns
+        if self._tip_ahead is not None and self._newest_chain_ns >= self._newest_tip_ns:
+            self._tip_ahead = None
+        if self._bypass is not None:
+            self._set_bypass(False, f"{segment_name(self.arm.N)} is heard again")
+        if verdict == RESTART:
+            self._restart("the simulator restarted (the chain and the clock went back)")
+        elif ns == self._answered_ns:
             self._resend()
             return
-        if ns < self._answered_ns:
-            if ns != 0:
-                return                   # an old state
-            self._restart("the simulator restarted (chain stamped 0)")
-        if count != self.arm.N:
-            self.get_logger().warning(f"chain ignored: {count} poses, expected {self.arm.N}",
-                                      throttle_duration_sec=1.0)
-            return
-        self._chains[ns] = data
+        elif ns < self._answered_ns:
+            return                       # an old state (answered from the bypass already)
+        self._store_chain(ns, pq, gaps)
+
+    def _store_chain(self, ns, pq, gaps):
+        self._known[~gaps] = pq[~gaps]
+        self._chains[ns] = (pq, gaps)
+        self._chain_wall[ns] = self._steady.now().nanoseconds
+        if len(self._chains) > 1000:
+            for old in sorted(self._chains)[:-100]:
+                del self._chains[old]
+                self._chain_wall.pop(old, None)
         self._try(ns)
+
+    def _on_bypass(self, data):
+        """segment_{N-1}/chain (heard while segment N's chain stays away): with a gap at N once N is silent."""
+        got = self._decode_chain(data, "bypass", self.arm.N - 1, self._bypass.topic_name if self._bypass else "")
+        if got is None:
+            return
+        ns, verdict, pq, gaps = got
+        if ns <= self._answered_ns or ns <= self._newest_chain_ns:
+            return
+        if self._bypass_ahead is None:
+            self._bypass_ahead = self._steady.now().nanoseconds
+        pq = np.vstack([pq, GAP_ROW])
+        gaps = np.append(gaps, True)
+        if self.n_silent:
+            self._store_chain(ns, pq, gaps)
+        else:
+            self._bypass_chains[ns] = (pq, gaps)
+            for old in [s for s in self._bypass_chains if s < ns]:
+                del self._bypass_chains[old]
 
     def _on_tip(self, msg):
         ns = time_to_ns(msg.header.stamp)
-        if ns < self._answered_ns - self.max_age_ns and ns != 0:
-            return
         reason = check_pose_stamped(msg, WORLD_FRAME)
-        if reason:
-            self.get_logger().warning(f"tip pose ignored: {reason}", throttle_duration_sec=1.0)
+        if reason is None:
+            verdict = self._stamps.check("tip", ns)
+            if verdict == SAME:
+                return
+            if verdict not in (NEW, RESTART):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(self._sub_tip.topic_name, reason)
+            return
+        if ns > self._newest_tip_ns or verdict == RESTART:
+            self._newest_tip_ns = ns
+        if self._tip_ahead is None and ns > self._newest_chain_ns:
+            self._tip_ahead = self._steady.now().nanoseconds
+        if self.vision_silent:
+            self.vision_silent = False
+            self.get_logger().info(f"t = {ns * 1e-9:g} s: tip poses again; tracking resumes")
+        if ns < self._answered_ns - self.max_age_ns and ns != 0:
             return
         self._tips[ns] = msg
         if len(self._tips) > 1000:
@@ -184,6 +340,10 @@ class ControllerNode(Node):
         if chain is None:
             return
         tip = self._tips.get(ns)
+        if tip is None and self.vision_silent:
+            self._forget(ns)
+            self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)")
+            return
         if tip is None and self.max_age_ns > 0:
             older = [s for s in self._tips if ns - self.max_age_ns <= s <= ns]
             tip = self._tips[max(older)] if older else None
@@ -200,15 +360,26 @@ class ControllerNode(Node):
         """Drop the chains up to ``ns`` and the tip poses too old for any later state."""
         for s in [s for s in self._chains if s <= ns]:
             del self._chains[s]
+            self._chain_wall.pop(s, None)
         for s in [s for s in self._tips if s < ns - self.max_age_ns]:
             del self._tips[s]
 
+    def _publish_cmds(self, ns, rates):
+        """Publish the commands of state ``ns`` to every segment heard (the lost ones get none: the simulator
+        holds them); return [(publisher, message)] for resends."""
+        blobs = self._blobs
+        pairs = [(self._pub_cmd[i], encode_joint_state(ns, blobs[i], None, rates[i]))
+                 for i in range(self.arm.N) if not self.lost[i]]
+        for pub, msg in pairs:
+            pub.publish(msg)
+        return pairs
+
+    def _lost_names(self):
+        return [segment_name(i + 1) for i in np.flatnonzero(self.lost)]
+
     def hold(self, ns, why):
         """Answer the state ``ns`` with zero rates (the arm held still) without a control step; reported."""
-        zero = np.zeros(6)
-        cmds = [encode_joint_state(ns, b, None, zero) for b in self._blobs]
-        for pub, msg in zip(self._pub_cmd, cmds):
-            pub.publish(msg)
+        pairs = self._publish_cmds(ns, np.zeros((self.arm.N, 6)))
         stamp = ns_to_time(ns)
         last = self.last_output
         tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
@@ -217,18 +388,27 @@ class ControllerNode(Node):
         error = vector_to_vector3_stamped(np.zeros(3), stamp, WORLD_FRAME)
         self._pub_target.publish(target)
         self._pub_error.publish(error)
-        st = diag.status("controller", "controller", diag.WARN, f"holding: {why}", {
-            "step": int(self.controller.k), "sim_time_s": step_seconds(ns, self.dt), "status": "holding",
-            "waypoint": int(last.waypoint) if last is not None else -1, "tip_error_m": 0.0, "condition": 0.0,
-            "damping": 0.0, "scale": 0.0, "limited_by": "", "reason": "", "segment": 0, "base_error_m": 0.0,
-            "dwell_count": len(self.controller.dwell), "dwell_new": []})
-        report = diag.array(ns, st)
-        self._pub_diag.publish(report)
+        t = step_seconds(ns, self.dt)
+        period = float(self.values["diagnostics_period"])
+        report = None
+        if (period <= 0 or why != self._hold_why or self._last_status != "holding"
+                or t >= self._next_diag - 1e-12):
+            self._next_diag = t + period
+            st = diag.status("controller", "controller", diag.WARN, f"holding: {why}", {
+                "step": int(self.controller.k), "sim_time_s": t, "status": "holding",
+                "waypoint": int(last.waypoint) if last is not None else -1, "tip_error_m": 0.0, "condition": 0.0,
+                "damping": 0.0, "scale": 0.0, "limited_by": "", "reason": why, "segment": 0, "base_error_m": 0.0,
+                "dwell_count": len(self.controller.dwell), "dwell_new": [], "lost": self._lost_names(),
+                "on_segment_loss": self.policy, "vision_silent": self.vision_silent,
+                "unreachable": self.unreachable})
+            report = diag.array(ns, st)
+            self._pub_diag.publish(report)
         self._answered_ns = ns
-        self._answer = (cmds, target, error, report)
-        if self._last_status != "holding":
+        self._answer = (pairs, target, error, report)
+        if self._last_status != "holding" or why != self._hold_why:
             self.get_logger().warning(f"t = {ns * 1e-9:g} s: holding the arm: {why}")
         self._last_status = "holding"
+        self._hold_why = why
 
     def _restart(self, why):
         self.get_logger().info(f"{why}; the controller starts over")
@@ -237,38 +417,140 @@ class ControllerNode(Node):
         self._answer = None
         self._dwell_sent = 0
         self._chains.clear()
+        self._chain_wall.clear()
         self._tips = {s: m for s, m in self._tips.items() if s == 0}
         self._next_diag = 0.0
+        self._known[:] = np.nan
+        self.lost[:] = False
+        self._limited = None
+        self.unreachable = False
 
     def _on_path(self, msg):
         try:
-            traj = trajectory_from_path(msg)
+            traj = reference_from_path(msg, self.arm, self.config.limits.l_max if self.config.limits else np.inf)
         except ValueError as exc:
-            self.get_logger().error(f"new reference refused: {exc}")
+            self.guard.reject(self._sub_path.topic_name, f"new reference refused: {exc}")
             return
         self.controller.set_trajectory(traj)
         self._dwell_sent = 0
         self._next_diag = 0.0
+        self._limited = None
         self.get_logger().info(f"new reference: {len(msg.poses)} poses; starting over on it")
+
+    # ------------------------------------------------------------------ faults
+    def _update_lost(self, ns, pq, gaps, G_T_tip):
+        """Bookkeeping of the lost segments (the gaps of the chain of state ``ns``).
+
+        :return: (pq (N, 7) with every lost segment's held pose, "") to go on, or (None, why) to hold.
+        """
+        newly = gaps & ~self.lost
+        back = self.lost & ~gaps
+        t = ns * 1e-9
+        if newly.any():
+            names = [segment_name(i + 1) for i in np.flatnonzero(newly)]
+            if gaps.sum() == 1 and not gaps.all():
+                i = int(np.flatnonzero(gaps)[0])
+                before = self._known[i].copy()
+                self._known[i] = self._recover(i, pq, G_T_tip)
+                if np.all(np.isfinite(before)):
+                    self._lost_residual = float(np.linalg.norm(self._known[i, :3] - before[:3]))
+            self.get_logger().warning(f"t = {t:g} s: {', '.join(names)} lost (a gap in the chain); "
+                                      f"on_segment_loss = {self.policy}")
+            self._lost_changed = True
+        if back.any():
+            names = [segment_name(i + 1) for i in np.flatnonzero(back)]
+            self.get_logger().info(f"t = {t:g} s: {', '.join(names)} heard again; commanding it again")
+            self._lost_changed = True
+        self.lost = gaps.copy()
+        if not gaps.any():
+            return pq, ""
+        names = ", ".join(self._lost_names())
+        if self.policy == "hold" or gaps.all():
+            return None, f"{names} lost (gap in the chain); on_segment_loss = {self.policy}"
+        if not np.all(np.isfinite(self._known[gaps])):
+            return None, f"{names} lost before its pose was ever heard"
+        return np.where(gaps[:, None], self._known, pq), ""
+
+    def _recover(self, i, pq, G_T_tip):
+        """Eq. 15 for the one missing segment i (0-based): i-1_T_i = (G_T_{i-1})^-1 G_T_tip (i_T_N)^-1, with
+        G_T_{i-1} from the base side of the chain and i_T_N from the tip side; as (7,) position + quaternion."""
+        filled = pq.copy()
+        filled[i] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        T = pq_to_matrices(filled)
+        A = np.asarray(self.arm.G_T_0, dtype=float).copy()
+        for k in range(i):
+            A = A @ T[k]
+        B = np.eye(4)
+        for k in range(i + 1, self.arm.N):
+            B = B @ T[k]
+        return matrix_pq(np.linalg.inv(A) @ G_T_tip @ np.linalg.inv(B))
+
+    def _set_bypass(self, on, why):
+        """Start / stop listening to segment_{N-1}/chain (see the module docstring)."""
+        N = self.arm.N
+        if on and self._bypass is None and N > 1:
+            self.get_logger().warning(f"{why}: listening to {segment_name(N - 1)}/chain too")
+            self._bypass = self.create_subscription(PoseArray, segment_topic(N - 1, "chain"), self._on_bypass,
+                                                    self._qos, raw=True)
+        elif not on and self._bypass is not None:
+            if self.n_silent:
+                self.get_logger().info(f"{why}: its chain is used again")
+            self.destroy_subscription(self._bypass)
+            self._bypass = None
+            self.n_silent = False
+            self._bypass_chains.clear()
+            self._bypass_ahead = None
+            self._stamps.forget("bypass")
+
+    def _watch_tick(self):
+        """Every 0.05 wall s: tip_vision silent (a chain waits for its tip pose), segment N silent."""
+        now = self._steady.now().nanoseconds
+        waiting = [s for s in self._chains if s > self._answered_ns]
+        grace = float(self.values["startup_grace"])
+        if waiting and not self.vision_silent:
+            first = min(self._chain_wall.get(s, now) for s in waiting)
+            limit = float(self.values["tip_timeout"])
+            if now - first >= (limit if self._newest_tip_ns >= 0 else max(limit, grace)) * 1e9:
+                self.vision_silent = True
+                self.get_logger().warning(f"no tip pose for {(now - first) * 1e-9:.2f} s after the chain of t = "
+                                          f"{min(waiting) * 1e-9:g} s: tip_vision silent, holding the arm")
+                self._try(max(waiting))
+        timeout = float(self.values["chain_timeout"]) * 1e9
+        first = timeout if self._newest_chain_ns >= 0 else max(timeout, grace * 1e9)
+        if self._tip_ahead is not None and now - self._tip_ahead >= first and self._bypass is None:
+            self._set_bypass(True, f"no chain from {segment_name(self.arm.N)} for "
+                                   f"{(now - self._tip_ahead) * 1e-9:.2f} s while tip poses come")
+        if (self._bypass is not None and not self.n_silent and self._bypass_ahead is not None
+                and now - self._bypass_ahead >= timeout):
+            self.n_silent = True
+            N = self.arm.N
+            self.get_logger().warning(f"{segment_name(N)} silent: {segment_name(N - 1)}'s chain has been ahead of "
+                                      f"its for {(now - self._bypass_ahead) * 1e-9:.2f} s; using it with a gap at "
+                                      f"{segment_name(N)}")
+            if self._bypass_chains:
+                ns = max(self._bypass_chains)
+                pq, gaps = self._bypass_chains.pop(ns)
+                self._bypass_chains.clear()
+                if ns > self._answered_ns:
+                    self._store_chain(ns, pq, gaps)
 
     # ------------------------------------------------------------------ control
     def control(self, ns, chain, tip):
-        """One control step on the state stamped ``ns`` (chain: serialized PoseArray; tip: PoseStamped):
+        """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: PoseStamped):
         ArmController.step, then publish the answer."""
         t = step_seconds(ns, self.dt)
-        try:
-            local_T = pq_to_matrices(decode_pose_array(chain)[2])
-        except ValueError as exc:
-            self.get_logger().warning(f"chain ignored: {exc}", throttle_duration_sec=1.0)
-            return
+        pq, gaps = chain
         G_T_tip = pose_stamped_to_matrix(tip)
-        out = self.controller.step(t, G_T_tip, local_T)
+        pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
+        if pq is None:
+            self.hold(ns, why)
+            return
+        local_T = pq_to_matrices(pq)
+        out = self.controller.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None)
         self.last_output = out
+        self._watch_limits(t, out)
         rates = out.leg_rates
-        blobs = self._blobs
-        cmds = [encode_joint_state(ns, blobs[i], None, rates[i]) for i in range(self.arm.N)]
-        for pub, msg in zip(self._pub_cmd, cmds):
-            pub.publish(msg)
+        pairs = self._publish_cmds(ns, rates)
         stamp = ns_to_time(ns)
         tx, ty, tz = np.asarray(out.target, dtype=float).tolist()
         target = PoseStamped(header=Header(stamp=stamp, frame_id=WORLD_FRAME),
@@ -278,18 +560,42 @@ class ControllerNode(Node):
         self._pub_error.publish(error)
         report = self._report(ns, t, out, G_T_tip, local_T)
         self._answered_ns = ns
-        self._answer = (cmds, target, error, report)
+        self._answer = (pairs, target, error, report)
         if out.stopped and self._last_status != "stopped":
             self.get_logger().error(f"controller stopped: {out.reason}")
         elif out.done and self._last_status != "done":
             self.get_logger().info(f"t = {t:g} s: trajectory done")
         self._last_status = out.status
 
+    def _watch_limits(self, t, out):
+        """``unreachable``: steps scaled by the leg limits for stuck_time s without |e| falling by 1 %."""
+        stuck = float(self.values["stuck_time"])
+        e = float(np.linalg.norm(out.tip_error))
+        if not out.limited_by or out.stopped or out.done:
+            self._limited = None
+            if self.unreachable:
+                self.unreachable = False
+                self._lost_changed = True
+                self.get_logger().info(f"t = {t:g} s: the steps are within the leg limits again")
+            return
+        if self._limited is None:
+            self._limited = (t, e)
+        elif e <= 0.99 * self._limited[1]:
+            self._limited = (t, e)                 # progress: a new window
+        elif t - self._limited[0] >= stuck - 1e-12 and not self.unreachable:
+            self.unreachable = True
+            self._lost_changed = True
+            x, y, z = np.asarray(out.target, dtype=float).tolist()
+            self.get_logger().warning(
+                f"t = {t:g} s: target ({x:.4g}, {y:.4g}, {z:.4g}) m cannot be reached within the leg limits: "
+                f"|e| = {1e3 * e:.3f} mm has not fallen for {t - self._limited[0]:.3g} s of steps limited by "
+                f"{out.limited_by}")
+
     def _resend(self):
         if self._answer is None:
             return
-        cmds, target, error, report = self._answer
-        for pub, msg in zip(self._pub_cmd, cmds):
+        pairs, target, error, report = self._answer
+        for pub, msg in pairs:
             pub.publish(msg)
         self._pub_target.publish(target)
         self._pub_error.publish(error)
@@ -300,24 +606,33 @@ class ControllerNode(Node):
         dwell = self.controller.dwell
         new = dwell[self._dwell_sent:]
         period = float(self.values["diagnostics_period"])
-        changed = bool(new) or out.status != self._last_status
+        changed = bool(new) or out.status != self._last_status or self._lost_changed
         if period > 0 and not changed and t < self._next_diag - 1e-12:
             return None
+        self._lost_changed = False
         self._next_diag = t + period
         self._dwell_sent = len(dwell)
         # Eq. 15 from the measured tip: how far the recovered base frame is from the true one
         G_T_0 = self.arm.back_propagate(G_T_tip, local_T)[0]
         base_err = float(np.linalg.norm(G_T_0[:3, 3] - self.arm.G_T_0[:3, 3]))
-        level = diag.ERROR if out.stopped else (diag.WARN if out.limited_by else diag.OK)
+        lost = self._lost_names()
+        warn = out.limited_by or lost or self.unreachable
+        level = diag.ERROR if out.stopped else (diag.WARN if warn else diag.OK)
         e = float(np.linalg.norm(out.tip_error))
         wp = f", waypoint {out.waypoint + 1}/{len(self.controller.P)}" if out.waypoint >= 0 else ""
         message = out.reason if out.stopped else f"{out.status}{wp}, |e| = {1e3 * e:.3f} mm"
+        if lost and not out.stopped:
+            message += f"; continuing without {', '.join(lost)} (held)"
+        if self.unreachable and not out.stopped:
+            message += f"; target cannot be reached within the leg limits ({out.limited_by})"
         st = diag.status("controller", "controller", level, message, {
             "step": int(out.step), "sim_time_s": float(t), "status": out.status, "waypoint": int(out.waypoint),
             "tip_error_m": e, "condition": float(out.condition), "damping": float(out.damping),
             "scale": float(out.scale), "limited_by": out.limited_by, "reason": out.reason,
             "segment": int(out.segment), "base_error_m": base_err, "dwell_count": len(dwell),
-            "dwell_new": [dict(d) for d in new],
+            "dwell_new": [dict(d) for d in new], "lost": lost, "on_segment_loss": self.policy,
+            "lost_residual_m": float(self._lost_residual), "vision_silent": self.vision_silent,
+            "unreachable": self.unreachable,
         })
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

@@ -185,6 +185,7 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             self.dwell = []
             self.last_ns = -1
             self.last_step = None
+            self.last_pq = None          # the chain last recorded (for the gaps of a bridged segment)
             self.vol0 = None
             self.branch = None
             self.vol_drift = 0.0
@@ -306,7 +307,12 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             self.last_record_wall = self.steady.now()
             c = e["ctrl"]
             t = step_seconds(ns, self.dt)
-            local_T = pq_to_matrices(decode_pose_array(e["chain"])[2])
+            pq = np.array(decode_pose_array(e["chain"])[2], dtype=float)
+            gaps = np.all(np.isnan(pq), axis=1)          # a segment bridged by its neighbour (lost)
+            if gaps.any():
+                pq[gaps] = self.last_pq[gaps] if self.last_pq is not None else (0, 0, 0, 0, 0, 0, 1)
+            self.last_pq = pq
+            local_T = pq_to_matrices(pq)
             status = c["status"]
             self.dwell.extend(c.get("dwell_new", []))
             log.t.append(t)

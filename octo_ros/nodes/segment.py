@@ -11,15 +11,29 @@ Segment i (NN = i, two digits):
   (pose k expressed in frame ``segment_{k-1}``; header frame ``base``). Segment 1 starts it; segment i
   appends its pose to the chain of segment i-1 of the same stamp. The distal end's chain is what the
   controller hears;
-- watches its neighbours: one that falls silent (nothing for ``silence_timeout`` wall s while this segment
-  still gets its joint states) or lags (its newest pose more than ``neighbour_timeout`` sim s behind) is
-  reported on ``/diagnostics`` by name.
+- watches its neighbours: one that falls silent (nothing from it for ``silence_timeout`` wall s while our
+  own newest state is newer than its newest pose) or lags (its newest pose more than ``neighbour_timeout``
+  sim s behind) is reported on ``/diagnostics`` by name (checked every ``watch_period`` wall s: with the
+  defaults a dead neighbour is reported 0.25-0.30 s after its last message; one never heard yet only after
+  ``startup_grace``, as the first messages of a graph coming up may be lost to discovery);
+- bridges a silent segment below it: once segment i-1 has been silent ``bridge_timeout`` (longer than the
+  report, so that a slow neighbour is reported but not bridged), segment i subscribes to the chain of
+  segment i-2 (created on demand, destroyed when i-1 is heard again) and relays a chain with a *gap* at
+  i-1, a pose whose seven fields are NaN (:data:`~octo_ros.nodes.guard.GAP_ROW`: "unknown", never a pose),
+  so that the segments above and the controller keep hearing every segment that is alive. The controller
+  decides what to do with the gap (its ``on_segment_loss``). Two adjacent silent segments cannot be bridged.
 
-A repeated stamp (the simulator resending a state) is answered with the cached pose and chain; an older
-stamp than the last one means the simulator restarted, and the pose history starts over.
+A repeated stamp (the simulator resending a state) is answered with the cached pose and chain. Bad input
+(:mod:`octo_ros.nodes.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
+are not six finite leg lengths named ``segNN_leg1..6`` or whose legs have no pose, chains of the wrong
+length or frame or with a NaN or non-unit-quaternion pose, neighbour poses with the wrong frames, NaN or a
+non-unit quaternion, and any stamp from the past (older than the newest on its stream) or the future (more
+than ``stamp_tolerance`` ahead of the ROS clock). A stamp older than the last one while the ROS clock went
+back too means the simulator restarted: the pose history starts over.
 """
 from __future__ import annotations
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, TransformStamped
 from rclpy.clock import Clock, ClockType
@@ -27,14 +41,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..kinematics.forward import UnreachableLegsError
+from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from ..settings import ARM_SPECS, arm_from
 from ..sim import extrapolate
 from . import (
     BASE_FRAME,
     DIAGNOSTICS,
     chain_append,
-    chain_header,
-    decode_leg_values,
+    decode_pose_array,
     decode_transform_stamped,
     default_use_sim_time,
     encode_pose_array,
@@ -49,6 +63,7 @@ from . import (
 )
 from . import diagnostics as diag
 from .conversions import leg_joint_names
+from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, chain_rows_problem, leg_values
 from .params import ParamSpec, declare
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -59,9 +74,15 @@ SEGMENT_SPECS = [
               read_only=True),
     ParamSpec("neighbour_timeout", 0.05, "A neighbour whose newest pose is this far behind our own state is "
               "reported as lagging, sim s.", min=0.0),
-    ParamSpec("silence_timeout", 2.0, "A neighbour not heard from for this long while our own joint states "
-              "keep coming is reported as silent, wall s.", min=0.01),
-    ParamSpec("watch_period", 0.5, "Period of the neighbour watch, wall s.", min=0.01),
+    ParamSpec("silence_timeout", 0.25, "A neighbour not heard from for this long while our own state is newer "
+              "than its newest pose is reported as silent, wall s.", min=0.01),
+    ParamSpec("bridge_timeout", 1.0, "The segment below silent this long: relay the chain with a gap there "
+              "(bridging it), wall s.", min=0.01),
+    ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported (and bridged) only after this long "
+              "since our first state (start-up discovery), wall s.", min=0.0),
+    ParamSpec("watch_period", 0.05, "Period of the neighbour watch, wall s.", min=0.01),
+    ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
+              "from the future (keep it above the simulator's clock_period), sim s.", min=0.0),
     ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
 ]
 
@@ -111,12 +132,16 @@ class SegmentNode(Node):
         if i > 1:
             self._sub_chain = self.create_subscription(PoseArray, segment_topic(i - 1, "chain"), self._on_chain,
                                                        qos, raw=True)
+        self.guard = InputGuard(self, self._pub_diag, lambda: self.stamp_ns)
+        self._stamps = StampGate(self, float(values["stamp_tolerance"]))
+        self._bypass = None              # subscription to segment_{i-2}/chain while segment i-1 is silent
+        self._bypass_pending = {}        # stamp ns -> chain of segment i-2 not used yet
+        self.relaying = False            # bridging a silent segment i-1 (chains carry a gap there)
         self.reset()
         self._nb_ns = {j: -1 for j in self._neighbours}        # newest stamp heard from each neighbour
         self._nb_heard = {j: False for j in self._neighbours}  # heard during this watch period
         self._nb_quiet = {j: 0 for j in self._neighbours}      # watch periods without a word
-        self._own_heard = False
-        self._own_started = False
+        self._nb_ever = {j: False for j in self._neighbours}   # heard at least once
         self._reported = ()
         self._watch = self.create_timer(float(values["watch_period"]), self._watch_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -134,37 +159,42 @@ class SegmentNode(Node):
 
     def _on_joint(self, data):
         """Own joint state (serialized JointState): FK of the six leg lengths, then local_pose and chain."""
-        got = decode_leg_values(data, self._blob, self.names)
-        self._own_heard = True
-        if got is None:
-            self.get_logger().warning("malformed joint_states ignored (need 6 positions named "
-                                      f"{self.names[0]}..{self.names[-1]})", throttle_duration_sec=1.0)
+        topic = self._sub_joint.topic_name
+        ns, legs, reason = leg_values(data, self._blob, self.names, "position")
+        previous = self._stamps.newest.get("joint")
+        if reason is None:
+            verdict = self._stamps.check("joint", ns)
+            if verdict not in (NEW, SAME, RESTART):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(topic, reason)
             return
-        ns, legs, _ = got
-        if ns == self.stamp_ns:
-            # the simulator resent this state: answer again with the cached pose and chain
-            if self._pose_bytes is not None:
-                self._pub_pose.publish(self._pose_bytes)
-            if self._chain_bytes is not None:
-                self._pub_chain.publish(self._chain_bytes)
+        if verdict == SAME:
+            if ns == self.stamp_ns:
+                # the simulator resent this state: answer again with the cached pose and chain
+                if self._pose_bytes is not None:
+                    self._pub_pose.publish(self._pose_bytes)
+                if self._chain_bytes is not None:
+                    self._pub_chain.publish(self._chain_bytes)
             return
-        if ns < self.stamp_ns:
+        if verdict == RESTART:
             self.get_logger().info(f"joint state stamped {ns * 1e-9:g} s is older than the last one "
-                                   f"({self.stamp_ns * 1e-9:g} s): the simulator restarted; starting over")
+                                   f"({self.stamp_ns * 1e-9:g} s) and the clock went back: the simulator "
+                                   "restarted; starting over")
             self.reset()
-        if len(legs) != 6:
-            self.get_logger().warning("malformed joint_states ignored (need 6 positions named "
-                                      f"{self.names[0]}..{self.names[-1]})", throttle_duration_sec=1.0)
-            return
+            self._stamps.forget()
+            self._stamps.newest["joint"] = ns
+            self._nb_ns = {j: -1 for j in self._neighbours}
         legs = legs.reshape(1, 6)
         guess = self.model.home_local_T() if self.T is None else extrapolate(self.T_prev, self.T)
         try:
             T = self.model.forward_local(legs, guess=guess)
         except (UnreachableLegsError, ValueError) as exc:
-            self.get_logger().error(f"t = {ns * 1e-9:g} s: forward kinematics failed: {exc}",
-                                    throttle_duration_sec=1.0)
-            self._pub_diag.publish(diag.array(ns, diag.status(self.get_name(), self.get_name(), diag.ERROR,
-                                                              f"forward kinematics failed: {exc}", {})))
+            if previous is None:
+                self._stamps.forget("joint")
+            else:
+                self._stamps.newest["joint"] = previous
+            self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
         # as ArmSimulator.reset: no motion before the first state
         self.T_prev = T if self.T is None else self.T
@@ -180,17 +210,44 @@ class SegmentNode(Node):
             below = self._pending.pop(ns, None)
             for old in [s for s in self._pending if s < ns]:
                 del self._pending[old]
+            bypass = self._bypass_pending.pop(ns, None)
+            for old in [s for s in self._bypass_pending if s < ns]:
+                del self._bypass_pending[old]
             if below is not None:
                 self._publish_chain(below)
+            elif self.relaying and (bypass is not None or self.index == 2):
+                self._publish_gapped(bypass)
 
     # ------------------------------------------------------------------ the chain
+    def _check_chain(self, data, key, count, topic):
+        """Stamp of a valid serialized chain of ``count`` poses, or None (rejected and counted)."""
+        try:
+            ns, frame, pq = decode_pose_array(data)
+            reason = None
+            if len(pq) != count:
+                reason = f"{len(pq)} poses, expected {count}"
+            elif frame != BASE_FRAME:
+                reason = f"frame_id {frame!r}, expected {BASE_FRAME!r}"
+            else:
+                reason = chain_rows_problem(pq)
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            ns, reason = None, "undecodable PoseArray payload"
+        if reason is None:
+            verdict = self._stamps.check(key, ns)
+            if verdict not in (NEW, SAME, RESTART):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(topic, reason)
+            return None
+        return ns
+
     def _on_chain(self, data):
         """Chain of segment i-1 (serialized PoseArray of i-1 local poses)."""
-        ns, count = chain_header(data)
-        if count != self.index - 1:
-            self.get_logger().warning(f"chain from {segment_name(self.index - 1)} has {count} poses, "
-                                      f"expected {self.index - 1}; ignored", throttle_duration_sec=1.0)
+        ns = self._check_chain(data, "chain", self.index - 1, self._sub_chain.topic_name)
+        if ns is None:
             return
+        if ns > self.stamp_ns and len(self._pending) > 100:
+            return                      # our joint states stopped: keep no more
         if ns == self.stamp_ns:
             if self._chain_bytes is None:
                 self._publish_chain(data)
@@ -207,23 +264,85 @@ class SegmentNode(Node):
             self._chain_bytes = chain_append(below, self.pq)
         self._pub_chain.publish(self._chain_bytes)
 
+    # ------------------------------------------------------------------ bridging a silent segment below
+    def _publish_gapped(self, bypass):
+        """Publish the chain of segment i-2 (``bypass``; None when i-1 is segment 1) + a gap + our pose."""
+        if bypass is None:
+            self._chain_bytes = encode_pose_array(self.stamp_ns, BASE_FRAME, np.vstack([GAP_ROW, self.pq]))
+        else:
+            self._chain_bytes = chain_append(chain_append(bypass, GAP_ROW), self.pq)
+        self._pub_chain.publish(self._chain_bytes)
+
+    def _on_bypass(self, data):
+        """Chain of segment i-2 (heard only while segment i-1 is silent)."""
+        ns = self._check_chain(data, "bypass", self.index - 2, self._bypass.topic_name if self._bypass else "")
+        if ns is None or not self.relaying:
+            return
+        if ns == self.stamp_ns and self.pq is not None:
+            if self._chain_bytes is None:
+                self._publish_gapped(data)
+            else:
+                self._pub_chain.publish(self._chain_bytes)
+        elif ns > self.stamp_ns and len(self._bypass_pending) <= 100:
+            self._bypass_pending[ns] = data
+
+    def _set_relay(self, on):
+        """Start / stop bridging the silent segment i-1 (see the module docstring)."""
+        if on == self.relaying or self.index == 1:
+            return
+        self.relaying = on
+        below = segment_name(self.index - 1)
+        if on:
+            self.get_logger().warning(f"{below} is silent: relaying the chain with a gap at {below}")
+            if self.index > 2:
+                self._bypass = self.create_subscription(PoseArray, segment_topic(self.index - 2, "chain"),
+                                                        self._on_bypass, state_qos(int(self.values["qos_depth"])),
+                                                        raw=True)
+            if self.index == 2 and self.pq is not None and self._chain_bytes is None:
+                self._publish_gapped(None)
+        else:
+            self.get_logger().info(f"{below} is heard again: relaying its chain")
+            if self._bypass is not None:
+                self.destroy_subscription(self._bypass)
+                self._bypass = None
+            self._bypass_pending.clear()
+            self._stamps.forget("bypass")
+
     # ------------------------------------------------------------------ neighbours
     def _on_neighbour(self, j, data):
-        ns, frame, child, _ = decode_transform_stamped(data)
-        if child != segment_frame(j) or frame != segment_frame(j - 1):
-            self.get_logger().warning(f"{segment_name(j)}/local_pose has frames {frame!r} -> {child!r}, expected "
-                                      f"{segment_frame(j - 1)!r} -> {segment_frame(j)!r}", throttle_duration_sec=5.0)
-        if ns > self._nb_ns[j]:
+        """local_pose of neighbour j (serialized TransformStamped): checked, then only its stamp is used."""
+        try:
+            ns, frame, child, pq = decode_transform_stamped(data)
+            x = pq.tolist()
+            reason = None
+            if child != segment_frame(j) or frame != segment_frame(j - 1):
+                reason = (f"frames {frame!r} -> {child!r}, expected {segment_frame(j - 1)!r} -> "
+                          f"{segment_frame(j)!r}")
+            elif not np.all(np.isfinite(pq)):
+                reason = "transform holds NaN or inf"
+            elif abs((x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) ** 0.5 - 1.0) > DEFAULT_UNIT_TOL:
+                reason = f"non-unit quaternion, |q| = {(x[3] ** 2 + x[4] ** 2 + x[5] ** 2 + x[6] ** 2) ** 0.5:.9g}"
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            ns, reason = None, "undecodable TransformStamped payload"
+        if reason is None:
+            verdict = self._stamps.check(("local_pose", j), ns)
+            if verdict not in (NEW, SAME, RESTART):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(self._sub_nb[self._neighbours.index(j)].topic_name, reason)
+            return
+        if ns > self._nb_ns[j] or verdict == RESTART:
             self._nb_ns[j] = ns
         self._nb_heard[j] = True
+        self._nb_ever[j] = True
 
     def _watch_tick(self):
-        """Every watch_period: count the periods each neighbour stayed quiet while our own states came."""
-        if self._own_heard:
-            self._own_started = True
+        """Every watch_period: count the periods each neighbour stayed quiet while our own state is newer than
+        its newest pose; bridge a silent segment below."""
+        if self.stamp_ns >= 0:
             for j in self._neighbours:
-                self._nb_quiet[j] = 0 if self._nb_heard[j] else self._nb_quiet[j] + 1
-        self._own_heard = False
+                behind = self._nb_ns[j] < self.stamp_ns
+                self._nb_quiet[j] = self._nb_quiet[j] + 1 if behind and not self._nb_heard[j] else 0
         for j in self._neighbours:
             self._nb_heard[j] = False
         self._check_neighbours()
@@ -233,18 +352,16 @@ class SegmentNode(Node):
         if all is well.
 
         A neighbour is silent when no local_pose came from it for ``silence_timeout`` wall s (counted in
-        watch periods) while our own joint states kept coming; it lags when its newest pose is more than
-        ``neighbour_timeout`` sim s behind our own state.
+        watch periods) while our own newest state is newer than its newest pose; it lags when its newest pose
+        is more than ``neighbour_timeout`` sim s behind our own state.
         """
         problems = []
-        if not self._own_started:
+        if self.stamp_ns < 0:
             return problems              # the arm has not started
-        period = float(self.values["watch_period"])
-        silence = float(self.values["silence_timeout"])
         lag_ns = int(round(float(self.values["neighbour_timeout"]) * 1e9))
         for j in self._neighbours:
-            quiet = self._nb_quiet[j] * period
-            if quiet >= silence:
+            quiet = self._quiet(j)
+            if quiet >= self._limit(j, "silence_timeout") - 1e-9:
                 since = "never heard" if self._nb_ns[j] < 0 else f"silent for {quiet:.1f} s"
                 problems.append((j, "silent", f"{segment_name(j)} {since}"))
             elif self._nb_ns[j] >= 0 and self.stamp_ns - self._nb_ns[j] > lag_ns:
@@ -252,21 +369,35 @@ class SegmentNode(Node):
                 problems.append((j, "lagging", f"{segment_name(j)} lags by {lag:.3f} s"))
         return problems
 
+    def _quiet(self, j):
+        """Wall seconds neighbour j has been quiet while behind us (in watch periods)."""
+        return self._nb_quiet[j] * float(self.values["watch_period"])
+
+    def _limit(self, j, name):
+        """The timeout ``name`` (wall s) for neighbour j: at least startup_grace while it was never heard."""
+        value = float(self.values[name])
+        return value if self._nb_ever[j] else max(value, float(self.values["startup_grace"]))
+
     def _check_neighbours(self):
         problems = self.neighbour_report()
+        below = self.index - 1
+        if below >= 1:
+            self._set_relay(self.stamp_ns >= 0 and self._nb_ns[below] < self.stamp_ns
+                            and self._quiet(below) >= self._limit(below, "bridge_timeout") - 1e-9)
         key = tuple((j, kind) for j, kind, _ in problems)
         if key == self._reported:
             return
         self._reported = key
         name = self.get_name()
+        gap = segment_name(self.index - 1) if self.relaying else ""
         if problems:
-            text = "; ".join(t for _, _, t in problems)
+            text = "; ".join(t for _, _, t in problems) + (f"; relaying the chain with a gap at {gap}" if gap else "")
             self.get_logger().warning(f"neighbour trouble: {text}")
             silent = [segment_name(j) for j, k, _ in problems if k == "silent"]
             lagging = [segment_name(j) for j, k, _ in problems if k == "lagging"]
-            st = diag.status(name, name, diag.WARN, text, {"silent": silent, "lagging": lagging})
+            st = diag.status(name, name, diag.WARN, text, {"silent": silent, "lagging": lagging, "gap": gap})
         else:
-            st = diag.status(name, name, diag.OK, "neighbours OK", {"silent": [], "lagging": []})
+            st = diag.status(name, name, diag.OK, "neighbours OK", {"silent": [], "lagging": [], "gap": ""})
         self._pub_diag.publish(diag.array(max(self.stamp_ns, 0), st))
 
 

@@ -22,6 +22,23 @@ Timing modes:
 - **real-time** (``realtime: true``): it steps on a timer at 1/dt; a segment whose newest command is older
   than ``max_command_age`` (sim s) is held still and reported on /diagnostics.
 
+A segment without a command (lock-step): once the run has started (every segment commanded once), a
+segment whose command for the current state has not come ``command_timeout`` wall s after the state was
+published is marked *lost*: the state is stepped with it held still (its legs keep their lengths), and it
+is held and no longer waited for at every later step, reported on /diagnostics (WARN, ``held``), until a
+command for it comes again, from which state on lock-step waits for it again. With every segment lost
+(the controller is gone) the simulator steps at real-time pace (one step per dt of wall time, at most
+1 kHz), every leg held, so that simulated time goes on as for a real arm and a restarted controller finds
+a live state to answer. A healthy lock-step run never reaches the timeout, and stays deterministic.
+
+Bad input: a command that is not six finite velocities named ``segNN_leg1..6``, stamped after the
+current state (from the future) or before the newest command of its segment (from the past), and a
+reference Path on ``controller/path`` that the controller would refuse (empty, NaN, non-unit quaternion,
+fewer than 2 poses, out of reach) are rejected, counted and reported as ``simulator/inputs`` on
+/diagnostics (:mod:`octo_ros.nodes.guard`); nothing in them reaches the arm. Legs never go past the
+limits: a step that would is clamped (:class:`~octo_ros.sim.ArmSimulator`), counted in
+``clamped_leg_steps`` and reported WARN (which leg, which limit) in the next report.
+
 It starts once its own endpoints are matched (``autostart``), or when ``simulator/start``
 (std_srvs/Trigger) is called.
 """
@@ -51,7 +68,6 @@ from . import (
     SIMULATOR_REFERENCE,
     SIMULATOR_TIP,
     WORLD_FRAME,
-    decode_leg_values,
     encode_joint_state,
     joint_names_blob,
     latched_qos,
@@ -62,12 +78,12 @@ from . import (
 )
 from . import diagnostics as diag
 from .conversions import (
-    check_path,
     leg_joint_names,
     matrices_to_path,
     matrix_to_pose,
     ns_to_time,
 )
+from .guard import NEW, SAME, InputGuard, StampGate, leg_values
 from .params import ParamSpec, declare
 
 __all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
@@ -84,6 +100,8 @@ SIMULATOR_SPECS = [
               "sim s.", min=0.0),
     ParamSpec("resend_period", 1.0, "Lock-step: publish the current state again when not all commands "
               "arrived within this long, wall s.", min=0.01),
+    ParamSpec("command_timeout", 1.5, "Lock-step: a segment whose command has not come this long after the "
+              "state was published is held still and stepped without (0: wait for ever), wall s.", min=0.0),
     ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
@@ -186,15 +204,25 @@ class SimulatorNode(Node):
         self._next_diag = 0.0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._state_wall = None
+        self._sent_wall = None
         self._resends = 0
         self._limit_logged = False
+        self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
+        # commands: older than the newest of their segment = from the past, after the state = from the future
+        self._stamps = StampGate(self, 0.0, now_ns=lambda: self.state_ns)
+        self._lost = np.zeros(N, dtype=bool)   # lock-step: held and not waited for (no command in time)
+        self._armed = False                    # lock-step: every segment was commanded once
+        self._pace = None                      # lock-step, every segment lost: real-time pacing timer
+        self._clamp_note = ""                  # clamping since the last report ("" if none)
         self._publish_reference(self.trajectory.dense(int(values["reference_points"])))
         if values["autostart"]:
             self._gate = self.create_timer(0.02, self._check_gate, clock=self._steady)
         self._watchdog = None
         if not self.realtime:
-            period = max(0.01, 0.25 * float(values["resend_period"]))
-            self._watchdog = self.create_timer(period, self._check_resend, clock=self._steady)
+            periods = [float(values["resend_period"])] + [float(values["command_timeout"])] * (
+                float(values["command_timeout"]) > 0)
+            self._watchdog = self.create_timer(max(0.01, 0.25 * min(periods)), self._check_resend,
+                                               clock=self._steady)
         wait = "waiting for the graph" if values["autostart"] else "waiting for simulator/start"
         self.get_logger().info(f"{N} segments, dt = {self.dt:g} s, "
                                f"{'real-time' if self.realtime else 'lock-step'}; {wait}")
@@ -261,7 +289,9 @@ class SimulatorNode(Node):
             if mp > 0 and t >= self._next_markers - 1e-12:
                 self._next_markers = t + mp
                 self._pub_markers.publish(arm_markers(self.arm, sim.G_T, sim.local_T, ns))
-        self._state_wall = self._steady.now()
+        self._sent_wall = self._steady.now()       # last publication (resends included)
+        if not resend:
+            self._state_wall = self._sent_wall      # first publication of this state
 
     def clock_due(self, t):
         period = float(self.values["clock_period"])
@@ -275,6 +305,9 @@ class SimulatorNode(Node):
         if level == diag.OK and period > 0 and t < self._next_diag - 1e-12:
             return
         self._next_diag = t + period
+        if level == diag.OK and self._clamp_note:
+            level, message = diag.WARN, f"step {self.sim.k}: legs clamped to the limits: {self._clamp_note}"
+        self._clamp_note = ""
         values = {"step": self.sim.k, "sim_time_s": float(t), "mode": "realtime" if self.realtime else "lockstep",
                   "clamped_leg_steps": int(self.clamped), "held": list(self._held_prev)}
         values.update(extra or {})
@@ -309,34 +342,104 @@ class SimulatorNode(Node):
             self._report(self.sim.t, self.state_ns, diag.ERROR, self.failed,
                          {"stop_segment": int(exc.segments[0])})
             return False
-        self.clamped += int(rep.speed_clamped.sum() + rep.length_clamped.sum())
+        n = int(rep.speed_clamped.sum() + rep.length_clamped.sum())
+        if n:
+            self.clamped += n
+            self._clamp_note = self._clamp_text(rep, n)
         self._rates = (self.sim.legs - legs_before) / self.dt     # what the legs really did, m/s
         return True
+
+    def _clamp_text(self, rep, n):
+        """One line on the legs a step clamped: how many, the first one and its limit."""
+        lim = self.limits
+        if rep.length_clamped.any():
+            s, k = np.argwhere(rep.length_clamped)[0]
+            which = f"l_max = {lim.l_max:g} m" if self.sim.legs[s, k] >= lim.l_max else f"l_min = {lim.l_min:g} m"
+        else:
+            s, k = np.argwhere(rep.speed_clamped)[0]
+            which = f"v_max = {lim.v_max:g} m/s"
+        return f"{n} leg(s) this step, first segment {s + 1} leg {k + 1} at {which}"
 
     # ------------------------------------------------------------------ lock-step
     def _on_command(self, i, data):
         """A leg_velocity_cmd of segment i (serialized JointState): rates (6,) m/s stamped with the state
         they answer."""
-        got = decode_leg_values(data, self._blobs[i - 1], self._names[i - 1])
-        ns, rates = (got[0], got[2]) if got is not None else (-1, ())
-        if len(rates) != 6 or not np.isfinite(rates).all():
-            self.get_logger().warning(f"segment_{i:02d}/leg_velocity_cmd: malformed command ignored (need 6 "
-                                      f"finite velocities named seg{i:02d}_leg1..6)", throttle_duration_sec=1.0)
+        ns, rates, reason = leg_values(data, self._blobs[i - 1], self._names[i - 1], "velocity")
+        if reason is None:
+            verdict = self._stamps.check(i, ns)
+            if verdict not in (NEW, SAME):
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(self._subs[i - 1].topic_name, reason)
             return
+        if verdict == SAME:
+            return                      # a repeat answer (resend)
         if self.realtime:
-            if ns >= self._latest_ns[i - 1]:
-                self._latest_ns[i - 1] = ns
-                self._latest[i - 1] = rates
+            self._latest_ns[i - 1] = ns
+            self._latest[i - 1] = rates
             return
-        if not self.started or ns != self.state_ns:
-            return                      # a repeat answer to an earlier state, or not started
+        if not self.started:
+            return
+        if self._lost[i - 1]:
+            self._rejoin(i)
+        if ns != self.state_ns:
+            return                      # an answer to an earlier state
         self._cmd[i - 1] = rates
         self._have[i - 1] = True
-        if self._have.all():
-            cmd = self._cmd.copy()
-            self._have[:] = False
-            if self._advance(cmd):
-                self.publish_state()
+        self._maybe_step()
+
+    def _maybe_step(self):
+        """Lock-step: advance once every segment not lost holds its command for the current state."""
+        have, lost = self._have, self._lost
+        if not have.any() or not (have | lost).all():
+            return
+        cmd = np.where(lost[:, None], 0.0, self._cmd)
+        self._have[:] = False
+        if not lost.any():
+            self._armed = True
+        if self._advance(cmd, hold=lost.copy() if lost.any() else None):
+            self.publish_state()
+
+    def _held_names(self):
+        return tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(self._lost))
+
+    def _rejoin(self, i):
+        """A command for lost segment ``i`` came: lock-step waits for it again from now on."""
+        self._lost[i - 1] = False
+        self._held_prev = self._held_names()
+        self.get_logger().info(f"t = {self.sim.t:g} s: segment_{i:02d} commanded again; lock-step waits for it")
+        self._report(self.sim.t, self.state_ns, diag.OK, f"segment_{i:02d} commanded again", {})
+        if self._pace is not None:
+            self.destroy_timer(self._pace)
+            self._pace = None
+
+    def _mark_lost(self, waited):
+        """Lock-step: the segments still without a command for the current state are held from now on."""
+        newly = ~self._have & ~self._lost
+        self._lost |= newly
+        held = self._held_names()
+        self._held_prev = held
+        names = [f"segment_{i + 1:02d}" for i in np.flatnonzero(newly)]
+        text = (f"t = {self.sim.t:g} s: no command from {', '.join(names[:5])}{' ...' if len(names) > 5 else ''} "
+                f"for {waited:.2f} s; holding {len(held)} segment(s) still and stepping without them")
+        self.get_logger().warning(text)
+        self._report(self.sim.t, self.state_ns, diag.WARN, f"holding {len(held)} segment(s): no command for "
+                     f"{float(self.values['command_timeout']):g} s", {})
+        if self._lost.all():
+            if self._pace is None:
+                self._pace = self.create_timer(max(self.dt, 1e-3), self._on_pace, clock=self._steady)
+        else:
+            self._maybe_step()
+
+    def _on_pace(self):
+        """Lock-step with every segment lost: one step per dt of wall time, every leg held."""
+        if not self._lost.all():
+            self.destroy_timer(self._pace)
+            self._pace = None
+            return
+        self._have[:] = False
+        if self._advance(np.zeros((self.arm.N, 6)), hold=self._lost.copy()):
+            self.publish_state()
 
     def _check_resend(self):
         if not self.started or self.failed or self._state_wall is None:
@@ -345,8 +448,15 @@ class SimulatorNode(Node):
         if limit > 0 and self.sim.t >= limit - 1e-12:
             return
         waited = (self._steady.now() - self._state_wall).nanoseconds * 1e-9
-        if waited >= float(self.values["resend_period"]):
-            missing = [f"segment_{i + 1:02d}" for i in np.flatnonzero(~self._have)]
+        timeout = float(self.values["command_timeout"])
+        if self._lost.all():
+            return                      # paced by _on_pace
+        if self._armed and timeout > 0 and waited >= timeout:
+            self._mark_lost(waited)
+            return
+        since = (self._steady.now() - self._sent_wall).nanoseconds * 1e-9
+        if since >= float(self.values["resend_period"]):
+            missing = [f"segment_{i + 1:02d}" for i in np.flatnonzero(~self._have & ~self._lost)]
             self._resends += 1
             self.get_logger().warning(
                 f"t = {self.sim.t:g} s: no command yet from {', '.join(missing[:5])}"
@@ -379,11 +489,16 @@ class SimulatorNode(Node):
         self._pub_ref.publish(matrices_to_path(T, self.state_ns, WORLD_FRAME))
 
     def _on_path(self, msg):
-        reason = check_path(msg)
-        if reason:
-            return                      # the controller reports bad paths
-        pts = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses])
-        self._publish_reference(pts)
+        """A new reference (nav_msgs/Path): published densely sampled on simulator/reference once the
+        controller's checks pass (:func:`~octo_ros.nodes.controller.reference_from_path`)."""
+        from .controller import reference_from_path
+
+        try:
+            traj = reference_from_path(msg, self.arm, self.limits.l_max)
+        except ValueError as exc:
+            self.guard.reject(self._sub_path.topic_name, str(exc))
+            return
+        self._publish_reference(traj.dense(int(self.values["reference_points"])))
 
 
 def main(args=None):

@@ -11,18 +11,24 @@ is the ground truth:
 - ``latency`` (s): a measurement is published once simulated time has passed its stamp + latency; the
   simulated time is that of the newest ground-truth pose, so the delay is deterministic in lock-step;
 - ``dropout`` (probability): a measurement is lost with this probability.
+
+A ground-truth pose that is malformed (NaN, non-unit quaternion, not in ``world``) or stamped from the
+past or the future (:mod:`octo_ros.nodes.guard`) is rejected, counted and reported as
+``tip_vision/inputs`` on /diagnostics; no measurement is made from it.
 """
 from __future__ import annotations
 
 from collections import deque
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
 from ..kinematics import exp_so3
-from . import SIMULATOR_TIP, VISION_TIP, WORLD_FRAME, default_use_sim_time, node_main, state_qos
+from . import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME, default_use_sim_time, node_main, state_qos
 from .conversions import check_pose_stamped, matrix_to_pose_stamped, pose_stamped_to_matrix, time_to_ns
+from .guard import NEW, RESTART, SAME, InputGuard, StampGate
 from .params import ParamSpec, declare
 
 __all__ = ["TipVisionNode", "TIP_VISION_SPECS", "main"]
@@ -35,6 +41,8 @@ TIP_VISION_SPECS = [
     ParamSpec("rate", 0.0, "Measurements per simulated second, Hz (0: one per ground-truth pose).", min=0.0),
     ParamSpec("latency", 0.0, "Delay between taking and publishing a measurement, sim s.", min=0.0),
     ParamSpec("dropout", 0.0, "Probability that a measurement is lost.", min=0.0, max=1.0),
+    ParamSpec("stamp_tolerance", 0.5, "A ground-truth pose stamped more than this ahead of the ROS clock is "
+              "rejected as from the future, sim s.", min=0.0),
     ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
 ]
 
@@ -60,6 +68,9 @@ class TipVisionNode(Node):
         self._last_ns = -1               # newest ground-truth stamp seen
         self._next_sample_ns = None
         self._last_out = None            # (stamp ns, message) last published, for resends
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self.guard = InputGuard(self, self._pub_diag, lambda: self._last_ns)
+        self._stamps = StampGate(self, float(values["stamp_tolerance"]))
 
     @property
     def passthrough(self) -> bool:
@@ -81,18 +92,22 @@ class TipVisionNode(Node):
 
     def _on_truth(self, msg):
         ns = time_to_ns(msg.header.stamp)
-        if ns == self._last_ns:
-            if self._last_out is not None and self._last_out[0] == ns:
-                self._pub.publish(self._last_out[1])         # the simulator resent this state
-            return
-        if ns < self._last_ns:
-            self._queue.clear()                              # the simulator restarted
-            self._next_sample_ns = None
-        self._last_ns = ns
         reason = check_pose_stamped(msg, WORLD_FRAME)
-        if reason:
-            self.get_logger().warning(f"ground-truth tip pose ignored: {reason}", throttle_duration_sec=1.0)
+        if reason is None:
+            verdict = self._stamps.check("truth", ns)
+            if verdict == SAME:
+                if self._last_out is not None and self._last_out[0] == ns:
+                    self._pub.publish(self._last_out[1])     # the simulator resent this state
+                return
+            if verdict == RESTART:
+                self._queue.clear()                          # the simulator restarted
+                self._next_sample_ns = None
+            elif verdict != NEW:
+                reason = verdict
+        if reason is not None:
+            self.guard.reject(self._sub.topic_name, reason)
             return
+        self._last_ns = ns
         if self.passthrough:
             self._publish(ns, msg)
             return

@@ -1,0 +1,196 @@
+"""What every node does with a bad message: check it, reject it, count it, say so on ``/diagnostics``.
+
+A node never lets a malformed message change the arm: it checks every message before using it and drops
+the ones that fail with one line saying why. :class:`InputGuard` counts them (in total and per topic) and
+publishes a ``<node>/inputs`` DiagnosticStatus (WARN) with the count and the last reason, at once for the
+first one and then at most every ``period`` wall s while more come; after ``quiet_after`` wall s without a
+rejection it publishes one OK status with the total.
+
+Stamp rule (:class:`StampGate`), per stream (every stream of the graph has one writer, which publishes its
+stamps in order; a repeat of the newest stamp is the normal answer to a resend):
+
+- older than the newest stamp accepted on the stream: rejected as *from the past*, unless the node's ROS
+  clock went back below that newest stamp by more than the tolerance (the simulator restarted; with the
+  wall clock instead of /clock: a stamp 0), which restarts the stream;
+- more than ``stamp_tolerance`` sim s ahead of the node's ROS clock (simulated time from /clock): rejected
+  as *from the future*. The check starts once the clock has ticked past 0, so a node started into a
+  running graph accepts its first state before its first /clock.
+"""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+
+from ..kinematics.quaternion import DEFAULT_UNIT_TOL
+from . import decode_joint_state, decode_leg_values
+from . import diagnostics as diag
+
+__all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "chain_rows_problem", "GAP_ROW"]
+
+NEW, SAME, RESTART = "new", "same", "restart"
+
+#: The pose a segment relays for a neighbour it cannot hear: every field NaN ("unknown"), never a pose.
+GAP_ROW = np.full(7, np.nan)
+
+
+class StampGate:
+    """The stamp rule of the module docstring for the streams of one node.
+
+    :param node: the rclpy node (its ROS clock is the reference).
+    :param tolerance_s: how far ahead of the clock a stamp may be, sim s.
+    :param now_ns: callable() -> the reference time in ns, or None (default: the node's ROS clock when it runs
+        on /clock and has ticked past 0, else None: no future check).
+    """
+
+    def __init__(self, node, tolerance_s: float, now_ns=None):
+        self.node = node
+        self.tol_ns = int(round(float(tolerance_s) * 1e9))
+        self.newest = {}
+        self._now = now_ns
+
+    def now(self):
+        """Reference time, ns, or None when the clock cannot judge (wall clock, or /clock not started)."""
+        if self._now is not None:
+            return self._now()
+        clock = self.node.get_clock()
+        if not clock.ros_time_is_active:
+            return None
+        ns = clock.now().nanoseconds
+        return ns if ns > 0 else None
+
+    def check(self, key, ns: int):
+        """NEW, SAME or RESTART (accepted; NEW and RESTART make ``ns`` the newest), or a one-line reason."""
+        last = self.newest.get(key)
+        if ns == last:
+            return SAME
+        if last is None or ns > last:
+            now = self.now()
+            if now is not None and ns > now + self.tol_ns:
+                return (f"stamp {ns * 1e-9:.9g} s is {(ns - now) * 1e-9:.6g} s in the future of the clock "
+                        f"({now * 1e-9:.9g} s; stamp_tolerance {self.tol_ns * 1e-9:g} s)")
+            self.newest[key] = ns
+            return NEW
+        clock_active = self._now is not None or self.node.get_clock().ros_time_is_active
+        if clock_active:
+            now = self._now() if self._now is not None else self.node.get_clock().now().nanoseconds
+            restarted = now < last - self.tol_ns
+        else:
+            restarted = ns == 0
+        if restarted:
+            self.newest[key] = ns
+            return RESTART
+        return f"stamp {ns * 1e-9:.9g} s is from the past (older than {last * 1e-9:.9g} s already received)"
+
+    def forget(self, key=None):
+        """Forget the newest stamp of ``key`` (every stream if None)."""
+        if key is None:
+            self.newest.clear()
+        else:
+            self.newest.pop(key, None)
+
+
+class InputGuard:
+    """Rejected-message bookkeeping of one node (see the module docstring).
+
+    :param node: the rclpy node.  :param publisher: its /diagnostics publisher.
+    :param stamp_ns: callable() -> stamp of the reports, ns (the node's current state).
+    :param period: least wall time between two WARN reports, s.
+    :param quiet_after: wall seconds without a rejection before the OK report, s.
+    """
+
+    def __init__(self, node, publisher, stamp_ns, period: float = 0.25, quiet_after: float = 5.0):
+        self.node = node
+        self.name = f"{node.get_name()}/inputs"
+        self._pub = publisher
+        self._stamp = stamp_ns
+        self.count = 0
+        self.per_topic = {}
+        self.last_topic = ""
+        self.last_reason = ""
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._period_ns = int(period * 1e9)
+        self._quiet_ns = int(quiet_after * 1e9)
+        self._last_pub = None            # steady ns of the last WARN report
+        self._last_reject = None         # steady ns of the last rejection
+        self._pending = False
+        self._timer = node.create_timer(period, self._tick, clock=self._steady)
+
+    def reject(self, topic: str, reason: str) -> None:
+        """Count one rejected message of ``topic`` (relative or absolute name) and report it."""
+        self.count += 1
+        self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
+        self.last_topic, self.last_reason = topic, " ".join(str(reason).split())
+        self.node.get_logger().warning(f"{topic}: message rejected: {self.last_reason}", throttle_duration_sec=1.0)
+        now = self._steady.now().nanoseconds
+        self._last_reject = now
+        if self._last_pub is None or now - self._last_pub >= self._period_ns:
+            self.publish()
+        else:
+            self._pending = True
+
+    def status(self, level=diag.WARN):
+        """The ``<node>/inputs`` DiagnosticStatus (rejected, last_topic, last_reason, per_topic)."""
+        if level == diag.OK:
+            message = f"inputs OK; {self.count} message(s) rejected in total"
+        else:
+            message = f"{self.count} message(s) rejected; last on {self.last_topic}: {self.last_reason}"
+        return diag.status(self.name, self.node.get_name(), level, message, {
+            "rejected": int(self.count), "last_topic": self.last_topic, "last_reason": self.last_reason,
+            "per_topic": dict(self.per_topic)})
+
+    def publish(self, level=diag.WARN) -> None:
+        """Publish the status now."""
+        self._pending = False
+        if level != diag.OK:
+            self._last_pub = self._steady.now().nanoseconds
+        self._pub.publish(diag.array(max(int(self._stamp()), 0), self.status(level)))
+
+    def _tick(self):
+        if self._pending:
+            self.publish()
+        elif self._last_reject is not None and self._steady.now().nanoseconds - self._last_reject >= self._quiet_ns:
+            self._last_reject = None
+            self.publish(diag.OK)
+
+
+def leg_values(data: bytes, blob: bytes, names, field: str):
+    """The leg values of one segment's serialized JointState, checked.
+
+    :param data: serialized sensor_msgs/JointState.  :param blob: :func:`~octo_ros.nodes.joint_names_blob`
+        of ``names``.  :param names: the six joint names ``segNN_leg1..6``.
+    :param field: ``"position"`` (leg lengths, m) or ``"velocity"`` (leg rates, m/s).
+    :return: (stamp ns, values (6,), None), or (None, None, one-line reason).
+    """
+    try:
+        got = decode_leg_values(data, blob, names)
+        if got is None:
+            other = decode_joint_state(data)[1]
+            shown = ", ".join(other[:7]) + (" ..." if len(other) > 7 else "")
+            what = f"{len(other)} joint names" if len(other) != len(names) else "joint names"
+            return None, None, f"{what} [{shown}], expected {names[0]}..{names[-1]}"
+        ns, pos, vel = got
+    except Exception:  # noqa: BLE001 - any undecodable payload is a rejected message, never a crash
+        return None, None, "undecodable JointState payload"
+    values = pos if field == "position" else vel
+    if len(values) != len(names):
+        return None, None, f"{len(values)} {field} values, expected {len(names)} ({names[0]}..{names[-1]})"
+    if not np.all(np.isfinite(values)):
+        return None, None, f"{field} holds NaN or inf"
+    return ns, values, None
+
+
+def chain_rows_problem(pq: np.ndarray, tol: float = DEFAULT_UNIT_TOL):
+    """None if every row (px, py, pz, qx, qy, qz, qw) of a chain is a pose with a unit quaternion or a gap
+    (:data:`GAP_ROW`, every field NaN); else a one-line reason naming the first bad row (1-based segment)."""
+    pq = np.asarray(pq, dtype=float).reshape(-1, 7)
+    gap = np.all(np.isnan(pq), axis=1)
+    bad = ~np.all(np.isfinite(pq), axis=1) & ~gap
+    if bad.any():
+        i = int(np.argmax(bad))
+        return f"pose of segment {i + 1} holds NaN or inf"
+    norm = np.where(gap, 1.0, np.linalg.norm(np.where(gap[:, None], 0.0, pq[:, 3:]), axis=1))
+    off = np.abs(norm - 1.0) > tol
+    if off.any():
+        i = int(np.argmax(off))
+        return f"pose of segment {i + 1}: non-unit quaternion, |q| = {norm[i]:.9g}"
+    return None
