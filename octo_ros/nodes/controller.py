@@ -36,9 +36,10 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   segment N has no segment above it: when its chain stays away ``chain_timeout`` while tip poses keep
   coming, the controller listens to segment N-1's chain too, and uses it with a gap at N once N-1's chain has
   been ahead of N's for ``chain_timeout``. When the gap closes the lost segment is commanded again.
-- **tip_vision silent**: a state whose chain came but no tip pose within ``tip_timeout`` is answered by
-  holding the arm (zero rates), reported, and so is every later state until a tip pose comes again;
-  tracking then resumes from the next state.
+- **tip_vision silent**: once tip poses have come, a state whose chain came but no tip pose within
+  ``tip_timeout`` is answered by holding the arm (zero rates), reported, and so is every later state until
+  a tip pose comes again; tracking then resumes from the next state. (Before the first tip pose the
+  controller waits, as the first messages of a graph coming up may be lost to discovery.)
 - **target out of reach within the leg limits**: steps scaled by the limits for ``stuck_time`` sim s
   without the tip error falling by 1 % are reported (``unreachable``, WARN); the controller keeps trying.
 
@@ -114,8 +115,6 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("chain_timeout", 1.0, "Listen to segment N-1's chain when segment N's has not come this long "
               "while tip poses keep coming; use it (gap at N) once it has been ahead this long, wall s.",
               min=0.01),
-    ParamSpec("startup_grace", 3.0, "tip_timeout and chain_timeout are at least this long while no tip pose / "
-              "no chain was ever heard (start-up discovery), wall s.", min=0.0),
     ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
               "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
     ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
@@ -506,18 +505,16 @@ class ControllerNode(Node):
         """Every 0.05 wall s: tip_vision silent (a chain waits for its tip pose), segment N silent."""
         now = self._steady.now().nanoseconds
         waiting = [s for s in self._chains if s > self._answered_ns]
-        grace = float(self.values["startup_grace"])
-        if waiting and not self.vision_silent:
+        if waiting and not self.vision_silent and self._newest_tip_ns >= 0:
             first = min(self._chain_wall.get(s, now) for s in waiting)
-            limit = float(self.values["tip_timeout"])
-            if now - first >= (limit if self._newest_tip_ns >= 0 else max(limit, grace)) * 1e9:
+            if now - first >= float(self.values["tip_timeout"]) * 1e9:
                 self.vision_silent = True
                 self.get_logger().warning(f"no tip pose for {(now - first) * 1e-9:.2f} s after the chain of t = "
                                           f"{min(waiting) * 1e-9:g} s: tip_vision silent, holding the arm")
                 self._try(max(waiting))
         timeout = float(self.values["chain_timeout"]) * 1e9
-        first = timeout if self._newest_chain_ns >= 0 else max(timeout, grace * 1e9)
-        if self._tip_ahead is not None and now - self._tip_ahead >= first and self._bypass is None:
+        if (self._tip_ahead is not None and now - self._tip_ahead >= timeout and self._bypass is None
+                and self._newest_chain_ns >= 0):
             self._set_bypass(True, f"no chain from {segment_name(self.arm.N)} for "
                                    f"{(now - self._tip_ahead) * 1e-9:.2f} s while tip poses come")
         if (self._bypass is not None and not self.n_silent and self._bypass_ahead is not None

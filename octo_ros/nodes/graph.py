@@ -558,8 +558,10 @@ def _child_preexec():  # pragma: no cover - runs in the child
         pass
 
 
-def _spawn(params, options):
-    """Start one ``python -m octo_ros.nodes.X`` per node; returns [(name, Popen, log path)]."""
+def _spawn(params, options, names=None):
+    """Start one ``python -m octo_ros.nodes.X`` per node (of ``names``, default all: a node killed can be
+    started again alone); returns [(name, Popen, log path)]. Output goes to ``<log_dir>/<name>.log``
+    (appended)."""
     log_dir = Path(options.log_dir or tempfile.mkdtemp(prefix="octo_graph_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     pfile = _params_file(params, options, log_dir)
@@ -572,14 +574,14 @@ def _spawn(params, options):
     env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
     procs = []
     try:
-        for name in params:
+        for name in params if names is None else names:
             module = "segment" if name.startswith("segment_") else _MODULES[name]
             cmd = [sys.executable, "-m", f"octo_ros.nodes.{module}", "--executor", options.executor, "--ros-args",
                    "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
             if module == "segment":
                 cmd += ["-p", f"index:={params[name]['index']}"]
             log_path = log_dir / f"{name}.log"
-            with open(log_path, "w") as log:
+            with open(log_path, "a") as log:
                 p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
                                      preexec_fn=_child_preexec if sys.platform.startswith("linux") else None)
             procs.append((name, p, log_path))

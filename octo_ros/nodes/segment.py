@@ -16,8 +16,9 @@ Segment i (NN = i, two digits):
   sim s behind) is reported on ``/diagnostics`` by name (checked every ``watch_period`` wall s: with the
   defaults a dead neighbour is reported 0.25-0.30 s after its last message; one never heard yet only after
   ``startup_grace``, as the first messages of a graph coming up may be lost to discovery);
-- bridges a silent segment below it: once segment i-1 has been silent ``bridge_timeout`` (longer than the
-  report, so that a slow neighbour is reported but not bridged), segment i subscribes to the chain of
+- bridges a lost segment below it: once segment i-1, heard before (its local_pose or its chain), has been
+  silent ``bridge_timeout`` (longer than the report, so that a slow neighbour is reported but not
+  bridged), segment i subscribes to the chain of
   segment i-2 (created on demand, destroyed when i-1 is heard again) and relays a chain with a *gap* at
   i-1, a pose whose seven fields are NaN (:data:`~octo_ros.nodes.guard.GAP_ROW`: "unknown", never a pose),
   so that the segments above and the controller keep hearing every segment that is alive. The controller
@@ -76,10 +77,10 @@ SEGMENT_SPECS = [
               "reported as lagging, sim s.", min=0.0),
     ParamSpec("silence_timeout", 0.25, "A neighbour not heard from for this long while our own state is newer "
               "than its newest pose is reported as silent, wall s.", min=0.01),
-    ParamSpec("bridge_timeout", 1.0, "The segment below silent this long: relay the chain with a gap there "
+    ParamSpec("bridge_timeout", 0.5, "The segment below silent this long: relay the chain with a gap there "
               "(bridging it), wall s.", min=0.01),
-    ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported (and bridged) only after this long "
-              "since our first state (start-up discovery), wall s.", min=0.0),
+    ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported only after this long since our "
+              "first state (start-up discovery; it is never bridged), wall s.", min=0.0),
     ParamSpec("watch_period", 0.05, "Period of the neighbour watch, wall s.", min=0.01),
     ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
               "from the future (keep it above the simulator's clock_period), sim s.", min=0.0),
@@ -246,6 +247,10 @@ class SegmentNode(Node):
         ns = self._check_chain(data, "chain", self.index - 1, self._sub_chain.topic_name)
         if ns is None:
             return
+        j = self.index - 1                 # its chain is word from segment i-1 too
+        if ns > self._nb_ns[j]:
+            self._nb_ns[j] = ns
+        self._nb_heard[j] = self._nb_ever[j] = True
         if ns > self.stamp_ns and len(self._pending) > 100:
             return                      # our joint states stopped: keep no more
         if ns == self.stamp_ns:
@@ -382,8 +387,8 @@ class SegmentNode(Node):
         problems = self.neighbour_report()
         below = self.index - 1
         if below >= 1:
-            self._set_relay(self.stamp_ns >= 0 and self._nb_ns[below] < self.stamp_ns
-                            and self._quiet(below) >= self._limit(below, "bridge_timeout") - 1e-9)
+            self._set_relay(self.stamp_ns >= 0 and self._nb_ever[below] and self._nb_ns[below] < self.stamp_ns
+                            and self._quiet(below) >= float(self.values["bridge_timeout"]) - 1e-9)
         key = tuple((j, kind) for j, kind, _ in problems)
         if key == self._reported:
             return

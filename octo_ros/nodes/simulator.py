@@ -307,6 +307,10 @@ class SimulatorNode(Node):
         self._next_diag = t + period
         if level == diag.OK and self._clamp_note:
             level, message = diag.WARN, f"step {self.sim.k}: legs clamped to the limits: {self._clamp_note}"
+        elif level == diag.OK and self._held_prev:
+            level = diag.WARN
+            message = f"step {self.sim.k}: holding {', '.join(self._held_prev[:5])}" + (
+                " ..." if len(self._held_prev) > 5 else "") + " (no command)"
         self._clamp_note = ""
         values = {"step": self.sim.k, "sim_time_s": float(t), "mode": "realtime" if self.realtime else "lockstep",
                   "clamped_leg_steps": int(self.clamped), "held": list(self._held_prev)}
