@@ -43,6 +43,9 @@ class UnreachableLegsError(ValueError):
 
 def _step_limits(xi, h):
     """Scale Newton steps so that no segment moves more than half its height or turns over 0.5 rad."""
+    # the common (warm) case: every component far inside both limits, nothing to scale
+    if np.abs(xi).max() < min(0.25 * float(h.min()), 0.25):
+        return xi
     v = np.sqrt(np.einsum("ni,ni->n", xi[:, :3], xi[:, :3]))
     w = np.sqrt(np.einsum("ni,ni->n", xi[:, 3:], xi[:, 3:]))
     scale = np.minimum(1.0, np.minimum(0.5 * h / np.maximum(v, 1e-300), 0.5 / np.maximum(w, 1e-300)))
