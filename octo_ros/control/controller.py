@@ -175,7 +175,8 @@ class ArmController:
             else:
                 if self.t0 is not None and t - self.t0 > cfg.regulate_timeout:
                     raise ResolutionError(f"tip did not reach the start point within {cfg.regulate_timeout:g} s "
-                                          f"(still {np.linalg.norm(p_tip - p0):.3g} m away)")
+                                          f"(still {np.linalg.norm(p_tip - p0):.3g} m away; start_tolerance = "
+                                          f"{cfg.start_tolerance:g} m must exceed the tip measurement noise)")
                 return p0, -K * (p_tip - p0)
         tau = t - self.t_track0
         if tau >= cfg.duration - 1e-12:

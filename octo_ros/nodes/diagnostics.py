@@ -19,14 +19,22 @@ WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 
-_LEVELS = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+
+def _level_int(level) -> int:
+    """A DiagnosticStatus level (bytes, as rclpy gives it and as the constants are, or int) as an int."""
+    if isinstance(level, (bytes, bytearray)):
+        return level[0]
+    return int(level)
+
+
+_LEVELS = {_level_int(OK): "OK", _level_int(WARN): "WARN", _level_int(ERROR): "ERROR", _level_int(STALE): "STALE"}
 
 
 def level_name(level) -> str:
     """"OK" | "WARN" | "ERROR" | "STALE" of a DiagnosticStatus level (bytes or int)."""
-    if isinstance(level, (bytes, bytearray)):
-        level = level[0]
-    return _LEVELS.get(int(level), str(level))
+    n = _level_int(level)
+    return _LEVELS.get(n, str(n))
 
 
 def _text(value) -> str:

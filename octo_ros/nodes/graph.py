@@ -90,7 +90,9 @@ def node_parameters(settings, options: GraphOptions) -> dict:
 
     Sections of ``options.config_files`` matching the node's fully qualified name come first, then the run
     settings (arm, controller, limits, dt, trajectory, time limit: the command line wins), then
-    ``options.extra``.
+    ``options.extra``. For a camera that is late, slow or lossy the controller gets ``tip_max_age`` (the
+    latency + 1/rate + 3 dt), for a noisy one ``controller.start_tolerance`` >= 4 noise_position (the tracking
+    mode starts once the measured tip is that close to its start point).
     """
     from .params import load_params_file
 
@@ -126,6 +128,11 @@ def node_parameters(settings, options: GraphOptions) -> dict:
     if "tip_max_age" not in ctrl_p and (late > 0 or float(cam.get("dropout", 0.0)) > 0):
         # a camera that is late, slow or lossy: the controller must not wait for the tip of each state
         ctrl_p["tip_max_age"] = late + 3.0 * float(settings.dt)
+    sigma = float(cam.get("noise_position", 0.0))
+    if sigma > 0 and "controller.start_tolerance" in ctrl_p:
+        # a noisy camera: the measured tip is never within 10 um of the start point; 4 sigma per axis bounds
+        # the measured error with probability 0.999 (a 3-D Gaussian), so tracking starts once regulated
+        ctrl_p["controller.start_tolerance"] = max(float(ctrl_p["controller.start_tolerance"]), 4.0 * sigma)
     return out
 
 

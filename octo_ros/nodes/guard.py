@@ -18,6 +18,8 @@ stamps in order; a repeat of the newest stamp is the normal answer to a resend):
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from rclpy.clock import Clock, ClockType
 
@@ -107,6 +109,7 @@ class InputGuard:
         self.per_topic = {}
         self.last_topic = ""
         self.last_reason = ""
+        self.recent = deque(maxlen=100)  # (topic, reason) of the newest rejections
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._period_ns = int(period * 1e9)
         self._quiet_ns = int(quiet_after * 1e9)
@@ -120,6 +123,7 @@ class InputGuard:
         self.count += 1
         self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
         self.last_topic, self.last_reason = topic, " ".join(str(reason).split())
+        self.recent.append((topic, self.last_reason))
         self.node.get_logger().warning(f"{topic}: message rejected: {self.last_reason}", throttle_duration_sec=1.0)
         now = self._steady.now().nanoseconds
         self._last_reject = now

@@ -362,7 +362,8 @@ class SimulatorNode(Node):
         else:
             s, k = np.argwhere(rep.speed_clamped)[0]
             which = f"v_max = {lim.v_max:g} m/s"
-        return f"{n} leg(s) this step, first segment {s + 1} leg {k + 1} at {which}"
+        legs = int((rep.speed_clamped | rep.length_clamped).sum())
+        return f"{legs} leg(s) this step, first segment {s + 1} leg {k + 1} at {which}"
 
     # ------------------------------------------------------------------ lock-step
     def _on_command(self, i, data):

@@ -88,9 +88,9 @@ class ArmSimulator:
             lo, hi = self.limits.l_min, self.limits.l_max
             length = ((legs < lo) & (legs < self.legs)) | ((legs > hi) & (legs > self.legs))
             if np.any(length):
-                legs = np.where(length, np.clip(legs, min(lo, self.legs.min()), max(hi, self.legs.max())), legs)
-                legs = np.where(length & (legs < lo), np.maximum(lo, np.minimum(self.legs, legs)), legs)
-                legs = np.where(length & (legs > hi), np.minimum(hi, np.maximum(self.legs, legs)), legs)
+                # stop at the limit; a leg already beyond it (e.g. at home) stays where it is, never jumps
+                legs = np.where(length & (legs < lo), np.maximum(np.minimum(lo, self.legs), legs), legs)
+                legs = np.where(length & (legs > hi), np.minimum(np.maximum(hi, self.legs), legs), legs)
         guess = extrapolate(self.local_T_prev, self.local_T)
         local_T = arm.forward_local(legs, guess=guess)
         self.local_T_prev = self.local_T
