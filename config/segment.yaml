@@ -2,9 +2,13 @@
 #   python -m octo_ros.nodes.segment --ros-args --params-file config/arm.yaml --params-file config/segment.yaml \
 #       -p index:=5
 # The index (1..N) is given per node (-p index:=NN); arm.* comes from config/arm.yaml. The section applies
-# to every node (/**): only segments declare these names. scripts/launch_arm.py reads this file too.
+# to every node (/**): only segments declare these names (stamp_tolerance: tip_vision and the controller
+# too, with the same default). scripts/launch_arm.py reads this file too.
 /**:
   ros__parameters:
     neighbour_timeout: 0.05  # A neighbour whose newest pose is this far behind our own state is reported as lagging, sim s. (>= 0)
-    silence_timeout: 2.0  # A neighbour not heard from for this long while our own joint states keep coming is reported as silent, wall s. (>= 0.01)
-    watch_period: 0.5  # Period of the neighbour watch, wall s. (>= 0.01)
+    silence_timeout: 0.25  # A neighbour not heard from for this long while our own state is newer than its newest pose is reported as silent, wall s. (>= 0.01)
+    bridge_timeout: 0.5  # The segment below silent this long: relay the chain with a gap there (bridging it), wall s. (>= 0.01)
+    startup_grace: 3.0  # A neighbour never heard yet is reported only after this long since our first state (start-up discovery; it is never bridged), wall s. (>= 0)
+    watch_period: 0.05  # Period of the neighbour watch, wall s. (>= 0.01)
+    stamp_tolerance: 0.5  # A message stamped more than this ahead of the ROS clock is rejected as from the future (keep it above the simulator's clock_period), sim s. (>= 0)

@@ -16,6 +16,7 @@
     time_limit: 0.0  # Stop stepping at this simulated time, s (0: never). (>= 0)
     max_command_age: 0.02  # Real-time: a command older than this is stale and its segment held, sim s. (>= 0)
     resend_period: 1.0  # Lock-step: publish the current state again when not all commands arrived within this long, wall s. (>= 0.01)
+    command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever), wall s. (>= 0)
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.0  # Simulated seconds between /clock messages (0: every step). (>= 0)

@@ -11,4 +11,5 @@
     rate: 0.0  # Measurements per simulated second, Hz (0: one per ground-truth pose). (>= 0)
     latency: 0.0  # Delay between taking and publishing a measurement, sim s. (>= 0)
     dropout: 0.0  # Probability that a measurement is lost. ([0, 1])
+    stamp_tolerance: 0.5  # A ground-truth pose stamped more than this ahead of the ROS clock is rejected as from the future, sim s. (>= 0)
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

@@ -33,7 +33,7 @@ PROG = "launch_arm"
 DESCRIPTION = ("Run the octopus arm's node graph (simulator, one node per segment, tip camera, controller; "
                "DESIGN.md section 3) on a reference trajectory, print the metrics of DESIGN.md section 4 and "
                "write the run's files, as scripts/simulate.py does without ROS.")
-NODE_CONFIG_FILES = ("simulator.yaml", "segment.yaml", "tip_vision.yaml")
+NODE_CONFIG_FILES = ("simulator.yaml", "segment.yaml", "tip_vision.yaml", "controller_node.yaml")
 _NAMESPACE = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 

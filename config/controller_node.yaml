@@ -1,0 +1,15 @@
+# The controller node's own parameters (octo_ros/nodes/controller.py), in ROS 2 parameter-file format:
+#   python -m octo_ros.nodes.controller --ros-args --params-file config/arm.yaml --params-file config/controller.yaml \
+#       --params-file config/limits.yaml --params-file config/controller_node.yaml
+# Its arm.*, controller.* and limits.* come from config/arm.yaml, controller.yaml and limits.yaml. What it does
+# when a segment is lost, tip_vision falls silent or a target is out of reach within the leg limits (README,
+# "Faults and limits"). scripts/launch_arm.py reads this file too. The section is /** (every node; only the
+# controller declares these names, stamp_tolerance is shared with the segments and tip_vision). tip_max_age is
+# not listed: the launcher sets it for a late, slow or lossy camera unless it is given.
+/**:
+  ros__parameters:
+    on_segment_loss: "hold"  # What to do while a segment is lost (a gap in the chain): hold (the whole arm still) or continue (track with the segments still heard, the lost one held). (one of: hold, continue)
+    tip_timeout: 1.0  # Hold the arm when a state's tip pose has not come this long after its chain (tip_vision silent), wall s. (>= 0.01)
+    chain_timeout: 1.0  # Listen to segment N-1's chain when segment N's has not come this long while tip poses keep coming; use it (gap at N) once it has been ahead this long, wall s. (>= 0.01)
+    stuck_time: 0.5  # Report a target as unreachable within the leg limits when the steps have been scaled by the limits this long without the tip error falling by 1 %, sim s. (>= 0)
+    stamp_tolerance: 0.5  # A message stamped more than this ahead of the ROS clock is rejected as from the future, sim s. (>= 0)
