@@ -275,7 +275,9 @@ def test_realtime_graph_runs(ros_context):
     s = coarse(6, "--time-limit", "0.3")
     res = run_graph(s, GraphOptions(realtime=True))
     assert res.summary["graph"]["timing"] == "realtime"
-    assert len(res.t) > 10 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
+    # real time: the simulator steps every 5 ms of wall time whether or not the graph keeps up, so on a
+    # loaded machine only some of the 60 states are answered in full and recorded (7 seen at load 8)
+    assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
     assert res.stop_reason.startswith("time limit 0.3 s reached")
 
 
