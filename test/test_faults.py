@@ -676,3 +676,40 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
     assert any("v_max" in d[3] for d in warn) and any("l_max" in d[3] for d in warn)
     print(f"\nsimulator clamps: {warn[0][3]} ... {warn[-1][3]}; clamped_leg_steps = "
           f"{warn[-1][4]['clamped_leg_steps']}")
+
+
+def test_fault_parameters_are_declared_with_their_ranges(ros_context):
+    """on_segment_loss (hold | continue, default hold) and the timeouts are declared with a description and
+    a range; on_segment_loss can be switched at run time, and a value outside its choices is refused."""
+    from rclpy.parameter import Parameter
+
+    from octo_ros.nodes.controller import ControllerNode
+    from octo_ros.nodes.segment import SegmentNode
+    from octo_ros.nodes.simulator import SimulatorNode
+
+    s = settings("--segments", "4", "--dt", "0.01")
+    params = node_parameters(s, GraphOptions())
+    ctrl = ControllerNode(context=ros_context, namespace="/octo",
+                          parameter_overrides=[Parameter(k, value=v) for k, v in params["controller"].items()])
+    seg = SegmentNode(2, context=ros_context, namespace="/octo",
+                      parameter_overrides=[Parameter(k, value=v) for k, v in params["segment_02"].items()])
+    sim = SimulatorNode(context=ros_context, namespace="/octo",
+                        parameter_overrides=[Parameter(k, value=v) for k, v in params["simulator"].items()])
+    try:
+        d = ctrl.describe_parameter("on_segment_loss")
+        assert ctrl.policy == "hold" and "hold" in d.description and "continue" in d.description
+        assert ctrl.set_parameters([Parameter("on_segment_loss", value="continue")])[0].successful
+        assert ctrl.policy == "continue"
+        bad = ctrl.set_parameters([Parameter("on_segment_loss", value="sideways")])[0]
+        assert not bad.successful and "hold, continue" in bad.reason and ctrl.policy == "continue"
+        for node, name, default in [(ctrl, "tip_timeout", 1.0), (ctrl, "chain_timeout", 1.0),
+                                    (ctrl, "stuck_time", 0.5), (ctrl, "stamp_tolerance", 0.5),
+                                    (seg, "silence_timeout", 0.25), (seg, "bridge_timeout", 0.5),
+                                    (seg, "startup_grace", 3.0), (seg, "watch_period", 0.05),
+                                    (sim, "command_timeout", 1.5)]:
+            assert node.get_parameter(name).value == default, name
+            d = node.describe_parameter(name)
+            assert d.description.endswith(("wall s.", "sim s.")) and d.floating_point_range, name
+    finally:
+        for n in (ctrl, seg, sim):
+            n.destroy_node()

@@ -200,7 +200,6 @@ class ControllerNode(Node):
         self._qos = qos
         self.guard = InputGuard(self, self._pub_diag, lambda: max(self._answered_ns, 0))
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
-        self.policy = str(values["on_segment_loss"])
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._known = np.full((N, 7), np.nan)   # newest pose heard of each segment (a lost one: as held)
         self.lost = np.zeros(N, dtype=bool)      # segments missing from the chain (gaps), as last answered
@@ -227,6 +226,11 @@ class ControllerNode(Node):
         self._last_status = None
         self._next_diag = 0.0
         self.last_output = None
+
+    @property
+    def policy(self) -> str:
+        """``on_segment_loss``: ``hold`` or ``continue`` (may be set at run time)."""
+        return str(self.values["on_segment_loss"])
 
     # ------------------------------------------------------------------ inputs
     def _decode_chain(self, data, key, count, topic):
@@ -276,7 +280,7 @@ class ControllerNode(Node):
     def _store_chain(self, ns, pq, gaps):
         self._known[~gaps] = pq[~gaps]
         self._chains[ns] = (pq, gaps)
-        self._chain_wall[ns] = self._steady.now().nanoseconds
+        self._chain_wall.setdefault(ns, self._steady.now().nanoseconds)   # a resent chain keeps its first time
         if len(self._chains) > 1000:
             for old in sorted(self._chains)[:-100]:
                 del self._chains[old]

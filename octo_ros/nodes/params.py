@@ -47,7 +47,8 @@ def _node_label(node: Node) -> str:
 
 
 def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, ParamValue]:
-    """Declare ``specs`` on ``node`` and return ``{name: value}`` (overrides applied).
+    """Declare ``specs`` on ``node`` and return ``{name: value}`` (overrides applied), kept current: a value
+    set at run time (``ros2 param set``) is written into the same dict.
 
     Overrides come from the node's ``parameter_overrides`` and ``--ros-args`` (``-p``,
     ``--params-file``). An integer override for a double parameter is converted to float.
@@ -78,6 +79,14 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, ParamValue]:
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ParameterError(f"{_node_label(node)}: parameter {spec.name}: {first}") from None
         values[spec.name] = param.value
+
+    def _track(params: list[Parameter]) -> None:
+        # keep the returned dict current: a node reading values[name] sees a value set at run time
+        for p in params:
+            if p.name in by_name:
+                values[p.name] = p.value
+
+    node.add_post_set_parameters_callback(_track)
 
     with_choices = {s.name: s for s in specs if s.choices is not None}
     if with_choices:
