@@ -7,7 +7,7 @@
 /**:
   ros__parameters:
     neighbour_timeout: 0.05  # A neighbour whose newest pose is this far behind our own state is reported as lagging, sim s. (>= 0)
-    silence_timeout: 0.25  # A neighbour not heard from for this long while our own state is newer than its newest pose is reported as silent, wall s. (>= 0.01)
+    silence_timeout: 0.25  # A neighbour not heard from (pose, heartbeat or chain) for this long is reported as silent, wall s. (>= 0.01)
     bridge_timeout: 0.5  # The segment below silent this long: relay the chain with a gap there (bridging it), wall s. (>= 0.01)
     startup_grace: 3.0  # A neighbour never heard yet is reported only after this long since our first state (start-up discovery; it is never bridged), wall s. (>= 0)
     watch_period: 0.05  # Period of the neighbour watch, wall s. (>= 0.01)

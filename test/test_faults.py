@@ -229,55 +229,60 @@ TRACKING = ("--trajectory", "ellipse", "--controller", "tracking", "--segments",
             "--duration", "60", "--time-limit", "200")
 
 
-@pytest.mark.parametrize("policy", ["hold", "continue"])
-def test_segment_process_killed_and_restarted(policy, tmp_path):
-    """SIGKILL segment_03 of a 4-segment arm mid-run (one process per node): its neighbours report it within
-    0.5 s, segment_04 bridges it, the simulator holds it still, the controller holds the arm (hold) or keeps
-    tracking with segments 1, 2, 4 (continue); started again, it is commanded again and tracking resumes."""
+@pytest.mark.parametrize("policy,k", [("hold", 3), ("continue", 3), ("continue", 4)],
+                         ids=["hold-segment_03", "continue-segment_03", "continue-segment_04"])
+def test_segment_process_killed_and_restarted(policy, k, tmp_path):
+    """SIGKILL segment k of a 4-segment arm mid-run (one process per node): its neighbours report it within
+    0.5 s, the segment above bridges it (for k = N, the last one, the controller listens to segment N-1's
+    chain), the simulator holds it still, the controller holds the arm (hold) or keeps tracking with the
+    other three (continue); started again, it is commanded again and tracking resumes."""
     s = settings(*TRACKING)
+    name = f"segment_{k:02d}"
+    neighbours = [f"segment_{j:02d}" for j in (k - 1, k + 1) if 1 <= j <= 4]
+    others = [i for i in range(1, 5) if i != k]
     with ProcessGraph(s, tmp_path, extra={"controller": {"on_segment_loss": policy}}) as g:
         o = g.obs
         g.spin(lambda: o.sim_t >= 0.6, 120, "the arm to run")
-        tk = g.kill("segment_03")
+        tk = g.kill(name)
 
         def reported(n):
-            return o.first(tk, lambda d: d[1] == n and "segment_03" in _list(d[4], "silent"))
+            return o.first(tk, lambda d: d[1] == n and name in _list(d[4], "silent"))
 
-        g.spin(lambda: reported("segment_02") and reported("segment_04"), 5, "the neighbours' reports")
-        latency = {n: reported(n)[0] - tk for n in ("segment_02", "segment_04")}
-        print(f"\n{policy}: neighbours report segment_03 after {latency} s")
+        g.spin(lambda: all(reported(n) for n in neighbours), 5, "the neighbours' reports")
+        latency = {n: round(reported(n)[0] - tk, 3) for n in neighbours}
+        print(f"\n{policy}, {name} killed: neighbours report it after {latency} s")
         assert max(latency.values()) < 0.5, latency
-        assert "silent for" in reported("segment_02")[3]
-        g.spin(lambda: o.first(tk, _sim_holds("segment_03")), 10, "the simulator to hold segment_03")
-        t_held = o.first(tk, _sim_holds("segment_03"))[0]
-        want = _controller("holding" if policy == "hold" else "tracking", ["segment_03"])
+        assert all("silent for" in reported(n)[3] for n in neighbours)
+        g.spin(lambda: o.first(tk, _sim_holds(name)), 10, f"the simulator to hold {name}")
+        t_held = o.first(tk, _sim_holds(name))[0]
+        want = _controller("holding" if policy == "hold" else "tracking", [name])
         g.spin(lambda: o.first(tk, want), 10, f"the controller to {policy}")
         t_ctrl = max(t_held, o.first(tk, want)[0])
-        print(f"{policy}: simulator holds segment_03 after {t_held - tk:.2f} s, controller {policy}s after "
-              f"{o.first(tk, want)[0] - tk:.2f} s")
+        print(f"{policy}, {name} killed: the simulator holds it after {t_held - tk:.2f} s, the controller "
+              f"{policy}s after {o.first(tk, want)[0] - tk:.2f} s")
         g.spin_for(2.0)
         w1 = time.monotonic()
-        stamps, legs3 = o.legs_between(3, t_ctrl + 0.1, w1)
+        stamps, legs_k = o.legs_between(k, t_ctrl + 0.1, w1)
         assert len(stamps) > 20 and np.all(np.diff(stamps) > 0)       # the arm is stepped on
-        assert np.ptp(legs3, axis=0).max() == 0.0                      # segment 3 held still
-        moved = max(np.ptp(o.legs_between(i, t_ctrl + 0.1, w1)[1], axis=0).max() for i in (1, 2, 4))
+        assert np.ptp(legs_k, axis=0).max() == 0.0                     # the lost segment held still
+        moved = max(np.ptp(o.legs_between(i, t_ctrl + 0.1, w1)[1], axis=0).max() for i in others)
         if policy == "hold":
             assert moved == 0.0
         else:
             assert moved > 1e-3                                        # the others track
             errs = [float(d[4]["tip_error_m"]) for d in o.diag if d[0] > t_ctrl + 0.5 and want(d)]
-            print(f"continue: tip error while segment_03 is lost: max {1e3 * max(errs):.3f} mm")
+            print(f"continue, {name} killed: tip error while it is lost: max {1e3 * max(errs):.3f} mm")
             assert errs and max(errs) < 5e-3
             lost_err = [float(d[4]["lost_residual_m"]) for d in o.diag if d[0] > tk and want(d)]
-            print(f"continue: |Eq. 15 recovery - last pose heard| = {1e3 * lost_err[-1]:.3f} mm")
-        tr = g.restart("segment_03")
+            print(f"continue, {name} killed: |Eq. 15 recovery - last pose heard| = {1e3 * lost_err[-1]:.3f} mm")
+        tr = g.restart(name)
         g.spin(lambda: o.first(tr, _controller("tracking", [])) and o.first(tr, _sim_holds_none), 60,
                "tracking to resume")
         t_back = max(o.first(tr, _controller("tracking", []))[0], o.first(tr, _sim_holds_none)[0])
-        print(f"{policy}: tracking resumes {t_back - tr:.2f} s after the restart")
+        print(f"{policy}, {name} killed: tracking resumes {t_back - tr:.2f} s after the restart")
         g.spin_for(2.0)
         w2 = time.monotonic()
-        assert np.ptp(o.legs_between(3, t_back, w2)[1], axis=0).max() > 1e-4   # segment 3 moves again
+        assert np.ptp(o.legs_between(k, t_back, w2)[1], axis=0).max() > 1e-4   # it moves again
         last = [d for d in o.diag if d[0] > w2 - 0.5 and _controller("tracking", [])(d)]
         assert last and float(last[-1][4]["tip_error_m"]) < 5e-3, last[-1][3] if last else None
 

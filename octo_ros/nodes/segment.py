@@ -11,11 +11,13 @@ Segment i (NN = i, two digits):
   (pose k expressed in frame ``segment_{k-1}``; header frame ``base``). Segment 1 starts it; segment i
   appends its pose to the chain of segment i-1 of the same stamp. The distal end's chain is what the
   controller hears;
-- watches its neighbours: one that falls silent (nothing from it for ``silence_timeout`` wall s while our
-  own newest state is newer than its newest pose) or lags (its newest pose more than ``neighbour_timeout``
-  sim s behind) is reported on ``/diagnostics`` by name (checked every ``watch_period`` wall s: with the
-  defaults a dead neighbour is reported 0.25-0.30 s after its last message; one never heard yet only after
-  ``startup_grace``, as the first messages of a graph coming up may be lost to discovery);
+- watches its neighbours: one that falls silent (nothing from it, no pose, no chain, no heartbeat, for
+  ``silence_timeout`` wall s) or lags (its newest pose more than ``neighbour_timeout`` sim s behind) is
+  reported on ``/diagnostics`` by name (checked every ``watch_period`` wall s: with the defaults a dead
+  neighbour is reported 0.25-0.30 s after its last message; one never heard yet only after
+  ``startup_grace``, as the first messages of a graph coming up may be lost to discovery). While no new
+  state comes (the arm paused or stalled), each segment publishes its current local_pose again every two
+  watch periods as a heartbeat, so that a silence always means a dead or stuck neighbour;
 - bridges a lost segment below it: once segment i-1, heard before (its local_pose or its chain), has been
   silent ``bridge_timeout`` (longer than the report, so that a slow neighbour is reported but not
   bridged), segment i subscribes to the chain of
@@ -75,8 +77,8 @@ SEGMENT_SPECS = [
               read_only=True),
     ParamSpec("neighbour_timeout", 0.05, "A neighbour whose newest pose is this far behind our own state is "
               "reported as lagging, sim s.", min=0.0),
-    ParamSpec("silence_timeout", 0.25, "A neighbour not heard from for this long while our own state is newer "
-              "than its newest pose is reported as silent, wall s.", min=0.01),
+    ParamSpec("silence_timeout", 0.25, "A neighbour not heard from (pose, heartbeat or chain) for this long is "
+              "reported as silent, wall s.", min=0.01),
     ParamSpec("bridge_timeout", 0.5, "The segment below silent this long: relay the chain with a gap there "
               "(bridging it), wall s.", min=0.01),
     ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported only after this long since our "
@@ -144,6 +146,8 @@ class SegmentNode(Node):
         self._nb_quiet = {j: 0 for j in self._neighbours}      # watch periods without a word
         self._nb_ever = {j: False for j in self._neighbours}   # heard at least once
         self._reported = ()
+        self._published = False          # a local_pose went out during this watch period
+        self._idle = 0                   # watch periods without one
         self._watch = self.create_timer(float(values["watch_period"]), self._watch_tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
 
@@ -175,6 +179,7 @@ class SegmentNode(Node):
                 # the simulator resent this state: answer again with the cached pose and chain
                 if self._pose_bytes is not None:
                     self._pub_pose.publish(self._pose_bytes)
+                    self._published = True
                 if self._chain_bytes is not None:
                     self._pub_chain.publish(self._chain_bytes)
             return
@@ -204,6 +209,7 @@ class SegmentNode(Node):
         self.pq = matrix_pq(T[0])
         self._pose_bytes = encode_transform_stamped(ns, self._frame, self._child, self.pq)
         self._pub_pose.publish(self._pose_bytes)
+        self._published = True
         self._chain_bytes = None
         if self.index == 1:
             self._publish_chain(None)
@@ -342,23 +348,28 @@ class SegmentNode(Node):
         self._nb_ever[j] = True
 
     def _watch_tick(self):
-        """Every watch_period: count the periods each neighbour stayed quiet while our own state is newer than
-        its newest pose; bridge a silent segment below."""
+        """Every watch_period: count the periods each neighbour stayed quiet, bridge a silent segment below,
+        and send a heartbeat (our local_pose again) when we published nothing for two periods."""
         if self.stamp_ns >= 0:
             for j in self._neighbours:
-                behind = self._nb_ns[j] < self.stamp_ns
-                self._nb_quiet[j] = self._nb_quiet[j] + 1 if behind and not self._nb_heard[j] else 0
+                self._nb_quiet[j] = 0 if self._nb_heard[j] else self._nb_quiet[j] + 1
         for j in self._neighbours:
             self._nb_heard[j] = False
+        if self._pose_bytes is not None:
+            self._idle = 0 if self._published else self._idle + 1
+            if self._idle >= 2:
+                self._pub_pose.publish(self._pose_bytes)
+                self._idle = 0
+        self._published = False
         self._check_neighbours()
 
     def neighbour_report(self):
         """Problems with the neighbours: list of (neighbour index, "silent" | "lagging", one-line text); empty
         if all is well.
 
-        A neighbour is silent when no local_pose came from it for ``silence_timeout`` wall s (counted in
-        watch periods) while our own newest state is newer than its newest pose; it lags when its newest pose
-        is more than ``neighbour_timeout`` sim s behind our own state.
+        A neighbour is silent when nothing came from it (local_pose, heartbeat, chain) for ``silence_timeout``
+        wall s (counted in watch periods; ``startup_grace`` while it was never heard); it lags when its newest
+        pose is more than ``neighbour_timeout`` sim s behind our own state.
         """
         problems = []
         if self.stamp_ns < 0:
@@ -387,7 +398,7 @@ class SegmentNode(Node):
         problems = self.neighbour_report()
         below = self.index - 1
         if below >= 1:
-            self._set_relay(self.stamp_ns >= 0 and self._nb_ever[below] and self._nb_ns[below] < self.stamp_ns
+            self._set_relay(self.stamp_ns >= 0 and self._nb_ever[below]
                             and self._quiet(below) >= float(self.values["bridge_timeout"]) - 1e-9)
         key = tuple((j, kind) for j, kind, _ in problems)
         if key == self._reported:
