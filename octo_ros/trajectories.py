@@ -335,7 +335,8 @@ def load_csv(path) -> Trajectory:
             f"{label}: not a UTF-8 text file (byte {exc.start}); give a plain-text CSV file with {_VALID_CSV}"
         ) from None
     except OSError as exc:
-        raise TrajectoryError(f"trajectory file '{label}' cannot be read ({exc.strerror}); check its permissions") from None
+        raise TrajectoryError(f"trajectory file '{label}' cannot be read ({exc.strerror}); "
+                              "check its permissions") from None
 
     lines = [(n, line.strip()) for n, line in enumerate(text.splitlines(), start=1)]
     lines = [(n, line) for n, line in lines if line]
