@@ -138,7 +138,7 @@ def bench_graph(duration):
         return {"skipped": f"octo_ros.nodes.graph unavailable: {exc}"}
     if not hasattr(graph, "benchmark"):
         return {"skipped": "octo_ros.nodes.graph has no benchmark()"}
-    return graph.benchmark(duration=duration)
+    return graph.benchmark(duration=duration, processes=True)
 
 
 def print_tables(res, out):

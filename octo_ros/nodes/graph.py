@@ -484,6 +484,9 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if bag is not None:
             bag.drain(executor)
         res = collector.result
+        if sim is not None and options.realtime:
+            graph_info["ticks"] = int(sim.ticks)
+            graph_info["late_steps"] = int(sim.late_ticks)
         res.summary["graph"] = graph_info
         return res
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -662,13 +665,15 @@ def _stop_children(procs, quick=False, timeout=10.0):
 # --------------------------------------------------------------------------- benchmark
 
 def benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
-              single_duration=0.1):
+              single_duration=0.1, realtime_dt=0.01, realtime_duration=2.0):
     """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
 
     :param duration: simulated seconds per run (``single_duration`` for the SingleThreadedExecutor, about
         ten times slower).
     :param executors: the executors to measure in one process.
     :param processes: also measure one process per node (with the first executor).
+    :param realtime_dt: also run real time at this step (0: skip) for ``realtime_duration`` simulated s and
+        count the late steps (timer ticks at which some segment had no fresh command, so it was held).
     :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "steps", "wall_time_s"}, ...}``.
     """
     from ..cli.common import build_parser, settings_from_args
@@ -682,4 +687,11 @@ def benchmark(duration=1.0, segments=20, executors=("events", "single"), process
         sm = run_graph(s, GraphOptions(processes=proc, executor=ex, quiet=True)).summary
         out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
             "cycles_per_s": sm["cycles_per_s"], "steps": sm["steps"], "wall_time_s": sm["wall_time_s"]}
+    if realtime_dt:
+        argv = ["--segments", str(segments), "--dt", str(realtime_dt), "--time-limit", str(realtime_duration),
+                "--no-output"]
+        s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+        g = run_graph(s, GraphOptions(realtime=True, executor=executors[0], quiet=True)).summary["graph"]
+        out[f"realtime/{executors[0]}"] = {"dt_s": realtime_dt, "ticks": g["ticks"], "late_steps": g["late_steps"],
+                                           "late_share": g["late_steps"] / max(g["ticks"], 1)}
     return out

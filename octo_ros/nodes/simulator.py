@@ -199,6 +199,9 @@ class SimulatorNode(Node):
         self.started = False
         self.failed = ""
         self._held_prev = ()
+        #: real time: timer ticks, and ticks at which some segment had no fresh command (a late step)
+        self.ticks = 0
+        self.late_ticks = 0
         self._next_markers = 0.0
         self._next_clock = 0.0
         self._next_diag = 0.0
@@ -475,6 +478,8 @@ class SimulatorNode(Node):
         max_age = int(round(float(self.values["max_command_age"]) * 1e9))
         fresh = (self._latest_ns >= 0) & (self._latest_ns <= ns) & (ns - self._latest_ns <= max_age)
         held = tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(~fresh))
+        self.ticks += 1
+        self.late_ticks += bool(held)
         if held != self._held_prev:
             self._held_prev = held
             if held:
