@@ -155,7 +155,7 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
     from rclpy.node import Node
     from rclpy.task import Future
 
-    from ..sim.run import RunLog, RunResult, plate_radii, summarize
+    from ..sim.run import RunLog, RunResult, summarize
     from . import chain_header, decode_pose_array, pq_to_matrices
     from .controller import parse_report, trajectory_from_path
     from .conversions import time_to_ns
@@ -193,11 +193,6 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             self.last_ns = -1
             self.last_step = None
             self.last_pq = None          # the chain last recorded (for the gaps of a bridged segment)
-            self.vol0 = None
-            self.branch = None
-            self.vol_drift = 0.0
-            self.fold_crossings = 0
-            self.next_snap = 0.0
             self.next_progress = 0.0
             self.stop_reason = ""
             self.stop_segment = 0
@@ -322,23 +317,8 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             local_T = pq_to_matrices(pq)
             status = c["status"]
             self.dwell.extend(c.get("dwell_new", []))
-            log.t.append(t)
-            log.tip.append(e["tip"])
-            log.target.append(e["target"])
-            log.status.append(status)
-            log.waypoint.append(int(c["waypoint"]))
-            if self.vol0 is None:
-                self.vol0 = arm.volumes(local_T)
-                self.branch = arm.branch(local_T)
-            else:
-                self.vol_drift = max(self.vol_drift, float(np.max(np.abs(arm.volumes(local_T) / self.vol0 - 1.0))))
-                b = arm.branch(local_T)
-                self.fold_crossings += int(np.count_nonzero(b != self.branch))
-                self.branch = b
+            log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
             done, stopped = status == "done", status == "stopped"
-            if t >= self.next_snap - 1e-12 or done or stopped:
-                log.snapshots.append((t, arm.chain(local_T), plate_radii(arm, local_T)))
-                self.next_snap += 0.05
             if self.progress is not None and t >= self.next_progress - 1e-12:
                 wp = f" waypoint {c['waypoint'] + 1}" if c["waypoint"] >= 0 else ""
                 self.progress(t, f"{status}{wp} |e| = {1e3 * c['tip_error_m']:.3f} mm")
@@ -371,7 +351,7 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
                             np.asarray(log.waypoint), log.snapshots, {}, list(self.dwell), self.converged,
                             reason)
             ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
-            res.summary = summarize(self.arm, ctrl, res, self.wall, self.vol_drift, self.fold_crossings, log,
+            res.summary = summarize(self.arm, ctrl, res, self.wall, log.vol_drift, log.fold_crossings, log,
                                     segment, self.info)
             self.result = res
             if not self.future.done():

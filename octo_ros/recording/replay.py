@@ -35,9 +35,6 @@ from .bag import BagError, BagInfo, read_messages
 
 __all__ = ["ReplayError", "Replay", "RunRebuilder", "load_replay", "replay_bag", "settings_from_run_info"]
 
-#: Simulated seconds between stored arm snapshots (as octo_ros.sim.run and the live observer).
-SNAPSHOT_EVERY = 0.05
-
 
 class ReplayError(BagError):
     """A bag that cannot be replayed (no run_info, nothing recorded); the message is one line."""
@@ -134,11 +131,6 @@ class RunRebuilder:
         self.dwell: list = []
         self.last_ns = -1
         self.last_step = None
-        self.vol0 = None
-        self.branch = None
-        self.vol_drift = 0.0
-        self.fold_crossings = 0
-        self.next_snap = 0.0
         self.stop_reason = ""
         self.stop_segment = 0
         self.converged = False
@@ -241,7 +233,6 @@ class RunRebuilder:
     def _record(self, ns: int, e: dict) -> None:
         from octo_ros.nodes import step_seconds
         from octo_ros.nodes.conversions import pose_array_to_matrices
-        from octo_ros.sim.run import plate_radii
 
         arm, log = self.arm, self.log
         if self.wall0 is None:
@@ -252,23 +243,8 @@ class RunRebuilder:
         local_T = pose_array_to_matrices(e["chain"])
         status = c["status"]
         self.dwell.extend(c.get("dwell_new", []))
-        log.t.append(t)
-        log.tip.append(e["tip"])
-        log.target.append(e["target"])
-        log.status.append(status)
-        log.waypoint.append(int(c["waypoint"]))
-        if self.vol0 is None:
-            self.vol0 = arm.volumes(local_T)
-            self.branch = arm.branch(local_T)
-        else:
-            self.vol_drift = max(self.vol_drift, float(np.max(np.abs(arm.volumes(local_T) / self.vol0 - 1.0))))
-            b = arm.branch(local_T)
-            self.fold_crossings += int(np.count_nonzero(b != self.branch))
-            self.branch = b
+        log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
         done, stopped = status == "done", status == "stopped"
-        if t >= self.next_snap - 1e-12 or done or stopped:
-            log.snapshots.append((t, arm.chain(local_T), plate_radii(arm, local_T)))
-            self.next_snap += SNAPSHOT_EVERY
         self.last_ns = ns
         self.last_step = int(c["step"])
         if any(s <= ns for s in self.sim_clamped):
@@ -317,7 +293,7 @@ class RunRebuilder:
         )
         ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
         res.summary = summarize(
-            self.arm, ctrl, res, wall, self.vol_drift, self.fold_crossings, log, self.stop_segment, self.info
+            self.arm, ctrl, res, wall, log.vol_drift, log.fold_crossings, log, self.stop_segment, self.info
         )
         return res
 

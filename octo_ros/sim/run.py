@@ -26,6 +26,39 @@ class RunLog:
     snapshots: list = field(default_factory=list)  #: (t, G_T (N+1, 4, 4), radii (N+1,)) a few instants
     clamped: int = 0                               #: leg-steps clamped by the simulator's limits
     limited: int = 0                               #: control steps scaled by the controller's limits
+    vol_drift: float = 0.0                         #: largest relative change of any segment volume so far
+    fold_crossings: int = 0                        #: segment-steps that changed branch about the fold
+    snapshot_every: float = 0.05                   #: simulated seconds between snapshots
+    _vol0: object = None
+    _branch: object = None
+    _next_snap: float = 0.0
+
+    def add_state(self, arm, t, tip, target, status, waypoint, local_T, G_T=None):
+        """Record one control step: the tip and target, the controller's status and waypoint, and from the
+        local poses the volume drift, the fold crossings and (every ``snapshot_every`` s, and at the end)
+        a snapshot of the arm. The ROS-free loop, the node graph's collector and the bag replay all record
+        through here, so their summaries agree by construction.
+
+        :param t: s.  :param tip: (3,) m.  :param target: (3,) m.  :param local_T: (N, 4, 4).
+        :param G_T: (N+1, 4, 4) global poses if already known (default: ``arm.chain(local_T)``).
+        """
+        self.t.append(t)
+        self.tip.append(np.array(tip, dtype=float))
+        self.target.append(np.array(target, dtype=float))
+        self.status.append(status)
+        self.waypoint.append(int(waypoint))
+        if self._vol0 is None:
+            self._vol0 = arm.volumes(local_T)
+            self._branch = arm.branch(local_T)
+        else:
+            self.vol_drift = max(self.vol_drift, float(np.max(np.abs(arm.volumes(local_T) / self._vol0 - 1.0))))
+            b = arm.branch(local_T)
+            self.fold_crossings += int(np.count_nonzero(b != self._branch))
+            self._branch = b
+        if t >= self._next_snap - 1e-12 or status in ("done", "stopped"):
+            G_T = arm.chain(local_T) if G_T is None else np.array(G_T, copy=True)
+            self.snapshots.append((t, G_T, plate_radii(arm, local_T)))
+            self._next_snap += self.snapshot_every
 
 
 @dataclass
@@ -66,12 +99,7 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
     """
     dt = controller.config.dt if dt is None else dt
     sim = ArmSimulator(arm, dt, limits=controller.config.limits) if sim is None else sim
-    log = RunLog()
-    vol0 = arm.volumes(sim.local_T)
-    vol_drift = 0.0
-    branch = arm.branch(sim.local_T)
-    fold_crossings = 0
-    next_snap = 0.0
+    log = RunLog(snapshot_every=snapshot_every)
     next_progress = 0.0
     stop_reason = ""
     stop_segment = 0
@@ -79,14 +107,7 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
     wall0 = time.perf_counter()
     while True:
         out = controller.step(sim.t, sim.G_T[-1], sim.local_T)
-        log.t.append(sim.t)
-        log.tip.append(sim.G_T[-1, :3, 3].copy())
-        log.target.append(np.array(out.target, dtype=float))
-        log.status.append(out.status)
-        log.waypoint.append(out.waypoint)
-        if sim.t >= next_snap - 1e-12 or out.done or out.stopped:
-            log.snapshots.append((sim.t, sim.G_T.copy(), plate_radii(arm, sim.local_T)))
-            next_snap += snapshot_every
+        log.add_state(arm, sim.t, sim.G_T[-1, :3, 3], out.target, out.status, out.waypoint, sim.local_T, sim.G_T)
         if progress is not None and sim.t >= next_progress - 1e-12:
             progress(sim.t, _progress_text(out))
             next_progress += progress_every
@@ -107,15 +128,11 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
             stop_segment = exc.segments[0]
             break
         log.clamped += int(rep.speed_clamped.sum() + rep.length_clamped.sum())
-        vol_drift = max(vol_drift, float(np.max(np.abs(arm.volumes(sim.local_T) / vol0 - 1.0))))
-        b = arm.branch(sim.local_T)
-        fold_crossings += int(np.count_nonzero(b != branch))
-        branch = b
     wall = time.perf_counter() - wall0
     res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
                     np.asarray(log.waypoint), log.snapshots, {}, list(controller.dwell),
                     bool(out is not None and out.done), stop_reason)
-    res.summary = summarize(arm, controller, res, wall, vol_drift, fold_crossings, log, stop_segment, info)
+    res.summary = summarize(arm, controller, res, wall, log.vol_drift, log.fold_crossings, log, stop_segment, info)
     return res
 
 
