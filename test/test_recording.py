@@ -432,3 +432,30 @@ def test_replay_plot_bad_input(tmp_path, ros_subprocess_env):
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("replay_plot: error: "), (args, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+def test_replay_keeps_the_last_pose_of_a_bridged_segment():
+    """A segment lost during the run travels in the chain as an all-NaN pose (bridged by its neighbour):
+    the replay keeps its last pose, as the live collector does, instead of failing on the NaN."""
+    import numpy as np
+    from geometry_msgs.msg import PoseArray
+
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.nodes.conversions import matrices_to_pose_array
+    from octo_ros.recording.replay import RunRebuilder
+
+    s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
+    rb = RunRebuilder(s)
+    rb._now = 0.0
+    home = s.arm.home_local_T()
+    ctrl = {"status": "tracking", "waypoint": 0, "step": 0}
+    tip, target = np.zeros(3), np.zeros(3)
+    rb._record(0, {"chain": matrices_to_pose_array(home, 0, "base"), "ctrl": ctrl, "tip": tip, "target": target})
+    gap = matrices_to_pose_array(home, 10_000_000, "base")
+    p = gap.poses[2]
+    p.position.x = p.position.y = p.position.z = float("nan")
+    p.orientation.x = p.orientation.y = p.orientation.z = p.orientation.w = float("nan")
+    assert isinstance(gap, PoseArray)
+    rb._record(10_000_000, {"chain": gap, "ctrl": {**ctrl, "step": 1}, "tip": tip, "target": target})
+    assert len(rb.log.t) == 2 and rb.log.vol_drift <= 1e-15 and rb.log.fold_crossings == 0
+    assert np.array_equal(rb._last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])

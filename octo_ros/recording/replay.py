@@ -128,6 +128,7 @@ class RunRebuilder:
         self.sim_fail: dict = {}  # stamp ns -> (reason, segment)
         self.sim_clamped: dict = {}  # stamp ns -> cumulative clamped leg-steps
         self.log = RunLog()
+        self._last_pq = None
         self.dwell: list = []
         self.last_ns = -1
         self.last_step = None
@@ -231,8 +232,7 @@ class RunRebuilder:
             self._finish(f"step {self.last_step}: {reason}", seg)
 
     def _record(self, ns: int, e: dict) -> None:
-        from octo_ros.nodes import step_seconds
-        from octo_ros.nodes.conversions import pose_array_to_matrices
+        from octo_ros.nodes import pq_to_matrices, step_seconds
 
         arm, log = self.arm, self.log
         if self.wall0 is None:
@@ -240,7 +240,15 @@ class RunRebuilder:
         self.wall1 = self._now
         c = e["ctrl"]
         t = step_seconds(ns, self.dt)
-        local_T = pose_array_to_matrices(e["chain"])
+        # a segment bridged by its neighbour (lost) travels as an all-NaN pose: keep its last pose, as the
+        # graph's collector does
+        pq = np.array([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
+                        p.orientation.z, p.orientation.w] for p in e["chain"].poses], dtype=float)
+        gaps = np.all(np.isnan(pq), axis=1)
+        if gaps.any():
+            pq[gaps] = self._last_pq[gaps] if self._last_pq is not None else (0, 0, 0, 0, 0, 0, 1)
+        self._last_pq = pq
+        local_T = pq_to_matrices(pq)
         status = c["status"]
         self.dwell.extend(c.get("dwell_new", []))
         log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
