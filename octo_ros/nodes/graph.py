@@ -232,6 +232,14 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
                 have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
                 if have < n:
                     miss.append(f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}")
+            # discovered is not yet matched: a reliable message published before its writer has matched this
+            # reader is never delivered to it, and a lock-step record missing its first state waits for ever
+            # (seen across processes), so the collector's own readers must be matched too
+            need = (1, 1, 1, self.N + 2)
+            for sub, n in zip(self._subs, need):
+                have = sub.get_publisher_count()
+                if have < n:
+                    miss.append(f"{sub.topic_name}: {have}/{n} publishers matched to the collector")
             return miss
 
         # ---------------------------------------------------------- inputs
