@@ -42,6 +42,7 @@ __all__ = [
     "UserError",
     "build_parser",
     "check_reach",
+    "finish_run",
     "print_summary",
     "progress_printer",
     "run_main",
@@ -521,3 +522,21 @@ def run_main(main_fn: Callable[[], Optional[int]], prog: Optional[str] = None) -
         sys.stderr.write(f"{name}: error: {_one_line(exc) or type(exc).__name__}\n")
         return 2
     return 0 if rc is None else int(rc)
+
+
+def finish_run(s: "RunSettings", result, prog: str) -> int:
+    """What every run command does at the end: the summary table, the output files, the exit status.
+
+    :return: 0 when the run converged, 1 otherwise (the stop reason as one line on stderr).
+    """
+    if not s.quiet:
+        print_summary(result.summary, sys.stdout)
+    if s.output is not None:
+        paths = write_outputs(s, result, s.output)
+        if not s.quiet:
+            print(f"  wrote {', '.join(str(p) for p in paths.values())}")
+    if not result.converged:
+        reason = " ".join((result.stop_reason or "no reason given").split())
+        sys.stderr.write(f"{prog}: not converged: {reason}\n")
+        return 1
+    return 0

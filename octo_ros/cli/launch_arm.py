@@ -22,11 +22,10 @@ from typing import Optional, Sequence
 from octo_ros.cli.common import (
     UserError,
     build_parser,
-    print_summary,
+    finish_run,
     progress_printer,
     run_main,
     settings_from_args,
-    write_outputs,
 )
 
 PROG = "launch_arm"
@@ -101,17 +100,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
-    if not s.quiet:
-        print_summary(result.summary, sys.stdout)
-    if s.output is not None:
-        paths = write_outputs(s, result, s.output)
-        if not s.quiet:
-            print(f"  wrote {', '.join(str(p) for p in paths.values())}")
-    if not result.converged:
-        reason = " ".join((result.stop_reason or "no reason given").split())
-        sys.stderr.write(f"{PROG}: not converged: {reason}\n")
-        return 1
-    return 0
+    return finish_run(s, result, PROG)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -15,11 +15,10 @@ from typing import Optional, Sequence
 
 from octo_ros.cli.common import (
     build_parser,
-    print_summary,
+    finish_run,
     progress_printer,
     run_main,
     settings_from_args,
-    write_outputs,
 )
 
 PROG = "simulate"
@@ -43,17 +42,7 @@ def _simulate(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
-    if not s.quiet:
-        print_summary(result.summary, sys.stdout)
-    if s.output is not None:
-        paths = write_outputs(s, result, s.output)
-        if not s.quiet:
-            print(f"  wrote {', '.join(str(p) for p in paths.values())}")
-    if not result.converged:
-        reason = " ".join((result.stop_reason or "no reason given").split())
-        sys.stderr.write(f"{PROG}: not converged: {reason}\n")
-        return 1
-    return 0
+    return finish_run(s, result, PROG)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

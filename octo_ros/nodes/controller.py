@@ -66,14 +66,12 @@ from ..control import ArmController
 from ..settings import ARM_SPECS, CONTROLLER_SPECS, LIMIT_SPECS, arm_from, controller_config_from, leg_limits_from
 from ..trajectories import Trajectory, TrajectoryError, get_trajectory
 from . import (
-    BASE_FRAME,
     CONTROLLER_ERROR,
     CONTROLLER_PATH,
     CONTROLLER_TARGET,
     DIAGNOSTICS,
     VISION_TIP,
     WORLD_FRAME,
-    decode_pose_array,
     default_use_sim_time,
     encode_joint_state,
     joint_names_blob,
@@ -96,7 +94,7 @@ from .conversions import (
     time_to_ns,
     vector_to_vector3_stamped,
 )
-from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, chain_rows_problem
+from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload
 from .params import ParamSpec, declare
 
 __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "trajectory_from_path", "main"]
@@ -235,26 +233,10 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ inputs
     def _decode_chain(self, data, key, count, topic):
         """(stamp ns, verdict, pq (count, 7), gaps (count,)) of a valid serialized chain, or None (rejected)."""
-        try:
-            ns, frame, pq = decode_pose_array(data)
-            reason = None
-            if len(pq) != count:
-                reason = f"{len(pq)} poses, expected {count}"
-            elif frame != BASE_FRAME:
-                reason = f"frame_id {frame!r}, expected {BASE_FRAME!r}"
-            else:
-                reason = chain_rows_problem(pq)
-        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-            ns, reason = None, "undecodable PoseArray payload"
-        verdict = None
-        if reason is None:
-            verdict = self._stamps.check(key, ns)
-            if verdict not in (NEW, SAME, RESTART):
-                reason = verdict
+        ns, verdict, pq, reason = check_chain_payload(data, count, self._stamps, key)
         if reason is not None:
             self.guard.reject(topic, reason)
             return None
-        pq = np.array(pq, dtype=float)
         return ns, verdict, pq, np.all(np.isnan(pq), axis=1)
 
     def _on_chain(self, data):

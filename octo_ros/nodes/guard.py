@@ -198,3 +198,33 @@ def chain_rows_problem(pq: np.ndarray, tol: float = DEFAULT_UNIT_TOL):
         i = int(np.argmax(off))
         return f"pose of segment {i + 1}: non-unit quaternion, |q| = {norm[i]:.9g}"
     return None
+
+
+def check_chain_payload(data, count, stamps, key):
+    """Validate a serialized chain (PoseArray of ``count`` local poses in ``base``; a gap is a NaN row).
+
+    :param data: serialized PoseArray bytes.  :param count: expected number of poses.
+    :param stamps: the node's :class:`StampGate`.  :param key: its stream key.
+    :return: (ns, verdict, pq (count, 7) float array, reason): ``reason`` is None for an accepted chain,
+        else the one-line reason to reject it with.
+    """
+    from . import BASE_FRAME, decode_pose_array
+
+    pq = None
+    try:
+        ns, frame, pq = decode_pose_array(data)
+        reason = None
+        if len(pq) != count:
+            reason = f"{len(pq)} poses, expected {count}"
+        elif frame != BASE_FRAME:
+            reason = f"frame_id {frame!r}, expected {BASE_FRAME!r}"
+        else:
+            reason = chain_rows_problem(pq)
+    except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+        ns, reason = None, "undecodable PoseArray payload"
+    verdict = None
+    if reason is None:
+        verdict = stamps.check(key, ns)
+        if verdict not in (NEW, SAME, RESTART):
+            reason = verdict
+    return ns, verdict, (None if pq is None else np.array(pq, dtype=float)), reason

@@ -51,7 +51,6 @@ from . import (
     BASE_FRAME,
     DIAGNOSTICS,
     chain_append,
-    decode_pose_array,
     decode_transform_stamped,
     default_use_sim_time,
     encode_pose_array,
@@ -66,7 +65,7 @@ from . import (
 )
 from . import diagnostics as diag
 from .conversions import leg_joint_names
-from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, chain_rows_problem, leg_values
+from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, leg_values
 from .params import ParamSpec, declare
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -228,21 +227,7 @@ class SegmentNode(Node):
     # ------------------------------------------------------------------ the chain
     def _check_chain(self, data, key, count, topic):
         """Stamp of a valid serialized chain of ``count`` poses, or None (rejected and counted)."""
-        try:
-            ns, frame, pq = decode_pose_array(data)
-            reason = None
-            if len(pq) != count:
-                reason = f"{len(pq)} poses, expected {count}"
-            elif frame != BASE_FRAME:
-                reason = f"frame_id {frame!r}, expected {BASE_FRAME!r}"
-            else:
-                reason = chain_rows_problem(pq)
-        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-            ns, reason = None, "undecodable PoseArray payload"
-        if reason is None:
-            verdict = self._stamps.check(key, ns)
-            if verdict not in (NEW, SAME, RESTART):
-                reason = verdict
+        ns, _, _, reason = check_chain_payload(data, count, self._stamps, key)
         if reason is not None:
             self.guard.reject(topic, reason)
             return None
