@@ -19,6 +19,6 @@
     command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever), wall s. (>= 0)
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
-    clock_period: 0.0  # Simulated seconds between /clock messages (0: every step). (>= 0)
+    clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)
     diagnostics_period: 0.1  # Simulated seconds between /diagnostics reports (0: every step, as the launcher's run collector needs; warnings and errors are always sent). (>= 0)
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

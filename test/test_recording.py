@@ -349,6 +349,24 @@ def _summary(path):
     return s
 
 
+def _rechunk(bag, out, chunk_size):
+    """Copy every message of ``bag`` (CDR bytes, both times) into a new bag with chunks of ``chunk_size``
+    bytes; return its MCAP file."""
+    from octo_ros.recording.bag import BagWriter, jazzy_typestore, read_messages
+
+    ts = jazzy_typestore()
+    w = BagWriter(out, chunk_size=chunk_size)
+    w.open()
+    conns = {}
+    for m in read_messages(bag, decode=False):
+        if m.topic not in conns:
+            conns[m.topic] = w.add_connection(m.topic, m.type, typestore=ts)
+        w.write(conns[m.topic], m.log_time, m.msg, m.publish_time)
+    path = w.mcap_path
+    w.close()
+    return path
+
+
 def test_replay_equals_live_run(recorded_run, tmp_path):
     """The bag alone gives the live run's summary.json, tip.csv and plots (byte for byte)."""
     from octo_ros.recording import load_replay, replay_bag
@@ -385,10 +403,12 @@ def test_replay_equals_live_run(recorded_run, tmp_path):
         assert (out / name).read_bytes() == (live / name).read_bytes(), name
     assert rep.result.summary["wall_time_s"] > 0
 
-    # the same bag cut in the middle of its MCAP file: the run up to the last complete step
+    # the same messages in small chunks (a fast run may fit in one chunk of the recorder's, which flushes
+    # every 0.2 s), that file cut in the middle: the run up to the last complete step
+    small = _rechunk(bag, tmp_path / "small_chunks", chunk_size=4096)
     cut = tmp_path / "cut"
     cut.mkdir()
-    data = info.mcap_path.read_bytes()
+    data = small.read_bytes()
     (cut / "cut_0.mcap").write_bytes(data[: len(data) // 2])
     part = load_replay(cut)
     assert part.bag.truncated
@@ -439,6 +459,7 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     the replay keeps its last pose, as the live collector does, instead of failing on the NaN."""
     import numpy as np
     from geometry_msgs.msg import PoseArray
+    from rclpy.serialization import serialize_message
 
     from octo_ros.cli.common import build_parser, settings_from_args
     from octo_ros.nodes.conversions import matrices_to_pose_array
@@ -450,12 +471,14 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     home = s.arm.home_local_T()
     ctrl = {"status": "tracking", "waypoint": 0, "step": 0}
     tip, target = np.zeros(3), np.zeros(3)
-    rb._record(0, {"chain": matrices_to_pose_array(home, 0, "base"), "ctrl": ctrl, "tip": tip, "target": target})
+    first = serialize_message(matrices_to_pose_array(home, 0, "base"))
+    rb._record(0, {"chain": first, "ctrl": ctrl, "tip": tip, "target": target})
     gap = matrices_to_pose_array(home, 10_000_000, "base")
     p = gap.poses[2]
     p.position.x = p.position.y = p.position.z = float("nan")
     p.orientation.x = p.orientation.y = p.orientation.z = p.orientation.w = float("nan")
     assert isinstance(gap, PoseArray)
-    rb._record(10_000_000, {"chain": gap, "ctrl": {**ctrl, "step": 1}, "tip": tip, "target": target})
+    rb._record(10_000_000, {"chain": serialize_message(gap), "ctrl": {**ctrl, "step": 1}, "tip": tip,
+                            "target": target})
     assert len(rb.log.t) == 2 and rb.log.vol_drift <= 1e-15 and rb.log.fold_crossings == 0
-    assert np.array_equal(rb._last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])
+    assert np.array_equal(rb.last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])

@@ -136,6 +136,7 @@ class ArmController:
         self.finished = False
         self.stop_reason = ""
         self.t0 = None
+        self.G_T = None          # (N+1, 4, 4) the poses Eq. 15 recovered in the last step (None if it stopped first)
 
     # ------------------------------------------------------------------ reference
     def _reference(self, t, p_tip):
@@ -205,6 +206,7 @@ class ArmController:
         cfg = self.config
         k = self.k
         self.k += 1
+        self.G_T = None
         if self.t0 is None:
             self.t0 = t
         zero = np.zeros((arm.N, 6))
@@ -231,7 +233,7 @@ class ArmController:
         if np.linalg.norm(err) > cfg.error_limit:
             return self._stop(f"step {k}: tip error {np.linalg.norm(err):.3g} m exceeds error_limit "
                               f"{cfg.error_limit:g} m (diverging)", 0, k, zero, target, err)
-        G_T = arm.back_propagate(G_T_tip, local_T)
+        G_T = self.G_T = arm.back_propagate(G_T_tip, local_T)
         legs = arm.leg_lengths(local_T)
         try:
             if cfg.resolution == "twist":

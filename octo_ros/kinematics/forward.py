@@ -10,6 +10,7 @@ naming the segment, the legs and the shortfall, never a silent wrong pose or a N
 """
 import numpy as np
 
+from .forward_single import solve_forward_single
 from .legs import inverse_jacobian, leg_geometry_pR
 from .so3 import exp_so3
 
@@ -70,7 +71,16 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
     :param index: (N,) 1-based segment numbers for error messages (default 1..N).
     :return: (p (N, 3), R (N, 3, 3), iterations).
     :raises UnreachableLegsError: when no pose reproduces some segment's legs to accept_tol.
+
+    One segment (N = 1, a segment node's own solve) first tries the unbatched fast path
+    :func:`.forward_single.solve_forward_single`, which takes the same Newton steps when no step needs
+    shortening or scaling and hands over to the general iteration below otherwise.
     """
+    if len(legs) == 1:
+        fast = solve_forward_single(legs[0], p[0], R[0], c[0], alpha, A_hat, B_hat, tol=tol,
+                                    max_iter=min(max_iter, 6))
+        if fast is not None:
+            return fast[0][None], fast[1][None], fast[2]
     geom = leg_geometry_pR(p, R, c, alpha, A_hat, B_hat)
     e = legs - geom.l
     err = np.max(np.abs(e), axis=1)

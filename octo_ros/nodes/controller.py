@@ -55,14 +55,14 @@ import json
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion, Vector3Stamped
+from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
 
 from ..control import ArmController
+from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from ..settings import ARM_SPECS, CONTROLLER_SPECS, LIMIT_SPECS, arm_from, controller_config_from, leg_limits_from
 from ..trajectories import Trajectory, TrajectoryError, get_trajectory
 from . import (
@@ -86,16 +86,12 @@ from . import (
 from . import diagnostics as diag
 from .conversions import (
     check_path,
-    check_pose_stamped,
     leg_joint_names,
-    ns_to_time,
     path_stamps_ns,
-    pose_stamped_to_matrix,
-    time_to_ns,
-    vector_to_vector3_stamped,
 )
 from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload
 from .params import ParamSpec, declare
+from .wire import decode_pose_stamped, encode_pose_stamped, encode_vector3_stamped, pose_stamped_problem, pq_matrix
 
 __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "trajectory_from_path", "main"]
 
@@ -193,7 +189,7 @@ class ControllerNode(Node):
         self._sub_chain = self.create_subscription(PoseArray, segment_topic(N, "chain"), self._on_chain, qos,
                                                    raw=True)
         self._blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, N + 1)]
-        self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos)
+        self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos, raw=True)
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
         self._qos = qos
         self.guard = InputGuard(self, self._pub_diag, lambda: max(self._answered_ns, 0))
@@ -217,7 +213,7 @@ class ControllerNode(Node):
         self._hold_why = ""
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
         self._chains = {}                # stamp ns -> (pq (N, 7), gaps (N,)) waiting for its tip pose
-        self._tips = {}                  # stamp ns -> PoseStamped waiting for its chain
+        self._tips = {}                  # stamp ns -> tip pose row (px, py, pz, qx, qy, qz, qw) waiting for its chain
         self._answered_ns = -1           # stamp of the last state answered
         self._answer = None              # the messages of that answer, for resends
         self._dwell_sent = 0
@@ -237,6 +233,7 @@ class ControllerNode(Node):
         if reason is not None:
             self.guard.reject(topic, reason)
             return None
+        pq = np.array(pq, dtype=float)   # our own copy (the decoded one is a read-only view of the message)
         return ns, verdict, pq, np.all(np.isnan(pq), axis=1)
 
     def _on_chain(self, data):
@@ -288,9 +285,13 @@ class ControllerNode(Node):
             for old in [s for s in self._bypass_chains if s < ns]:
                 del self._bypass_chains[old]
 
-    def _on_tip(self, msg):
-        ns = time_to_ns(msg.header.stamp)
-        reason = check_pose_stamped(msg, WORLD_FRAME)
+    def _on_tip(self, data):
+        """The measured tip pose (serialized PoseStamped in world), kept as its (7,) row until its chain."""
+        try:
+            ns, frame, pq = decode_pose_stamped(data)
+            reason = pose_stamped_problem(frame, pq, WORLD_FRAME, DEFAULT_UNIT_TOL)
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            ns, reason = None, "undecodable PoseStamped payload"
         if reason is None:
             verdict = self._stamps.check("tip", ns)
             if verdict == SAME:
@@ -309,7 +310,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {ns * 1e-9:g} s: tip poses again; tracking resumes")
         if ns < self._answered_ns - self.max_age_ns and ns != 0:
             return
-        self._tips[ns] = msg
+        self._tips[ns] = pq
         if len(self._tips) > 1000:
             for old in sorted(self._tips)[:-100]:
                 del self._tips[old]
@@ -365,12 +366,10 @@ class ControllerNode(Node):
     def hold(self, ns, why):
         """Answer the state ``ns`` with zero rates (the arm held still) without a control step; reported."""
         pairs = self._publish_cmds(ns, np.zeros((self.arm.N, 6)))
-        stamp = ns_to_time(ns)
         last = self.last_output
         tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
-        target = PoseStamped(header=Header(stamp=stamp, frame_id=WORLD_FRAME),
-                             pose=Pose(position=Point(x=tx, y=ty, z=tz), orientation=Quaternion(w=1.0)))
-        error = vector_to_vector3_stamped(np.zeros(3), stamp, WORLD_FRAME)
+        target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
+        error = encode_vector3_stamped(ns, WORLD_FRAME, (0.0, 0.0, 0.0))
         self._pub_target.publish(target)
         self._pub_error.publish(error)
         t = step_seconds(ns, self.dt)
@@ -523,7 +522,7 @@ class ControllerNode(Node):
         ArmController.step, then publish the answer."""
         t = step_seconds(ns, self.dt)
         pq, gaps = chain
-        G_T_tip = pose_stamped_to_matrix(tip)
+        G_T_tip = pq_matrix(tip)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
         if pq is None:
             self.hold(ns, why)
@@ -534,11 +533,9 @@ class ControllerNode(Node):
         self._watch_limits(t, out)
         rates = out.leg_rates
         pairs = self._publish_cmds(ns, rates)
-        stamp = ns_to_time(ns)
         tx, ty, tz = np.asarray(out.target, dtype=float).tolist()
-        target = PoseStamped(header=Header(stamp=stamp, frame_id=WORLD_FRAME),
-                             pose=Pose(position=Point(x=tx, y=ty, z=tz), orientation=Quaternion(w=1.0)))
-        error = vector_to_vector3_stamped(np.asarray(out.tip_error, dtype=float), stamp, WORLD_FRAME)
+        target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
+        error = encode_vector3_stamped(ns, WORLD_FRAME, np.asarray(out.tip_error, dtype=float))
         self._pub_target.publish(target)
         self._pub_error.publish(error)
         report = self._report(ns, t, out, G_T_tip, local_T)
@@ -596,7 +593,8 @@ class ControllerNode(Node):
         self._next_diag = t + period
         self._dwell_sent = len(dwell)
         # Eq. 15 from the measured tip: how far the recovered base frame is from the true one
-        G_T_0 = self.arm.back_propagate(G_T_tip, local_T)[0]
+        G_T = self.controller.G_T        # the step's own Eq. 15 poses, when it got that far
+        G_T_0 = (self.arm.back_propagate(G_T_tip, local_T) if G_T is None else G_T)[0]
         base_err = float(np.linalg.norm(G_T_0[:3, 3] - self.arm.G_T_0[:3, 3]))
         lost = self._lost_names()
         warn = out.limited_by or lost or self.unreachable

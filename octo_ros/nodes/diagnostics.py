@@ -1,18 +1,21 @@
 """diagnostic_msgs helpers: one DiagnosticStatus per report, key/values as strings, parsed back exactly.
 
 Floats are written with ``repr`` (shortest round-trip form), so a reader recovers the very float64 the
-writer had; lists and dicts travel as JSON.
+writer had; lists and dicts travel as JSON. A status is a plain :class:`~octo_ros.nodes.wire.Status` and
+:func:`array` gives the serialized DiagnosticArray (publish it as it is: ``publisher.publish(bytes)``); the
+launcher's collector reads the controller's and the simulator's report of every step, and rclpy message
+objects with twenty key/values cost ~250 us each way. :func:`values_of` and :func:`level_name` take either
+form (a Status or an rclpy DiagnosticStatus).
 """
 from __future__ import annotations
 
 import json
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from std_msgs.msg import Header
+from diagnostic_msgs.msg import DiagnosticStatus
 
-from .conversions import ns_to_time
+from .wire import Status, decode_diagnostic_array, encode_diagnostic_array
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "status", "array", "values_of", "level_name"]
+__all__ = ["OK", "WARN", "ERROR", "STALE", "Status", "status", "array", "decode", "values_of", "level_name"]
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -49,17 +52,23 @@ def _text(value) -> str:
     return str(value)
 
 
-def status(name: str, hardware_id: str, level, message: str, values: dict) -> DiagnosticStatus:
-    """A DiagnosticStatus; ``values`` (str -> bool/int/float/str/list/dict) become KeyValues in order."""
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
-                            values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+def status(name: str, hardware_id: str, level, message: str, values: dict) -> Status:
+    """A status; ``values`` (str -> bool/int/float/str/list/dict) become key/value strings in order."""
+    return Status(_level_int(level), name, message, hardware_id, tuple((k, _text(v)) for k, v in values.items()))
 
 
-def array(stamp_ns: int, *statuses: DiagnosticStatus) -> DiagnosticArray:
-    """A DiagnosticArray stamped with ``stamp_ns`` (the state the report is about)."""
-    return DiagnosticArray(header=Header(stamp=ns_to_time(stamp_ns)), status=list(statuses))
+def array(stamp_ns: int, *statuses: Status) -> bytes:
+    """The serialized DiagnosticArray stamped with ``stamp_ns`` (the state the report is about)."""
+    return encode_diagnostic_array(stamp_ns, statuses)
 
 
-def values_of(st: DiagnosticStatus) -> dict:
-    """The KeyValues of a status as a dict of strings."""
+def decode(data: bytes):
+    """(stamp ns, [Status, ...]) of a serialized DiagnosticArray (see :func:`array`)."""
+    return decode_diagnostic_array(data)
+
+
+def values_of(st) -> dict:
+    """The key/values of a status (:class:`Status` or rclpy DiagnosticStatus) as a dict of strings."""
+    if isinstance(st, Status):
+        return dict(st.values)
     return {kv.key: kv.value for kv in st.values}

@@ -24,10 +24,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Callable, Optional
-
-import numpy as np
 
 from . import (
     CONTROLLER_PATH,
@@ -138,14 +135,16 @@ def node_parameters(settings, options: GraphOptions) -> dict:
 
 # --------------------------------------------------------------------------- the collector
 
-def make_collector(settings, options: GraphOptions, context, require_sim_diag=True):
+def make_collector(settings, options: GraphOptions, context):
     """The collector node: observes a run and rebuilds its record (see the module docstring).
+
+    Its raw subscriptions hand the serialized messages to a :class:`~octo_ros.nodes.run_record.RunRebuilder`
+    (the code a bag replay runs too); the node adds what only a live observer has: the readiness of the
+    graph, the progress line, the stall watch and the end of the run as a Future.
 
     :param settings: RunSettings (arm, trajectory, controller_config, dt, time_limit, info).
     :param options: :class:`GraphOptions` (namespace, realtime, progress, stall_timeout).
     :param context: rclpy Context.
-    :param require_sim_diag: in lock-step, wait for the simulator's report of every state (its clamped
-        leg-step count), as the simulator is run with ``diagnostics_period: 0``.
     :return: the node; ``.future`` completes with the :class:`~octo_ros.sim.RunResult`.
     """
     from diagnostic_msgs.msg import DiagnosticArray
@@ -155,64 +154,43 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
     from rclpy.node import Node
     from rclpy.task import Future
 
-    from ..sim.run import RunLog, RunResult, summarize
-    from . import chain_header, decode_pose_array, pq_to_matrices
-    from .controller import parse_report, trajectory_from_path
-    from .conversions import time_to_ns
-    from .diagnostics import level_name, values_of
+    from .run_record import RunRebuilder
 
     class Collector(Node):
         def __init__(self):
             super().__init__("collector", namespace=options.namespace, context=context)
-            self.arm = settings.arm
             self.N = settings.arm.N
-            self.cfg = settings.controller_config
-            self.trajectory = settings.trajectory
             self.dt = float(settings.dt)
-            self.time_limit = float(settings.time_limit)
-            self.info = dict(settings.info)
-            self.realtime = bool(options.realtime)
-            self.require_sim_diag = bool(require_sim_diag and not options.realtime)
-            self.progress = options.progress
-            qos = state_qos(100000)
-            self._subs = [
-                self.create_subscription(PoseStamped, SIMULATOR_TIP, self._on_tip, qos),
-                self.create_subscription(PoseArray, segment_topic(self.N, "chain"), self._on_chain, qos, raw=True),
-                self.create_subscription(PoseStamped, CONTROLLER_TARGET, self._on_target, qos),
-                self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diag, qos),
-                self.create_subscription(PathMsg, CONTROLLER_PATH, self._on_path, state_qos(10)),
-            ]
             self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.record = RunRebuilder(settings, namespace=self.get_namespace(), realtime=options.realtime,
+                                       progress=options.progress)
+            qos = state_qos(100000)
+            feeds = self.record.topics
+            self._subs = [
+                self.create_subscription(kind, topic, lambda data, t=topic: self._feed(t, data), q, raw=True)
+                for kind, topic, q in [
+                    (PoseStamped, self._abs(SIMULATOR_TIP), qos),
+                    (PoseArray, self._abs(segment_topic(self.N, "chain")), qos),
+                    (PoseStamped, self._abs(CONTROLLER_TARGET), qos),
+                    (DiagnosticArray, DIAGNOSTICS, qos),
+                    (PathMsg, self._abs(CONTROLLER_PATH), state_qos(10)),
+                ]]
+            assert all(sub.topic_name in feeds for sub in self._subs), "collector topics and the record disagree"
             self.future = Future()
-            self.pending = {}            # stamp ns -> {"tip", "chain", "target", "ctrl", "sim"}
-            self.sim_fail = {}           # stamp ns -> (reason, segment)
-            self.sim_clamped = {}        # stamp ns -> cumulative clamped leg-steps
-            self.neighbour_reports = {}  # segment name -> last (level, message)
-            self.log = RunLog()
-            self.dwell = []
-            self.last_ns = -1
-            self.last_step = None
-            self.last_pq = None          # the chain last recorded (for the gaps of a bridged segment)
-            self.next_progress = 0.0
-            self.stop_reason = ""
-            self.stop_segment = 0
-            self.converged = False
-            self.finished = False
             self.wall0 = None
-            self.wall = 0.0
             self.last_record_wall = None
             self.result = None
             self._watch = self.create_timer(0.5, self._check_stall, clock=self.steady)
+
+        def _abs(self, name):
+            base = self.get_namespace().rstrip("/")
+            return name if name.startswith("/") else f"{base}/{name}"
 
         # ---------------------------------------------------------- graph readiness
         def expected_endpoints(self):
             """(topic, kind, minimum count) of every endpoint the run needs."""
             N = self.N
-            base = self.get_namespace().rstrip("/")
-
-            def t(name):
-                return name if name.startswith("/") else f"{base}/{name}"
-
+            t = self._abs
             need = []
             for i in range(1, N + 1):
                 need += [(t(segment_topic(i, "joint_states")), "sub", 1),
@@ -243,145 +221,57 @@ def make_collector(settings, options: GraphOptions, context, require_sim_diag=Tr
             return miss
 
         # ---------------------------------------------------------- inputs
-        def _entry(self, ns):
-            return self.pending.setdefault(ns, {})
-
-        def _on_tip(self, msg):
-            ns = time_to_ns(msg.header.stamp)
-            if ns > self.last_ns:
-                self._entry(ns)["tip"] = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
-                self._advance()
-
-        def _on_chain(self, data):
-            ns, count = chain_header(data)
-            if ns > self.last_ns and count == self.N:
-                self._entry(ns)["chain"] = data
-                self._advance()
-
-        def _on_target(self, msg):
-            ns = time_to_ns(msg.header.stamp)
-            if ns > self.last_ns:
-                p = msg.pose.position
-                self._entry(ns)["target"] = np.array([p.x, p.y, p.z])
-                self._advance()
-
-        def _on_diag(self, msg):
-            ns = time_to_ns(msg.header.stamp)
-            for st in msg.status:
-                if st.name == "controller":
-                    if ns > self.last_ns:
-                        self._entry(ns)["ctrl"] = parse_report(values_of(st))
-                elif st.name == "simulator":
-                    v = values_of(st)
-                    if "clamped_leg_steps" in v:
-                        self.sim_clamped[ns] = int(v["clamped_leg_steps"])
-                    if level_name(st.level) == "ERROR":
-                        self.sim_fail[ns] = (st.message, int(v.get("stop_segment", 0)))
-                    elif ns > self.last_ns:
-                        self._entry(ns)["sim"] = True
-                elif st.name.startswith("segment_"):
-                    self.neighbour_reports[st.name] = (level_name(st.level), st.message)
-            self._advance()
-
-        def _on_path(self, msg):
-            try:
-                self.trajectory = trajectory_from_path(msg)
-            except ValueError:
-                pass
-
-        # ---------------------------------------------------------- recording
-        def _complete(self, e):
-            keys = ("tip", "chain", "target", "ctrl") + (("sim",) if self.require_sim_diag else ())
-            return all(k in e for k in keys)
-
-        def _advance(self):
-            while not self.finished and self.pending:
-                ready = [ns for ns, e in self.pending.items() if self._complete(e)]
-                if not ready:
-                    break
-                first = min(self.pending)
-                ns = first if self._complete(self.pending[first]) else (min(ready) if self.realtime else None)
-                if ns is None:
-                    break
-                for old in [s for s in self.pending if s < ns]:
-                    del self.pending[old]      # real-time: states the controller did not answer
-                self._record(ns, self.pending.pop(ns))
-            if not self.finished and self.last_ns in self.sim_fail and self.last_step is not None:
-                reason, seg = self.sim_fail[self.last_ns]
-                self._finish(f"step {self.last_step}: {reason}", seg)
-
-        def _record(self, ns, e):
-            arm, log = self.arm, self.log
-            if self.wall0 is None:
-                self.wall0 = self.steady.now()
-            self.last_record_wall = self.steady.now()
-            c = e["ctrl"]
-            t = step_seconds(ns, self.dt)
-            pq = np.array(decode_pose_array(e["chain"])[2], dtype=float)
-            gaps = np.all(np.isnan(pq), axis=1)          # a segment bridged by its neighbour (lost)
-            if gaps.any():
-                pq[gaps] = self.last_pq[gaps] if self.last_pq is not None else (0, 0, 0, 0, 0, 0, 1)
-            self.last_pq = pq
-            local_T = pq_to_matrices(pq)
-            status = c["status"]
-            self.dwell.extend(c.get("dwell_new", []))
-            log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
-            done, stopped = status == "done", status == "stopped"
-            if self.progress is not None and t >= self.next_progress - 1e-12:
-                wp = f" waypoint {c['waypoint'] + 1}" if c["waypoint"] >= 0 else ""
-                self.progress(t, f"{status}{wp} |e| = {1e3 * c['tip_error_m']:.3f} mm")
-                self.next_progress += 0.25
-            self.last_ns = ns
-            self.last_step = int(c["step"])
-            clamped = [v for s, v in self.sim_clamped.items() if s <= ns]
-            if clamped:
-                log.clamped = self.sim_clamped[max(s for s in self.sim_clamped if s <= ns)]
-            for s in [s for s in self.sim_clamped if s < ns]:
-                del self.sim_clamped[s]
-            if stopped:
-                self._finish(c["reason"], int(c["segment"]))
-            elif done:
-                self.converged = True
-                self._finish("", 0)
-            elif t >= self.time_limit - 1e-12:
-                self._finish(f"time limit {self.time_limit:g} s reached at step {c['step']}", 0)
-            elif c.get("limited_by"):
-                log.limited += 1
-
-        def _finish(self, reason, segment):
-            if self.finished:
+        def _feed(self, topic, data):
+            rec = self.record
+            if rec.finished:
                 return
-            self.finished = True
-            self.stop_reason, self.stop_segment = reason, segment
-            self.wall = (self.steady.now() - self.wall0).nanoseconds * 1e-9 if self.wall0 is not None else 0.0
-            log = self.log
-            res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
-                            np.asarray(log.waypoint), log.snapshots, {}, list(self.dwell), self.converged,
-                            reason)
-            ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
-            res.summary = summarize(self.arm, ctrl, res, self.wall, log.vol_drift, log.fold_crossings, log,
-                                    segment, self.info)
-            self.result = res
-            if not self.future.done():
-                self.future.set_result(res)
+            steps = len(rec.log.t)
+            now = self.steady.now().nanoseconds
+            try:
+                rec.feed(topic, data, now)
+            except Exception as exc:  # noqa: BLE001 - a message the record cannot read is not a run result
+                self.get_logger().warning(f"{topic}: message not recorded: {type(exc).__name__}: {exc}",
+                                          throttle_duration_sec=1.0)
+                return
+            if len(rec.log.t) > steps:
+                if self.wall0 is None:
+                    self.wall0 = rec.wall0
+                self.last_record_wall = now
+            if rec.finished:
+                self._done()
+
+        def _done(self):
+            if self.future.done():
+                return
+            rec = self.record
+            wall = (self.steady.now().nanoseconds - self.wall0) * 1e-9 if self.wall0 is not None else 0.0
+            self.result = rec.result(wall=wall)
+            self.future.set_result(self.result)
+
+        # ---------------------------------------------------------- the end
+        @property
+        def finished(self):
+            return self.record.finished
 
         def armed(self):
             """The simulator was started: from now on a silence of stall_timeout is a stall."""
             if self.last_record_wall is None:
-                self.last_record_wall = self.steady.now()
+                self.last_record_wall = self.steady.now().nanoseconds
 
         def fail(self, reason):
             """End the run now (a child died, Ctrl-C, a stall) with ``reason``."""
-            self._finish(reason, 0)
+            self.record.finish(reason, 0)
+            self._done()
 
         def _check_stall(self):
             if self.finished or self.last_record_wall is None:
                 return
-            quiet = (self.steady.now() - self.last_record_wall).nanoseconds * 1e-9
+            quiet = (self.steady.now().nanoseconds - self.last_record_wall) * 1e-9
             if quiet > options.stall_timeout:
-                silent = [f"{k}: {m}" for k, (lvl, m) in sorted(self.neighbour_reports.items()) if lvl != "OK"]
+                rec = self.record
+                silent = [f"{k}: {m}" for k, (lvl, m) in sorted(rec.neighbour_reports.items()) if lvl != "OK"]
                 extra = f"; {'; '.join(silent[:4])}" if silent else ""
-                at = "since the start" if self.last_ns < 0 else f"after t = {step_seconds(self.last_ns, self.dt):g} s"
+                at = "since the start" if rec.last_ns < 0 else f"after t = {step_seconds(rec.last_ns, self.dt):g} s"
                 self.fail(f"graph stalled: no state recorded for {quiet:.0f} s {at}{extra}")
 
     return Collector()
@@ -653,7 +543,7 @@ def _stop_children(procs, quick=False, timeout=10.0):
 # --------------------------------------------------------------------------- benchmark
 
 def benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
-              single_duration=0.1, realtime_dt=0.01, realtime_duration=2.0):
+              single_duration=0.1, realtime_dt=0.01, realtime_duration=2.0, repeats=3):
     """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
 
     :param duration: simulated seconds per run (``single_duration`` for the SingleThreadedExecutor, about
@@ -662,7 +552,9 @@ def benchmark(duration=1.0, segments=20, executors=("events", "single"), process
     :param processes: also measure one process per node (with the first executor).
     :param realtime_dt: also run real time at this step (0: skip) for ``realtime_duration`` simulated s and
         count the late steps (timer ticks at which some segment had no fresh command, so it was held).
-    :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "steps", "wall_time_s"}, ...}``.
+    :param repeats: runs of the first executor in one process (the figure is their median; the machine's
+        load moves single runs by 20 %).
+    :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "runs", "steps", "wall_time_s"}, ...}``.
     """
     from ..cli.common import build_parser, settings_from_args
 
@@ -672,9 +564,13 @@ def benchmark(duration=1.0, segments=20, executors=("events", "single"), process
         limit = single_duration if ex == "single" else duration
         argv = ["--segments", str(segments), "--dt", str(dt), "--time-limit", str(limit), "--no-output"]
         s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
-        sm = run_graph(s, GraphOptions(processes=proc, executor=ex, quiet=True)).summary
+        n = repeats if (not proc and ex == executors[0]) else 1
+        sms = [run_graph(s, GraphOptions(processes=proc, executor=ex, quiet=True)).summary for _ in range(n)]
+        rates = sorted(sm["cycles_per_s"] for sm in sms)
+        sm = sms[-1]
         out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
-            "cycles_per_s": sm["cycles_per_s"], "steps": sm["steps"], "wall_time_s": sm["wall_time_s"]}
+            "cycles_per_s": rates[len(rates) // 2], "runs": rates, "steps": sm["steps"],
+            "wall_time_s": sm["wall_time_s"]}
     if realtime_dt:
         argv = ["--segments", str(segments), "--dt", str(realtime_dt), "--time-limit", str(realtime_duration),
                 "--no-output"]

@@ -187,6 +187,12 @@ def chain_rows_problem(pq: np.ndarray, tol: float = DEFAULT_UNIT_TOL):
     """None if every row (px, py, pz, qx, qy, qz, qw) of a chain is a pose with a unit quaternion or a gap
     (:data:`GAP_ROW`, every field NaN); else a one-line reason naming the first bad row (1-based segment)."""
     pq = np.asarray(pq, dtype=float).reshape(-1, 7)
+    if len(pq):
+        # the usual chain, accepted in a few vector operations: every field finite and |q|^2 within tol of 1
+        # (so |q| within tol / 2); anything else is looked at row by row
+        q = pq[:, 3:]
+        if np.isfinite(pq).all() and float(np.abs(np.einsum("ij,ij->i", q, q) - 1.0).max()) <= tol:
+            return None
     gap = np.all(np.isnan(pq), axis=1)
     bad = ~np.all(np.isfinite(pq), axis=1) & ~gap
     if bad.any():
@@ -205,8 +211,8 @@ def check_chain_payload(data, count, stamps, key):
 
     :param data: serialized PoseArray bytes.  :param count: expected number of poses.
     :param stamps: the node's :class:`StampGate`.  :param key: its stream key.
-    :return: (ns, verdict, pq (count, 7) float array, reason): ``reason`` is None for an accepted chain,
-        else the one-line reason to reject it with.
+    :return: (ns, verdict, pq (count, 7) float array, read-only: a view of ``data``, reason): ``reason`` is
+        None for an accepted chain, else the one-line reason to reject it with.
     """
     from . import BASE_FRAME, decode_pose_array
 
@@ -227,4 +233,4 @@ def check_chain_payload(data, count, stamps, key):
         verdict = stamps.check(key, ns)
         if verdict not in (NEW, SAME, RESTART):
             reason = verdict
-    return ns, verdict, (None if pq is None else np.array(pq, dtype=float)), reason
+    return ns, verdict, pq, reason

@@ -3,7 +3,7 @@
 Segment i (NN = i, two digits):
 
 - reads its own leg lengths from ``segment_NN/joint_states`` and computes its local pose i-1_T_i by forward
-  kinematics of its one-segment model (``arm.subset(i - 1)``), warm-started from its own last two poses
+  kinematics of its one-segment model (``arm.subset(i - 1)``), warm-started from its own last three poses
   extrapolated exactly as :class:`~octo_ros.sim.ArmSimulator` does, so its pose is the simulator's;
 - publishes it on ``segment_NN/local_pose`` (geometry_msgs/TransformStamped, frame ``segment_{NN-1}`` or
   ``base``, child ``segment_NN``), which only its two neighbours subscribe to;
@@ -36,6 +36,8 @@ back too means the simulator restarted: the pose history starts over.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, TransformStamped
@@ -50,6 +52,7 @@ from ..sim import extrapolate
 from . import (
     BASE_FRAME,
     DIAGNOSTICS,
+    TransformLayout,
     chain_append,
     decode_transform_stamped,
     default_use_sim_time,
@@ -127,6 +130,7 @@ class SegmentNode(Node):
         self._sub_joint = self.create_subscription(JointState, segment_topic(i, "joint_states"), self._on_joint,
                                                    qos, raw=True)
         self._neighbours = [j for j in (i - 1, i + 1) if 1 <= j <= arm.N]
+        self._nb_layout = {j: TransformLayout(segment_frame(j - 1), segment_frame(j)) for j in self._neighbours}
         self._sub_nb = [self.create_subscription(TransformStamped, segment_topic(j, "local_pose"),
                                                  lambda data, j=j: self._on_neighbour(j, data), qos, raw=True)
                         for j in self._neighbours]
@@ -155,6 +159,7 @@ class SegmentNode(Node):
         """Forget the pose history (the next joint state is treated as the first one)."""
         self.T = None                    # (1, 4, 4) current local pose
         self.T_prev = None               # (1, 4, 4) the one before
+        self.T_prev2 = None              # (1, 4, 4) the one before that
         self.stamp_ns = -1               # stamp of the current pose
         self.pq = None                   # (7,) current pose as it travels: position, quaternion (x, y, z, w)
         self._pose_bytes = None          # local_pose published for the current stamp (serialized)
@@ -191,7 +196,7 @@ class SegmentNode(Node):
             self._stamps.newest["joint"] = ns
             self._nb_ns = {j: -1 for j in self._neighbours}
         legs = legs.reshape(1, 6)
-        guess = self.model.home_local_T() if self.T is None else extrapolate(self.T_prev, self.T)
+        guess = self.model.home_local_T() if self.T is None else extrapolate(self.T_prev2, self.T_prev, self.T)
         try:
             T = self.model.forward_local(legs, guess=guess)
         except (UnreachableLegsError, ValueError) as exc:
@@ -202,6 +207,7 @@ class SegmentNode(Node):
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
         # as ArmSimulator.reset: no motion before the first state
+        self.T_prev2 = T if self.T is None else self.T_prev
         self.T_prev = T if self.T is None else self.T
         self.T = T
         self.stamp_ns = ns
@@ -307,19 +313,24 @@ class SegmentNode(Node):
     # ------------------------------------------------------------------ neighbours
     def _on_neighbour(self, j, data):
         """local_pose of neighbour j (serialized TransformStamped): checked, then only its stamp is used."""
-        try:
-            ns, frame, child, pq = decode_transform_stamped(data)
-            x = pq.tolist()
-            reason = None
-            if child != segment_frame(j) or frame != segment_frame(j - 1):
-                reason = (f"frames {frame!r} -> {child!r}, expected {segment_frame(j - 1)!r} -> "
-                          f"{segment_frame(j)!r}")
-            elif not np.all(np.isfinite(pq)):
+        reason = None
+        got = self._nb_layout[j].read(data)          # the usual message: right frames, read without decoding
+        if got is not None:
+            ns, x = got
+        else:
+            try:
+                ns, frame, child, pq = decode_transform_stamped(data)
+                x = pq.tolist()
+                if child != segment_frame(j) or frame != segment_frame(j - 1):
+                    reason = (f"frames {frame!r} -> {child!r}, expected {segment_frame(j - 1)!r} -> "
+                              f"{segment_frame(j)!r}")
+            except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+                ns, reason = None, "undecodable TransformStamped payload"
+        if reason is None:
+            if not all(map(math.isfinite, x)):
                 reason = "transform holds NaN or inf"
             elif abs((x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) ** 0.5 - 1.0) > DEFAULT_UNIT_TOL:
                 reason = f"non-unit quaternion, |q| = {(x[3] ** 2 + x[4] ** 2 + x[5] ** 2 + x[6] ** 2) ** 0.5:.9g}"
-        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-            ns, reason = None, "undecodable TransformStamped payload"
         if reason is None:
             verdict = self._stamps.check(("local_pose", j), ns)
             if verdict not in (NEW, SAME, RESTART):

@@ -69,10 +69,11 @@ from . import (
     SIMULATOR_TIP,
     WORLD_FRAME,
     encode_joint_state,
+    encode_pose_stamped,
     joint_names_blob,
     latched_qos,
+    matrix_pq,
     node_main,
-    pose_stamped_msg,
     segment_topic,
     state_qos,
 )
@@ -105,7 +106,8 @@ SIMULATOR_SPECS = [
     ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
-    ParamSpec("clock_period", 0.0, "Simulated seconds between /clock messages (0: every step).", min=0.0),
+    ParamSpec("clock_period", 0.01, "Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, "
+              "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
     ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
@@ -285,7 +287,7 @@ class SimulatorNode(Node):
         legs, rates, blobs = sim.legs, self._rates, self._blobs
         for i, pub in enumerate(self._pub_joint):
             pub.publish(encode_joint_state(ns, blobs[i], legs[i], rates[i]))
-        self._pub_tip.publish(pose_stamped_msg(sim.G_T[-1], ns, WORLD_FRAME))
+        self._pub_tip.publish(encode_pose_stamped(ns, WORLD_FRAME, matrix_pq(sim.G_T[-1])))
         if not resend:
             self._report(t, ns)
             mp = float(self.values["markers_period"])

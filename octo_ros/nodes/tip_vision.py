@@ -26,10 +26,11 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
 from ..kinematics import exp_so3
+from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from . import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME, default_use_sim_time, node_main, state_qos
-from .conversions import check_pose_stamped, matrix_to_pose_stamped, pose_stamped_to_matrix, time_to_ns
 from .guard import NEW, RESTART, SAME, InputGuard, StampGate
 from .params import ParamSpec, declare
+from .wire import decode_pose_stamped, encode_pose_stamped, matrix_pq, pose_stamped_problem, pq_matrix
 
 __all__ = ["TipVisionNode", "TIP_VISION_SPECS", "main"]
 
@@ -63,8 +64,8 @@ class TipVisionNode(Node):
         self.dropout = float(values["dropout"])
         qos = state_qos(int(values["qos_depth"]))
         self._pub = self.create_publisher(PoseStamped, VISION_TIP, qos)
-        self._sub = self.create_subscription(PoseStamped, SIMULATOR_TIP, self._on_truth, qos)
-        self._queue = deque()            # (release ns, message) waiting out the latency
+        self._sub = self.create_subscription(PoseStamped, SIMULATOR_TIP, self._on_truth, qos, raw=True)
+        self._queue = deque()            # (release ns, serialized message) waiting out the latency
         self._last_ns = -1               # newest ground-truth stamp seen
         self._next_sample_ns = None
         self._last_out = None            # (stamp ns, message) last published, for resends
@@ -77,22 +78,27 @@ class TipVisionNode(Node):
         """True when no effect is on: each ground-truth pose is forwarded as it is."""
         return not (self.sigma_p or self.sigma_r or self.rate or self.latency_ns or self.dropout)
 
-    def measure(self, msg):
-        """The measurement of one ground-truth PoseStamped (noise applied), or None if dropped."""
+    def measure(self, ns, pq, data):
+        """The serialized measurement of one ground-truth pose (stamp ns, (7,) row, its message ``data``;
+        noise applied), or None if dropped."""
         if self.dropout and self.rng.random() < self.dropout:
             return None
         if not (self.sigma_p or self.sigma_r):
-            return PoseStamped(header=msg.header, pose=msg.pose)
-        T = pose_stamped_to_matrix(msg)
+            return data
+        T = pq_matrix(pq)
         if self.sigma_p:
             T[:3, 3] += self.rng.normal(0.0, self.sigma_p, 3)
         if self.sigma_r:
             T[:3, :3] = exp_so3(self.rng.normal(0.0, self.sigma_r, 3)) @ T[:3, :3]
-        return matrix_to_pose_stamped(T, msg.header.stamp, WORLD_FRAME)
+        return encode_pose_stamped(ns, WORLD_FRAME, matrix_pq(T))
 
-    def _on_truth(self, msg):
-        ns = time_to_ns(msg.header.stamp)
-        reason = check_pose_stamped(msg, WORLD_FRAME)
+    def _on_truth(self, data):
+        """Ground-truth tip pose (serialized PoseStamped)."""
+        try:
+            ns, frame, pq = decode_pose_stamped(data)
+            reason = pose_stamped_problem(frame, pq, WORLD_FRAME, DEFAULT_UNIT_TOL)
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            ns, reason = None, "undecodable PoseStamped payload"
         if reason is None:
             verdict = self._stamps.check("truth", ns)
             if verdict == SAME:
@@ -109,7 +115,7 @@ class TipVisionNode(Node):
             return
         self._last_ns = ns
         if self.passthrough:
-            self._publish(ns, msg)
+            self._publish(ns, data)      # the very message: the measurement is the ground truth
             return
         take = True
         if self.rate > 0:
@@ -118,7 +124,7 @@ class TipVisionNode(Node):
             else:
                 take = False
         if take:
-            out = self.measure(msg)
+            out = self.measure(ns, pq, data)
             if out is not None:
                 self._queue.append((ns + self.latency_ns, out))
         while self._queue and self._queue[0][0] <= ns:

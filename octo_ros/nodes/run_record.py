@@ -1,0 +1,241 @@
+"""The run record of a graph run, rebuilt from the messages an observer hears (live or from a bag).
+
+:class:`RunRebuilder` is the one implementation of the rules; the launcher's collector node
+(:func:`octo_ros.nodes.graph.make_collector`) feeds it what it receives, :func:`octo_ros.recording.replay`
+what a bag holds, so a replayed run equals the live one by construction.
+
+It takes the serialized messages (CDR bytes, as a raw subscription and a bag give them) of:
+
+- ``simulator/tip_pose`` (PoseStamped): the ground-truth tip of state k (stamp k dt, integer ns);
+- ``segment_NN/chain`` of the distal segment (PoseArray): the N local poses of state k;
+- ``controller/target`` (PoseStamped): the target of the step answering state k;
+- ``/diagnostics``: the controller's report of that step (status, waypoint, step, dwell, limits, stop
+  reason) and, in lock-step, the simulator's (clamped legs, the stop of an unreachable leg), plus the
+  segments' neighbour reports (kept for the stall message);
+- ``controller/path`` (nav_msgs/Path): a new reference given at run time.
+
+A step is recorded once its tip, chain, target and controller report are in (and, in lock-step, the
+simulator's report), in stamp order; in real time a state the controller never answered is skipped. Volume
+drift, fold crossings and snapshots come from the chain (:class:`octo_ros.sim.RunLog`), and
+:func:`octo_ros.sim.summarize` gives the section-4 metrics. A segment bridged by its neighbour travels as
+an all-NaN pose: its last pose is kept.
+"""
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import step_seconds
+from .wire import chain_header, decode_diagnostic_array, decode_pose_array, decode_pose_stamped, pq_to_matrices
+
+__all__ = ["RunRebuilder"]
+
+
+class RunRebuilder:
+    """The run record of a graph run from its serialized messages (ROS-free: bytes in, RunResult out).
+
+    Feed messages in the order they were received with :meth:`feed` (or the ``on_*`` methods), then
+    :meth:`result`.
+
+    :param settings: RunSettings of the run (arm, trajectory, controller_config, dt, time_limit, info).
+    :param namespace: the run's namespace (``/octo``).
+    :param realtime: the run was in real-time mode (steps may be missing; no simulator report needed).
+    :param progress: callable(sim_time_s, text) called every 0.25 s of recorded sim time, or None.
+    """
+
+    def __init__(self, settings, namespace: str = "/octo", realtime: bool = False,
+                 progress: Optional[Callable[[float, str], None]] = None) -> None:
+        from ..sim.run import RunLog
+
+        self.settings = settings
+        self.arm = settings.arm
+        self.N = settings.arm.N
+        self.cfg = settings.controller_config
+        self.trajectory = settings.trajectory
+        self.dt = float(settings.dt)
+        self.time_limit = float(settings.time_limit)
+        self.info = dict(settings.info)
+        self.realtime = bool(realtime)
+        self.progress = progress
+        ns = "/" + namespace.strip("/")
+        base = "" if ns == "/" else ns
+        self.topics = {
+            f"{base}/simulator/tip_pose": self.on_tip,
+            f"{base}/segment_{self.N:02d}/chain": self.on_chain,
+            f"{base}/controller/target": self.on_target,
+            "/diagnostics": self.on_diag,
+            f"{base}/controller/path": self.on_path,
+        }
+        self.pending: dict = {}           # stamp ns -> {"tip", "chain", "target", "ctrl", "sim"}
+        self.sim_fail: dict = {}          # stamp ns -> (reason, segment)
+        self.sim_clamped: dict = {}       # stamp ns -> cumulative clamped leg-steps
+        self.neighbour_reports: dict = {}  # segment name -> last (level, message)
+        self.log = RunLog()
+        self.last_pq = None               # the chain last recorded (for the gaps of a bridged segment)
+        self.dwell: list = []
+        self.last_ns = -1
+        self.last_step = None
+        self.next_progress = 0.0
+        self.stop_reason = ""
+        self.stop_segment = 0
+        self.converged = False
+        self.finished = False
+        self.wall0: Optional[int] = None  # receive time (ns, any clock) of the first recorded step
+        self.wall1: Optional[int] = None  # ... and of the last
+        self._now: Optional[int] = None
+
+    # ------------------------------------------------------------------ inputs
+
+    def feed(self, topic: str, data: bytes, receive_ns: Optional[int] = None) -> None:
+        """One serialized message; topics the record does not use are ignored.
+
+        :param receive_ns: when it was received, ns (any one clock; for the wall time of the run).
+        """
+        handler = self.topics.get(topic)
+        if handler is not None and not self.finished:
+            self._now = receive_ns
+            handler(data)
+
+    def _entry(self, ns: int) -> dict:
+        return self.pending.setdefault(ns, {})
+
+    def on_tip(self, data: bytes) -> None:
+        ns, _, pq = decode_pose_stamped(data)
+        if ns > self.last_ns:
+            self._entry(ns)["tip"] = np.array(pq[:3])
+            self._advance()
+
+    def on_chain(self, data: bytes) -> None:
+        ns, count = chain_header(data)
+        if ns > self.last_ns and count == self.N:
+            self._entry(ns)["chain"] = data
+            self._advance()
+
+    def on_target(self, data: bytes) -> None:
+        ns, _, pq = decode_pose_stamped(data)
+        if ns > self.last_ns:
+            self._entry(ns)["target"] = np.array(pq[:3])
+            self._advance()
+
+    def on_diag(self, data: bytes) -> None:
+        from .controller import parse_report
+        from .diagnostics import level_name
+
+        ns, statuses = decode_diagnostic_array(data)
+        for st in statuses:
+            if st.name == "controller":
+                if ns > self.last_ns:
+                    self._entry(ns)["ctrl"] = parse_report(dict(st.values))
+            elif st.name == "simulator":
+                v = dict(st.values)
+                if "clamped_leg_steps" in v:
+                    self.sim_clamped[ns] = int(v["clamped_leg_steps"])
+                if level_name(st.level) == "ERROR":
+                    self.sim_fail[ns] = (st.message, int(v.get("stop_segment", 0)))
+                elif ns > self.last_ns:
+                    self._entry(ns)["sim"] = True
+            elif st.name.startswith("segment_"):
+                self.neighbour_reports[st.name] = (level_name(st.level), st.message)
+        self._advance()
+
+    def on_path(self, data: bytes) -> None:
+        from nav_msgs.msg import Path as PathMsg
+        from rclpy.serialization import deserialize_message
+
+        from .controller import trajectory_from_path
+
+        try:
+            self.trajectory = trajectory_from_path(deserialize_message(data, PathMsg))
+        except Exception:  # noqa: BLE001 - a Path the controller refused changes nothing here either
+            pass
+
+    # ------------------------------------------------------------------ recording
+
+    def _complete(self, e: dict) -> bool:
+        keys = ("tip", "chain", "target", "ctrl") + (() if self.realtime else ("sim",))
+        return all(k in e for k in keys)
+
+    def _advance(self) -> None:
+        while not self.finished and self.pending:
+            ready = [ns for ns, e in self.pending.items() if self._complete(e)]
+            if not ready:
+                break
+            first = min(self.pending)
+            ns = first if self._complete(self.pending[first]) else (min(ready) if self.realtime else None)
+            if ns is None:
+                break
+            for old in [s for s in self.pending if s < ns]:
+                del self.pending[old]  # real-time: states the controller did not answer
+            self._record(ns, self.pending.pop(ns))
+        if not self.finished and self.last_ns in self.sim_fail and self.last_step is not None:
+            reason, seg = self.sim_fail[self.last_ns]
+            self.finish(f"step {self.last_step}: {reason}", seg)
+
+    def _record(self, ns: int, e: dict) -> None:
+        arm, log = self.arm, self.log
+        if self.wall0 is None:
+            self.wall0 = self._now
+        self.wall1 = self._now
+        c = e["ctrl"]
+        t = step_seconds(ns, self.dt)
+        pq = np.array(decode_pose_array(e["chain"])[2], dtype=float)
+        gaps = np.all(np.isnan(pq), axis=1)
+        if gaps.any():
+            pq[gaps] = self.last_pq[gaps] if self.last_pq is not None else (0, 0, 0, 0, 0, 0, 1)
+        self.last_pq = pq
+        local_T = pq_to_matrices(pq)
+        status = c["status"]
+        self.dwell.extend(c.get("dwell_new", []))
+        log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
+        if self.progress is not None and t >= self.next_progress - 1e-12:
+            wp = f" waypoint {c['waypoint'] + 1}" if c["waypoint"] >= 0 else ""
+            self.progress(t, f"{status}{wp} |e| = {1e3 * c['tip_error_m']:.3f} mm")
+            self.next_progress += 0.25
+        self.last_ns = ns
+        self.last_step = int(c["step"])
+        if any(s <= ns for s in self.sim_clamped):
+            log.clamped = self.sim_clamped[max(s for s in self.sim_clamped if s <= ns)]
+        for s in [s for s in self.sim_clamped if s < ns]:
+            del self.sim_clamped[s]
+        if status == "stopped":
+            self.finish(c["reason"], int(c["segment"]))
+        elif status == "done":
+            self.converged = True
+            self.finish("", 0)
+        elif t >= self.time_limit - 1e-12:
+            self.finish(f"time limit {self.time_limit:g} s reached at step {c['step']}", 0)
+        elif c.get("limited_by"):
+            log.limited += 1
+
+    def finish(self, reason: str, segment: int = 0) -> None:
+        """End the record now with ``reason`` (a no-op once finished)."""
+        if not self.finished:
+            self.finished = True
+            self.stop_reason, self.stop_segment = reason, segment
+
+    def result(self, wall: Optional[float] = None):
+        """The :class:`octo_ros.sim.RunResult` with its summary (section 4 metrics).
+
+        A record that did not finish (a bag cut short) ends at its last step, not converged, with the
+        stop reason ``recording ends at t = ... s (step k): bag cut short``.
+
+        :param wall: wall time of the run, s (default: between the receive times of the first and the
+            last recorded step).
+        """
+        from ..sim.run import RunResult, summarize
+
+        if not self.finished:
+            t_end = self.log.t[-1] if self.log.t else 0.0
+            self.finish(f"recording ends at t = {t_end:g} s (step {self.last_step}): bag cut short", 0)
+        log = self.log
+        if wall is None:
+            wall = 0.0 if self.wall0 is None or self.wall1 is None else max(0.0, (self.wall1 - self.wall0) * 1e-9)
+        res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
+                        np.asarray(log.waypoint), log.snapshots, {}, list(self.dwell), self.converged,
+                        self.stop_reason)
+        ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
+        res.summary = summarize(self.arm, ctrl, res, wall, log.vol_drift, log.fold_crossings, log,
+                                self.stop_segment, self.info)
+        return res

@@ -1,0 +1,502 @@
+"""Wire codecs of the per-cycle streams: the standard message types written and read as plain CDR bytes.
+
+The lock-step cycle moves about 6N messages per step (joint states, neighbour poses, chain hops, commands)
+plus the tip pose, the controller's target and error and the reports on ``/diagnostics``; building and
+parsing rclpy message objects costs tens of microseconds each (a DiagnosticArray with twenty key/values
+about 250 us to parse), the chain relay O(N^2) Pose objects per cycle. These streams are therefore written
+and read as serialized CDR (``publish(bytes)`` / ``create_subscription(..., raw=True)``) by the functions
+``encode_*`` / ``decode_*`` / :func:`chain_append` here. The types on the wire stay the standard ones
+(sensor_msgs/JointState, geometry_msgs/TransformStamped, PoseArray, PoseStamped, Vector3Stamped,
+diagnostic_msgs/DiagnosticArray), so every other subscriber (``ros2 topic echo``, RViz, rosbag2) sees
+ordinary messages, and any standard publisher can talk to the nodes: a payload that is not little-endian
+plain CDR is parsed by rclpy's deserializer instead.
+
+Poses travel as rows (px, py, pz, qx, qy, qz, qw) in m, quaternions (x, y, z, w); stamps as int ns.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = [
+    "quaternion_xyzw", "matrix_pq", "pq_matrix", "pq_to_matrices", "pose_row_problem", "pose_stamped_problem",
+    "joint_names_blob", "encode_joint_state", "decode_joint_state", "decode_leg_values",
+    "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
+    "encode_pose_array", "decode_pose_array", "chain_append", "chain_header",
+    "encode_pose_stamped", "decode_pose_stamped", "encode_vector3_stamped", "decode_vector3_stamped",
+    "Status", "encode_diagnostic_array", "decode_diagnostic_array",
+]
+
+_CDR_LE = b"\x00\x01\x00\x00"   # encapsulation: plain CDR, little endian, no options
+_I32U32 = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+def _stamp_bytes(ns: int) -> bytes:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return _I32U32.pack(sec, nanosec)
+
+
+class _Out:
+    """CDR writer; alignment is relative to the payload (after the 4-byte encapsulation)."""
+
+    __slots__ = ("b",)
+
+    def __init__(self, stamp_ns: int):
+        self.b = bytearray(_CDR_LE + _stamp_bytes(stamp_ns))
+
+    def align(self, a: int):
+        self.b += b"\0" * ((4 - len(self.b)) % a)
+
+    def u32(self, v: int):
+        self.align(4)
+        self.b += _U32.pack(v)
+
+    def string(self, s: str):
+        data = s.encode() + b"\0"
+        self.u32(len(data))
+        self.b += data
+
+    def raw(self, data: bytes):
+        self.b += data
+
+    def doubles(self, values, seq=True):
+        v = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
+        if seq:
+            self.u32(len(v))
+        if len(v):
+            self.align(8)
+            self.b += v.tobytes()
+
+
+class _In:
+    """CDR reader of a plain little-endian payload."""
+
+    __slots__ = ("b", "o")
+
+    def __init__(self, data: bytes):
+        self.b = data
+        self.o = 12                                     # after encapsulation + stamp
+
+    def align(self, a: int):
+        self.o += (4 - self.o) % a
+
+    def u32(self) -> int:
+        self.align(4)
+        (v,) = _U32.unpack_from(self.b, self.o)
+        self.o += 4
+        return v
+
+    def string(self) -> str:
+        n = self.u32()
+        s = self.b[self.o:self.o + n - 1].decode()
+        self.o += n
+        return s
+
+    def doubles(self, n=None) -> np.ndarray:
+        if n is None:
+            n = self.u32()
+        if n == 0:
+            return np.empty(0)
+        self.align(8)
+        v = np.frombuffer(self.b, dtype="<f8", count=n, offset=self.o)
+        self.o += 8 * n
+        return v
+
+
+def _plain_cdr(data: bytes) -> bool:
+    return len(data) >= 12 and data[:2] == _CDR_LE[:2]
+
+
+def _stamp_ns(data: bytes) -> int:
+    sec, nanosec = _I32U32.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def _deserialize(data: bytes, msg_type):
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(data, msg_type)
+
+
+def quaternion_xyzw(R) -> tuple:
+    """Unit quaternion (x, y, z, w), w >= 0, of one rotation matrix (3, 3): Shepperd's method on Python
+    floats, the same branch rule as :func:`octo_ros.kinematics.quaternion.rotation_to_quaternion` (which
+    costs ~50 us per call through numpy for a single matrix; this ~3 us)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R[0, :3].tolist(), R[1, :3].tolist(), R[2, :3].tolist()
+    tr = r00 + r11 + r22
+    m = max(tr, r00, r11, r22)
+    if m == tr:
+        q = (r21 - r12, r02 - r20, r10 - r01, 1.0 + tr)
+    elif m == r00:
+        q = (1.0 + r00 - r11 - r22, r01 + r10, r02 + r20, r21 - r12)
+    elif m == r11:
+        q = (r01 + r10, 1.0 - r00 + r11 - r22, r12 + r21, r02 - r20)
+    else:
+        q = (r02 + r20, r12 + r21, 1.0 - r00 - r11 + r22, r10 - r01)
+    n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) ** 0.5
+    if q[3] < 0.0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def matrix_pq(T) -> np.ndarray:
+    """(4, 4) transform -> (7,) row (px, py, pz, qx, qy, qz, qw) as it travels in a Pose/Transform."""
+    return np.array(T[:3, 3].tolist() + list(quaternion_xyzw(T)))
+
+
+def pq_to_matrices(pq: np.ndarray) -> np.ndarray:
+    """(n, 7) rows (px, py, pz, qx, qy, qz, qw) -> (n, 4, 4) transforms (checked: finite, unit quaternions).
+
+    R = (w^2 - v.v) I + 2 v v^T + 2 w [v] for the normalised q = (v, w): the formula of
+    :func:`octo_ros.kinematics.quaternion.quaternion_to_rotation` in a third of the numpy calls.
+
+    :raises ValueError: (one line) naming the first bad row.
+    """
+    from ..kinematics.quaternion import DEFAULT_UNIT_TOL
+
+    pq = np.asarray(pq, dtype=float).reshape(-1, 7)
+    if not np.isfinite(pq).all():
+        raise ValueError(f"pose {int(np.argmin(np.all(np.isfinite(pq), axis=1)))} holds NaN or inf")
+    norm = np.sqrt(np.einsum("ij,ij->i", pq[:, 3:], pq[:, 3:]))
+    if len(pq) and np.any(np.abs(norm - 1.0) > DEFAULT_UNIT_TOL):
+        bad = int(np.argmax(np.abs(norm - 1.0)))
+        raise ValueError(f"pose {bad}: non-unit quaternion, |q| = {norm[bad]:.9g}")
+    q = pq[:, 3:] / norm[:, None]
+    v, w = q[:, :3], q[:, 3]
+    T = np.zeros((len(pq), 4, 4))
+    R = T[:, :3, :3]
+    np.multiply(v[:, :, None], 2.0 * v[:, None, :], out=R)
+    R[:, _DIAG, _DIAG] += (w * w - np.einsum("ij,ij->i", v, v))[:, None]
+    wv = (2.0 * w)[:, None] * v
+    R[:, _ROW, _COL] += wv[:, _AXIS] * _SIGN
+    T[:, :3, 3] = pq[:, :3]
+    T[:, 3, 3] = 1.0
+    return T
+
+
+_DIAG = np.arange(3)
+# 2 w [v]: entry (row, col) gets sign * 2 w v[axis]
+_ROW, _COL = np.array([0, 0, 1, 1, 2, 2]), np.array([1, 2, 0, 2, 0, 1])
+_AXIS, _SIGN = np.array([2, 1, 2, 0, 1, 0]), np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def encode_joint_state(stamp_ns: int, names_blob: bytes, position=None, velocity=None) -> bytes:
+    """sensor_msgs/JointState as CDR: empty frame_id, the pre-encoded names (:func:`joint_names_blob`),
+    position (m) and velocity (m/s) arrays (None: empty), no effort."""
+    out = _Out(stamp_ns)
+    out.raw(names_blob)
+    out.doubles(() if position is None else position)
+    out.doubles(() if velocity is None else velocity)
+    out.u32(0)
+    return bytes(out.b)
+
+
+def joint_names_blob(names) -> bytes:
+    """The CDR bytes of an empty frame_id and the name sequence of a JointState (for encode_joint_state)."""
+    out = _Out(0)
+    out.string("")
+    out.u32(len(names))
+    for n in names:
+        out.string(n)
+    return bytes(out.b[12:])
+
+
+def decode_joint_state(data: bytes):
+    """CDR JointState -> (stamp ns, names list, position (k,) m, velocity (k,) m/s)."""
+    if not _plain_cdr(data):
+        from sensor_msgs.msg import JointState
+
+        m = _deserialize(data, JointState)
+        return (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, list(m.name),
+                np.asarray(m.position, dtype=float), np.asarray(m.velocity, dtype=float))
+    r = _In(data)
+    r.string()
+    names = [r.string() for _ in range(r.u32())]
+    pos = r.doubles()
+    vel = r.doubles()
+    return _stamp_ns(data), names, pos, vel
+
+
+def decode_leg_values(data: bytes, names_blob: bytes, names):
+    """(stamp ns, position, velocity) of a serialized JointState whose names are ``names`` (the blob of
+    :func:`joint_names_blob`), or None if they are not. The usual message (from :func:`encode_joint_state`)
+    is recognised by its bytes; any other is decoded in full.
+    """
+    n = len(names_blob)
+    if _plain_cdr(data) and data[12:12 + n] == names_blob:
+        r = _In(data)
+        r.o = 12 + n
+        pos = r.doubles()
+        return _stamp_ns(data), pos, r.doubles()
+    ns, got, pos, vel = decode_joint_state(data)
+    return (ns, pos, vel) if got == list(names) else None
+
+
+def encode_transform_stamped(stamp_ns: int, frame_id: str, child_frame_id: str, pq) -> bytes:
+    """geometry_msgs/TransformStamped as CDR from (px, py, pz, qx, qy, qz, qw)."""
+    out = _Out(stamp_ns)
+    out.string(frame_id)
+    out.string(child_frame_id)
+    out.doubles(pq, seq=False)
+    return bytes(out.b)
+
+
+def decode_transform_stamped(data: bytes):
+    """CDR TransformStamped -> (stamp ns, frame_id, child_frame_id, (7,) translation + quaternion)."""
+    if not _plain_cdr(data):
+        from geometry_msgs.msg import TransformStamped
+
+        m = _deserialize(data, TransformStamped)
+        t, q = m.transform.translation, m.transform.rotation
+        return (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id, m.child_frame_id,
+                np.array([t.x, t.y, t.z, q.x, q.y, q.z, q.w]))
+    r = _In(data)
+    frame = r.string()
+    child = r.string()
+    return _stamp_ns(data), frame, child, r.doubles(7)
+
+
+class TransformLayout:
+    """The bytes of a TransformStamped with given frames, for reading the usual message without decoding it.
+
+    A segment's local_pose always comes with the same two frames, so everything but the stamp and the
+    seven numbers is known: :meth:`read` compares the two frame strings (not the alignment padding, which
+    writers fill as they like) and unpacks the numbers (~1 us); any other payload gives None and is decoded
+    in full by the caller.
+
+    :param frame_id: expected header frame.  :param child_frame_id: expected child frame.
+    """
+
+    __slots__ = ("_frame", "_child", "_child_at", "_size", "_at")
+    _SEVEN = struct.Struct("<7d")
+
+    def __init__(self, frame_id: str, child_frame_id: str):
+        blank = encode_transform_stamped(0, frame_id, child_frame_id, np.zeros(7))
+        self._frame = blank[12:16 + len(frame_id.encode()) + 1]
+        self._child_at = 12 + len(self._frame)
+        self._child_at += (4 - self._child_at) % 4
+        self._child = blank[self._child_at:self._child_at + 4 + len(child_frame_id.encode()) + 1]
+        self._size = len(blank)
+        self._at = self._size - 56
+
+    def read(self, data: bytes):
+        """(stamp ns, (px, py, pz, qx, qy, qz, qw) floats) of a payload with the expected frames, or None."""
+        if (len(data) != self._size or data[:2] != _CDR_LE[:2] or not data.startswith(self._frame, 12)
+                or not data.startswith(self._child, self._child_at)):
+            return None
+        return _stamp_ns(data), self._SEVEN.unpack_from(data, self._at)
+
+
+def encode_pose_array(stamp_ns: int, frame_id: str, pq) -> bytes:
+    """geometry_msgs/PoseArray as CDR from (n, 7) rows (px, py, pz, qx, qy, qz, qw)."""
+    pq = np.asarray(pq, dtype="<f8").reshape(-1, 7)
+    out = _Out(stamp_ns)
+    out.string(frame_id)
+    out.u32(len(pq))
+    if len(pq):
+        out.align(8)
+        out.raw(pq.tobytes())
+    return bytes(out.b)
+
+
+def _pose_block(data: bytes):
+    """(offset of the pose count, offset of the first pose, count) of a plain-CDR PoseArray."""
+    (n,) = _U32.unpack_from(data, 12)
+    o = 16 + n
+    o += (4 - o) % 4
+    (count,) = _U32.unpack_from(data, o)
+    first = o + 4
+    first += (4 - first) % 8
+    return o, first, count
+
+
+def chain_header(data: bytes):
+    """(stamp ns, number of poses) of a serialized PoseArray, without decoding the poses."""
+    if not _plain_cdr(data):
+        stamp, _, pq = decode_pose_array(data)
+        return stamp, len(pq)
+    return _stamp_ns(data), _pose_block(data)[2]
+
+
+def decode_pose_array(data: bytes):
+    """CDR PoseArray -> (stamp ns, frame_id, (n, 7) rows px, py, pz, qx, qy, qz, qw)."""
+    if not _plain_cdr(data):
+        from geometry_msgs.msg import PoseArray
+
+        m = _deserialize(data, PoseArray)
+        pq = np.array([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
+                        p.orientation.z, p.orientation.w] for p in m.poses]).reshape(-1, 7)
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id, pq
+    r = _In(data)
+    frame = r.string()
+    _, first, count = _pose_block(data)
+    if count == 0:
+        return _stamp_ns(data), frame, np.empty((0, 7))
+    pq = np.frombuffer(data, dtype="<f8", count=7 * count, offset=first).reshape(count, 7)
+    return _stamp_ns(data), frame, pq
+
+
+def chain_append(data: bytes, pq) -> bytes:
+    """The PoseArray ``data`` (CDR) with one more pose (7,) appended, same header: one hop of the chain.
+
+    The poses already in it are copied as bytes, never decoded.
+    """
+    if not _plain_cdr(data):
+        stamp, frame, poses = decode_pose_array(data)
+        return encode_pose_array(stamp, frame, np.vstack([poses, np.reshape(pq, (1, 7))]))
+    o, first, count = _pose_block(data)
+    end = first + 56 * count
+    mid = data[o + 4:end]
+    mid += b"\0" * (end - o - 4 - len(mid))            # an empty array may end before the alignment
+    return b"".join((data[:o], _U32.pack(count + 1), mid, np.asarray(pq, dtype="<f8").tobytes()))
+
+
+# --------------------------------------------------------------------------- single poses and vectors
+
+_SEVEN = struct.Struct("<7d")
+_THREE = struct.Struct("<3d")
+
+
+def _header_end(data: bytes):
+    """(frame_id, offset after it) of a plain-CDR message that starts with a std_msgs/Header."""
+    (n,) = _U32.unpack_from(data, 12)
+    return data[16:16 + n - 1].decode(), 16 + n
+
+
+def encode_pose_stamped(stamp_ns: int, frame_id: str, pq) -> bytes:
+    """geometry_msgs/PoseStamped as CDR from (px, py, pz, qx, qy, qz, qw)."""
+    out = _Out(stamp_ns)
+    out.string(frame_id)
+    out.doubles(pq, seq=False)
+    return bytes(out.b)
+
+
+def decode_pose_stamped(data: bytes):
+    """CDR PoseStamped -> (stamp ns, frame_id, (px, py, pz, qx, qy, qz, qw) tuple of floats).
+
+    :raises Exception: on an undecodable payload (the callers reject it).
+    """
+    if not _plain_cdr(data):
+        from geometry_msgs.msg import PoseStamped
+
+        m = _deserialize(data, PoseStamped)
+        p, q = m.pose.position, m.pose.orientation
+        return (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id,
+                (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    frame, o = _header_end(data)
+    o += (4 - o) % 8
+    return _stamp_ns(data), frame, _SEVEN.unpack_from(data, o)
+
+
+def encode_vector3_stamped(stamp_ns: int, frame_id: str, v) -> bytes:
+    """geometry_msgs/Vector3Stamped as CDR from (x, y, z)."""
+    out = _Out(stamp_ns)
+    out.string(frame_id)
+    out.doubles(v, seq=False)
+    return bytes(out.b)
+
+
+def decode_vector3_stamped(data: bytes):
+    """CDR Vector3Stamped -> (stamp ns, frame_id, (x, y, z) tuple of floats)."""
+    if not _plain_cdr(data):
+        from geometry_msgs.msg import Vector3Stamped
+
+        m = _deserialize(data, Vector3Stamped)
+        v = m.vector
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id, (v.x, v.y, v.z)
+    frame, o = _header_end(data)
+    o += (4 - o) % 8
+    return _stamp_ns(data), frame, _THREE.unpack_from(data, o)
+
+
+def pose_row_problem(pq, tol: float) -> str | None:
+    """None if (px, py, pz, qx, qy, qz, qw) is a pose (finite, | ||q|| - 1 | <= tol), else a one-line reason
+    (worded as :func:`octo_ros.nodes.conversions.check_pose`)."""
+    x = [float(v) for v in pq]
+    if not all(map(math.isfinite, x[:3])):
+        return f"position ({x[0]}, {x[1]}, {x[2]}) holds NaN or inf"
+    if not all(map(math.isfinite, x[3:])):
+        return f"quaternion {tuple(x[3:])} holds NaN or inf"
+    norm = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    if abs(norm - 1.0) > tol:
+        return f"non-unit quaternion, |q| = {norm:.9g} (tolerance {tol:g})"
+    return None
+
+
+def pose_stamped_problem(frame: str, pq, frame_id: str, tol: float) -> str | None:
+    """None if a decoded PoseStamped (frame, pq) is a pose in ``frame_id``, else a one-line reason (worded as
+    :func:`octo_ros.nodes.conversions.check_pose_stamped`)."""
+    if frame != frame_id:
+        return f"frame_id {frame!r}, expected {frame_id!r}"
+    return pose_row_problem(pq, tol)
+
+
+def pq_matrix(pq) -> np.ndarray:
+    """(px, py, pz, qx, qy, qz, qw) with a unit quaternion (normalised here) -> (4, 4) transform, on Python
+    floats (the inverse of :func:`matrix_pq`)."""
+    px, py, pz, x, y, z, w = (float(v) for v in pq)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w), px],
+                     [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w), py],
+                     [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y), pz],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+# --------------------------------------------------------------------------- diagnostics
+
+
+class Status(NamedTuple):
+    """One diagnostic_msgs/DiagnosticStatus as plain values (what :func:`decode_diagnostic_array` gives and
+    :func:`encode_diagnostic_array` takes)."""
+
+    level: int          #: 0 OK, 1 WARN, 2 ERROR, 3 STALE
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple       #: ((key, value), ...) strings, in order
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
+    """diagnostic_msgs/DiagnosticArray as CDR (empty frame_id) from :class:`Status` tuples."""
+    out = _Out(stamp_ns)
+    out.string("")
+    out.u32(len(statuses))
+    for st in statuses:
+        out.b.append(int(st.level) & 0xFF)
+        out.string(st.name)
+        out.string(st.message)
+        out.string(st.hardware_id)
+        out.u32(len(st.values))
+        for k, v in st.values:
+            out.string(k)
+            out.string(v)
+    return bytes(out.b)
+
+
+def decode_diagnostic_array(data: bytes):
+    """CDR DiagnosticArray -> (stamp ns, [:class:`Status`, ...]).
+
+    :raises Exception: on an undecodable payload.
+    """
+    if not _plain_cdr(data):
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        m = _deserialize(data, DiagnosticArray)
+        sts = [Status(st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level), st.name,
+                      st.message, st.hardware_id, tuple((kv.key, kv.value) for kv in st.values)) for st in m.status]
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, sts
+    r = _In(data)
+    r.string()
+    sts = []
+    for _ in range(r.u32()):
+        level = r.b[r.o]
+        r.o += 1
+        name, message, hw = r.string(), r.string(), r.string()
+        values = tuple((r.string(), r.string()) for _ in range(r.u32()))
+        sts.append(Status(level, name, message, hw, values))
+    return _stamp_ns(data), sts
