@@ -279,6 +279,7 @@ def test_realtime_graph_runs(ros_context):
     # loaded machine only some of the 60 states are answered in full and recorded (7 seen at load 8)
     assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
     assert res.stop_reason.startswith("time limit 0.3 s reached")
+    assert res.summary["dt_s"] == 0.005        # the step, not the spacing of the recorded (answered) states
     g = res.summary["graph"]    # the simulator's count of ticks and of late ones (a segment held)
     assert g["ticks"] >= round(0.3 / 0.005) and 0 <= g["late_steps"] <= g["ticks"]
 

@@ -160,6 +160,8 @@ class ArmModel:
         legs = np.asarray(legs, dtype=float)
         if legs.shape != (self.N, 6):
             raise ValueError(f"{name} must have shape ({self.N}, 6) (segments x legs), got {legs.shape}")
+        if legs.min() > 0.0 and legs.max() < np.inf:     # (a NaN fails the first test)
+            return legs
         bad = ~np.isfinite(legs) | (legs <= 0)
         if np.any(bad):
             s, k = np.argwhere(bad)[0]

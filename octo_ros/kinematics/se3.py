@@ -15,7 +15,8 @@ def make_T(R, p):
     """
     R = np.asarray(R, dtype=float)
     p = np.asarray(p, dtype=float)
-    T = np.zeros(np.broadcast_shapes(R.shape[:-2], p.shape[:-1]) + (4, 4))
+    lead = R.shape[:-2]
+    T = np.zeros((lead if lead == p.shape[:-1] else np.broadcast_shapes(lead, p.shape[:-1])) + (4, 4))
     T[..., :3, :3] = R
     T[..., :3, 3] = p
     T[..., 3, 3] = 1.0

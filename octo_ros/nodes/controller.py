@@ -518,7 +518,7 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ control
     def control(self, ns, chain, tip):
-        """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: PoseStamped):
+        """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: its (7,) pose row):
         ArmController.step, then publish the answer."""
         t = step_seconds(ns, self.dt)
         pq, gaps = chain

@@ -7,7 +7,8 @@ Either way the launcher's own process hosts a :class:`Collector` node that liste
 observer (the ground-truth tip pose, the distal chain, the controller's target and /diagnostics, the
 simulator's /diagnostics) and rebuilds the run record of :func:`octo_ros.sim.run` step by step (times,
 tips, targets, statuses, waypoints, snapshots, dwell, clamped and limited steps, volume drift, fold
-crossings), so that :func:`octo_ros.sim.summarize` gives the same summary. In lock-step mode the numbers
+crossings) with :class:`~octo_ros.nodes.run_record.RunRebuilder`, the code a bag replay runs, so that
+:func:`octo_ros.sim.summarize` gives the same summary. In lock-step mode the numbers
 equal the ROS-free run's (to round-off of the quaternions on the wire, far below 1e-9 m).
 
 Start-up: the simulator is created with ``autostart: false``; the collector waits until every expected

@@ -237,5 +237,5 @@ class RunRebuilder:
                         self.stop_reason)
         ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
         res.summary = summarize(self.arm, ctrl, res, wall, log.vol_drift, log.fold_crossings, log,
-                                self.stop_segment, self.info)
+                                self.stop_segment, self.info, dt=self.dt)
         return res

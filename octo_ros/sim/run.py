@@ -132,7 +132,8 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
     res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
                     np.asarray(log.waypoint), log.snapshots, {}, list(controller.dwell),
                     bool(out is not None and out.done), stop_reason)
-    res.summary = summarize(arm, controller, res, wall, log.vol_drift, log.fold_crossings, log, stop_segment, info)
+    res.summary = summarize(arm, controller, res, wall, log.vol_drift, log.fold_crossings, log, stop_segment, info,
+                            dt=dt)
     return res
 
 
@@ -142,8 +143,12 @@ def _progress_text(out):
     return f"{out.status}{wp} |e| = {1e3 * e:.3f} mm"
 
 
-def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=None, stop_segment=0, info=None):
+def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=None, stop_segment=0, info=None,
+              dt=None):
     """The metrics of DESIGN.md section 4 for a finished run, as a JSON-ready dict.
+
+    ``dt_s`` is the simulation step ``dt`` (default: the controller's dt), never read off the recorded
+    times: a real-time graph run records only the states the controller answered.
 
     - rmse_curve_m: rms distance from the tip to the reference curve (densely sampled), from the moment
       the first waypoint is reached (switching) or the tracking phase starts (tracking).
@@ -181,7 +186,7 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
         "gamma": cfg.gamma,
         "waypoints": int(cfg.waypoints),
         "duration_s": cfg.duration,
-        "dt_s": float(res.t[1] - res.t[0]) if len(res.t) > 1 else cfg.dt,
+        "dt_s": float(cfg.dt if dt is None else dt),
         "converged": res.converged,
         "stop_reason": res.stop_reason,
         "stop_segment": int(stop_segment),
