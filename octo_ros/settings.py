@@ -27,6 +27,8 @@ import sys
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Optional, Sequence, Union
 
+import numpy as np
+
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
@@ -254,6 +256,36 @@ def leg_limits_from(values: Mapping[str, Any]) -> LegLimits:
         v_max=float(_get(values, "limits.v_max")),
         margin=float(_get(values, "limits.margin")),
     )
+
+
+def check_home_within_limits(arm, limits: LegLimits) -> None:
+    """Raise ValueError (one line) when legs of the home pose lie outside [limits.l_min, limits.l_max].
+
+    Actuators cannot start beyond their own limits: such a leg can only move back toward its range, and
+    the controller scales to zero every step that would move it further out, so the arm may never move
+    (the paper preset at N = 50, whose shortest home legs are 0.0792 m under the default l_min = 0.08 m,
+    stays at home for ever).
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.  :param limits: :class:`~octo_ros.control.LegLimits`.
+    """
+    legs = arm.home_legs()
+    for name, bad, worst, fix in (
+            ("limits.l_min", legs < limits.l_min, float(legs.min()), "lower limits.l_min below {:.4g} m, or use "
+                                                                     "fewer segments or another preset"),
+            ("limits.l_max", legs > limits.l_max, float(legs.max()), "raise limits.l_max above {:.4g} m, or use "
+                                                                     "more segments or another preset")):
+        if bad.any():
+            segs = [int(arm.index[i]) for i in np.flatnonzero(bad.any(axis=1))]
+            if len(segs) == 1:
+                which = f"segment {segs[0]}"
+            elif segs[-1] - segs[0] == len(segs) - 1:
+                which = f"segments {segs[0]}..{segs[-1]} ({len(segs)})"
+            else:
+                which = f"segments {', '.join(map(str, segs[:5]))}{' ...' if len(segs) > 5 else ''} ({len(segs)})"
+            raise ValueError(
+                f"{name} = {getattr(limits, name.split('.')[1]):g} m excludes the home pose: {which} of the "
+                f"'{arm.preset}' arm (N = {arm.N}) start with legs of {worst:.4g} m, outside the leg limits "
+                f"[{limits.l_min:g}, {limits.l_max:g}] m; {fix.format(worst)}")
 
 
 def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits] = None) -> ControllerConfig:

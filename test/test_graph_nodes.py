@@ -155,6 +155,20 @@ def test_standalone_node_with_a_bad_parameter_exits_2(ros_subprocess_env):
     assert "index = 30 is outside 1..20" in p.stderr and "Traceback" not in p.stderr
 
 
+def test_simulator_and_controller_refuse_an_arm_that_starts_outside_its_leg_limits(ros_context):
+    """The paper preset at N = 50 has home legs of 0.0792 m, under l_min = 0.08 m: it could never move."""
+    from octo_ros.nodes.controller import ControllerNode
+    from octo_ros.nodes.simulator import SimulatorNode
+
+    params = [Parameter("arm.segments", value=50), Parameter("arm.preset", value="paper")]
+    for make, name in ((SimulatorNode, "/simulator"), (ControllerNode, "/controller")):
+        with pytest.raises(ValueError, match=f"^{name}: limits.l_min = 0.08 m excludes the home pose: segments "
+                                             r"26..28 \(3\) of the 'paper' arm \(N = 50\)"):
+            make(context=ros_context, parameter_overrides=params)
+    ok = SimulatorNode(context=ros_context, parameter_overrides=params + [Parameter("limits.l_min", value=0.07)])
+    ok.destroy_node()
+
+
 # --------------------------------------------------------------------------- tip_vision
 
 def _camera_run(ros_context, params, stamps_ns):
@@ -221,7 +235,9 @@ def _diag_listener(node, reports):
 
 def test_realtime_simulator_holds_segments_without_commands(ros_context):
     """Real time: no controller, so every segment's command is missing: held still and reported."""
-    params = {"arm.segments": 3, "realtime": True, "dt": 0.01, "autostart": False, "trajectory": "reach"}
+    # N = 3 of the 5 m arm: home legs of 1.85 m, so l_max is raised above them
+    params = {"arm.segments": 3, "limits.l_max": 2.0, "realtime": True, "dt": 0.01, "autostart": False,
+              "trajectory": "reach"}
     sim = SimulatorNode(context=ros_context, namespace="/octo",
                         parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     io = Node("io", context=ros_context)
@@ -248,8 +264,8 @@ def test_a_silent_neighbour_is_reported_by_name(ros_context):
     """Segments 1 and 2 of a 3-segment arm run, segment 3 never comes: segment 2 reports it."""
     base = {"arm.segments": 3, "silence_timeout": 0.3, "watch_period": 0.1}
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
-        Parameter(k, value=v) for k, v in {"arm.segments": 3, "realtime": True, "dt": 0.01, "autostart": False,
-                                           "trajectory": "reach"}.items()])
+        Parameter(k, value=v) for k, v in {"arm.segments": 3, "limits.l_max": 2.0, "realtime": True, "dt": 0.01,
+                                           "autostart": False, "trajectory": "reach"}.items()])
     segs = [SegmentNode(i, context=ros_context, namespace="/octo",
                         parameter_overrides=[Parameter(k, value=v) for k, v in base.items()]) for i in (1, 2)]
     io = Node("io", context=ros_context)

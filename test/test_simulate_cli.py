@@ -190,6 +190,8 @@ BAD = [
     (["--trajectory", "{tmp}/onepoint.csv"], ["onepoint.csv", "only 1 data row", "at least 2"]),
     (["--trajectory", "{tmp}/far.csv"], ["argument --trajectory", "waypoint ", "(0, 0,", "from the base",
                                          "beyond the arm's reach", "limits.l_max"]),
+    (["--segments", "50"], ["limits.l_min = 0.08 m excludes the home pose", "segments 26..28", "N = 50",
+                            "0.07925 m", "lower limits.l_min", "arm.segments from --segments"]),
     (["--config", "{tmp}/missing.yaml"], ["argument --config", "missing.yaml", "not found"]),
     (["--config", "{tmp}/bad_gain.yaml"], ["bad_gain.yaml", "controller.gain", "-1.0", "out of range [0.001,"]),
     (["--config", "{tmp}/typo.yaml"], ["typo.yaml", "unknown parameter controller.gian", "gain"]),

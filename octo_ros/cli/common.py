@@ -254,6 +254,13 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
         arm = settings.arm_from(values)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    try:
+        settings.check_home_within_limits(arm, limits)
+    except ValueError as exc:
+        names = [n for n in ("arm.segments", "arm.preset", "limits.l_min", "limits.l_max")
+                 if n in sources and (n.startswith("arm.") or str(exc).startswith(n))]
+        where = ", ".join(_where(n, sources) for n in names) or "defaults"
+        raise UserError(f"{exc} ({where})") from None
 
     try:
         trajectory = get_trajectory(args.trajectory)

@@ -63,7 +63,15 @@ from sensor_msgs.msg import JointState
 
 from ..control import ArmController
 from ..kinematics.quaternion import DEFAULT_UNIT_TOL
-from ..settings import ARM_SPECS, CONTROLLER_SPECS, LIMIT_SPECS, arm_from, controller_config_from, leg_limits_from
+from ..settings import (
+    ARM_SPECS,
+    CONTROLLER_SPECS,
+    LIMIT_SPECS,
+    arm_from,
+    check_home_within_limits,
+    controller_config_from,
+    leg_limits_from,
+)
 from ..trajectories import Trajectory, TrajectoryError, get_trajectory
 from . import (
     CONTROLLER_ERROR,
@@ -172,6 +180,10 @@ class ControllerNode(Node):
         self.values = values
         self.arm = arm_from(values)
         self.config = controller_config_from(values, leg_limits_from(values))
+        try:
+            check_home_within_limits(self.arm, self.config.limits)
+        except ValueError as exc:
+            raise ValueError(f"{self.get_fully_qualified_name()}: {exc}") from None
         try:
             trajectory = get_trajectory(values["trajectory"])
         except TrajectoryError as exc:

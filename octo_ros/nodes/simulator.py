@@ -57,7 +57,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..kinematics.forward import UnreachableLegsError
-from ..settings import ARM_SPECS, LIMIT_SPECS, arm_from, leg_limits_from
+from ..settings import ARM_SPECS, LIMIT_SPECS, arm_from, check_home_within_limits, leg_limits_from
 from ..sim import ArmSimulator, plate_radii
 from ..trajectories import get_trajectory
 from . import (
@@ -169,6 +169,10 @@ class SimulatorNode(Node):
         self.values = values
         self.arm = arm_from(values)
         self.limits = leg_limits_from(values)
+        try:
+            check_home_within_limits(self.arm, self.limits)
+        except ValueError as exc:
+            raise ValueError(f"{self.get_fully_qualified_name()}: {exc}") from None
         self.dt = float(values["dt"])
         self.dt_ns = int(round(self.dt * 1e9))
         self.realtime = bool(values["realtime"])
