@@ -8,7 +8,8 @@ Sections (each can be skipped):
   of the package's default ``twist`` resolution step, and of a warm ``forward_local`` after a 1 ms
   motion, beside the paper's Table I.
 - ``control``: one full controller step at N = 20 (Eq. 15 back-propagation, Jacobian, resolution,
-  command) and one whole simulated step (controller + integration + forward kinematics).
+  command), one whole simulated step (controller + integration + forward kinematics), and one segment's
+  own forward kinematics with the Newton iterations it takes from each warm-start guess.
 - ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.nodes.graph).
 
 Timing is wall-clock (time.perf_counter) over repeated calls, median reported. Run with numpy's
@@ -35,7 +36,7 @@ from octo_ros.control import ArmController, ControllerConfig  # noqa: E402
 from octo_ros.control.dls import damped_solve  # noqa: E402
 from octo_ros.control.resolution import resolve_twist  # noqa: E402
 from octo_ros.kinematics import ArmModel, exp_so3, make_T  # noqa: E402
-from octo_ros.sim import ArmSimulator  # noqa: E402
+from octo_ros.sim import ArmSimulator, extrapolate  # noqa: E402
 from octo_ros.trajectories import get_trajectory  # noqa: E402
 
 #: Table I of the paper, ms (MATLAB, i7-8750H)
@@ -128,6 +129,39 @@ def bench_control(repeat):
         "controller_step_ms": 1e3 * float(np.median(step_times)),
         "simulated_step_ms": 1e3 * float(np.median(sim_times)),
         "targets_ms": {"controller_step": 0.2, "simulated_step": 1.0},
+        **bench_segment_fk(repeat),
+    }
+
+
+def bench_segment_fk(repeat, steps=1500):
+    """A segment node's own solve along the launcher's default run (the ellipse, switching, N = 20,
+    dt = 1 ms, the first 1.5 s): the time of one segment's ``forward_local`` from the constant-acceleration
+    guess of :func:`octo_ros.sim.extrapolate`, and the mean Newton iterations of all segment solves from
+    that guess and from the constant-velocity one."""
+    arm = ArmModel.from_preset("paper", segments=20)
+    cfg = ControllerConfig(mode="switching", dt=1e-3)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=cfg.limits)
+    poses, legs = [sim.local_T.copy()], [sim.legs.copy()]
+    for _ in range(steps):
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        sim.step(out.leg_rates)
+        poses.append(sim.local_T.copy())
+        legs.append(sim.legs.copy())
+    models = [arm.subset(i) for i in range(arm.N)]
+    its = {"constant_acceleration": [], "constant_velocity": []}
+    for k in range(3, len(poses)):
+        ca = extrapolate(poses[k - 3], poses[k - 2], poses[k - 1])
+        cv = extrapolate(poses[k - 2], poses[k - 2], poses[k - 1])
+        for i, m in enumerate(models):
+            for key, g in (("constant_acceleration", ca), ("constant_velocity", cv)):
+                its[key].append(m.forward_local(legs[k][i:i + 1], guess=g[i:i + 1], return_iterations=True)[1])
+    k, i = len(poses) - 1, arm.N // 2
+    g = extrapolate(poses[k - 3][i:i + 1], poses[k - 2][i:i + 1], poses[k - 1][i:i + 1])
+    one = models[i]
+    return {
+        "segment_fk_ms": 1e3 * median_time(lambda: one.forward_local(legs[k][i:i + 1], guess=g), repeat),
+        "segment_fk_iterations_mean": {key: float(np.mean(v)) for key, v in its.items()},
     }
 
 
@@ -155,6 +189,10 @@ def print_tables(res, out):
         c = res["control"]
         out.write(f"\nN = 20: controller step {1e3 * c['controller_step_ms']:.0f} us (target <= 200 us), "
                   f"whole simulated step {1e3 * c['simulated_step_ms']:.0f} us (target <= 1000 us)\n")
+        it = c["segment_fk_iterations_mean"]
+        out.write(f"one segment's FK (a segment node's solve) {1e3 * c['segment_fk_ms']:.0f} us; Newton iterations "
+                  f"per segment solve {it['constant_acceleration']:.2f} from the constant-acceleration guess, "
+                  f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
     if "graph" in res:
         out.write("\nNode graph\n")
         out.write(json.dumps(res["graph"], indent=2) + "\n")
