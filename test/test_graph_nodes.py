@@ -169,6 +169,43 @@ def test_simulator_and_controller_refuse_an_arm_that_starts_outside_its_leg_limi
     ok.destroy_node()
 
 
+@pytest.mark.parametrize("sim_dt_factor", [1, 2])
+def test_controller_reports_a_simulator_step_other_than_its_dt(ros_context, sim_dt_factor):
+    """Nodes set up with the simulator's dt twice controller.dt (as by hand): the controller says so on
+    /diagnostics once it has answered DT_CHECK_STATES states; with equal steps it says nothing."""
+    from octo_ros.nodes.controller import DT_CHECK_STATES
+    from octo_ros.nodes.graph import make_collector
+
+    s = coarse(4, "--time-limit", "0.3")
+    opts = GraphOptions(quiet=True, extra={"simulator": {"dt": sim_dt_factor * s.dt}})
+    params = node_parameters(s, opts)
+    collector = make_collector(s, opts, ros_context)
+    nodes = build_nodes(params, opts, ros_context)
+    sim, ctrl = nodes[0], nodes[-1]
+    io = Node("io", context=ros_context)
+    reports = []
+    _diag_listener(io, reports)
+    ex = make_executor("events", ros_context)
+    for n in [collector, io] + nodes:
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: not collector.missing_endpoints(), timeout=30)
+        sim.start()
+        assert spin_until(ex, lambda: ctrl.controller.k >= DT_CHECK_STATES + 5, timeout=60)
+        spin_until(ex, lambda: False, timeout=0.3)
+        ctrl_reports = [r for r in reports if r[0] == "controller"]
+        if sim_dt_factor == 1:
+            assert ctrl.dt_problem == "" and all(r[3]["dt_problem"] == "" for r in ctrl_reports)
+        else:
+            assert ctrl.dt_problem.startswith("the states answered are at least 0.01 s apart but controller.dt = "
+                                              "0.005 s")
+            late = [r for r in ctrl_reports if r[3]["dt_problem"]]
+            assert late and late[-1][1] in (b"\x01", 1) and "controller.dt = 0.005 s" in late[-1][2]
+    finally:
+        for n in [collector, io] + nodes:
+            n.destroy_node()
+
+
 # --------------------------------------------------------------------------- tip_vision
 
 def _camera_run(ros_context, params, stamps_ns):

@@ -60,7 +60,8 @@ from .wire import (  # noqa: F401 - the codecs are part of this package's interf
 
 __all__ = [
     "DEFAULT_NAMESPACE", "EXECUTORS", "WORLD_FRAME", "BASE_FRAME", "segment_name", "segment_topic", "segment_frame",
-    "state_qos", "latched_qos", "step_seconds", "make_executor", "default_use_sim_time", "StopFlag", "node_main",
+    "state_qos", "record_qos", "latched_qos", "step_seconds", "make_executor", "default_use_sim_time", "StopFlag",
+    "node_main",
 ] + list(_wire.__all__)
 
 #: Namespace of the graph when none is given.
@@ -109,6 +110,23 @@ def state_qos(depth: int = 100):
 
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def record_qos(depth: int = 100):
+    """QoS of the streams the run record is made of (``simulator/tip_pose``, ``segment_NN/chain``,
+    ``controller/target``, ``/diagnostics``): as :func:`state_qos` but transient-local.
+
+    Their writers keep the last ``depth`` messages for readers that match late, and the launcher's
+    collector reads them transient-local: across processes a reader can count a writer as matched before
+    the writer has matched it, and a reliable volatile writer never delivers what it published before
+    that, which lost the first chain of a ``--processes`` run in 4 of about 20 starts and stalled the lock-step
+    record for ever. Every other reader keeps volatile durability (compatible with these writers), so a
+    node that joins or restarts late does not replay old states.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def latched_qos():

@@ -42,6 +42,10 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   controller waits, as the first messages of a graph coming up may be lost to discovery.)
 - **target out of reach within the leg limits**: steps scaled by the limits for ``stuck_time`` sim s
   without the tip error falling by 1 % are reported (``unreachable``, WARN); the controller keeps trying.
+- **a step other than controller.dt**: the controller integrates its law with ``controller.dt``; nodes
+  started by hand with a simulator ``dt`` that differs step at another period. Once the closest two states
+  it answered in its first :data:`DT_CHECK_STATES` were not ``controller.dt`` apart, it says so (one
+  warning, ``dt_problem`` in every later report, WARN) and goes on.
 
 Bad input (:mod:`octo_ros.nodes.guard`): a chain of the wrong length or frame, with a NaN (other than a
 gap) or a non-unit quaternion, a tip pose with NaN, a non-unit quaternion or another frame than ``world``,
@@ -86,6 +90,7 @@ from . import (
     matrix_pq,
     node_main,
     pq_to_matrices,
+    record_qos,
     segment_name,
     segment_topic,
     state_qos,
@@ -101,7 +106,10 @@ from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_cha
 from .params import ParamSpec, declare
 from .wire import decode_pose_stamped, encode_pose_stamped, encode_vector3_stamped, pose_stamped_problem, pq_matrix
 
-__all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "trajectory_from_path", "main"]
+__all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "trajectory_from_path", "main"]
+
+#: States answered before the controller judges whether they come ``controller.dt`` apart.
+DT_CHECK_STATES = 20
 
 #: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.settings).
 CONTROLLER_NODE_SPECS = [
@@ -195,9 +203,10 @@ class ControllerNode(Node):
         qos = state_qos(int(values["qos_depth"]))
         self._pub_cmd = [self.create_publisher(JointState, segment_topic(i, "leg_velocity_cmd"), qos)
                          for i in range(1, N + 1)]
-        self._pub_target = self.create_publisher(PoseStamped, CONTROLLER_TARGET, qos)
+        record = record_qos(int(values["qos_depth"]))
+        self._pub_target = self.create_publisher(PoseStamped, CONTROLLER_TARGET, record)
         self._pub_error = self.create_publisher(Vector3Stamped, CONTROLLER_ERROR, qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record)
         self._sub_chain = self.create_subscription(PoseArray, segment_topic(N, "chain"), self._on_chain, qos,
                                                    raw=True)
         self._blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, N + 1)]
@@ -221,6 +230,9 @@ class ControllerNode(Node):
         self._tip_ahead = None                   # steady ns since a tip pose is newer than every chain
         self._bypass_ahead = None                # steady ns since segment N-1's chain is newer than N's
         self._lost_changed = False
+        self._dt_gaps = []                       # spacing of the first states answered, ns (the dt check)
+        self._prev_control_ns = None
+        self.dt_problem = ""                     # the step the states come at is not controller.dt
         self._lost_residual = 0.0                # |p| Eq. 15 recovery - last pose heard of a lost segment, m
         self._hold_why = ""
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
@@ -420,6 +432,25 @@ class ControllerNode(Node):
         self.lost[:] = False
         self._limited = None
         self.unreachable = False
+        self._dt_gaps = []
+        self._prev_control_ns = None
+        self.dt_problem = ""
+
+    def _check_dt(self, ns):
+        """The dt check of the module docstring, on the state ``ns`` about to be answered."""
+        prev, self._prev_control_ns = self._prev_control_ns, ns
+        if prev is None or ns <= prev or len(self._dt_gaps) >= DT_CHECK_STATES:
+            return
+        self._dt_gaps.append(ns - prev)
+        if len(self._dt_gaps) < DT_CHECK_STATES:
+            return
+        gap = min(self._dt_gaps) * 1e-9
+        if abs(gap - self.dt) > 1e-6:
+            self.dt_problem = (f"the states answered are at least {gap:g} s apart but controller.dt = {self.dt:g} s: "
+                               "set the simulator's dt and controller.dt equal (or the controller does not keep "
+                               "up with the simulator)")
+            self._lost_changed = True
+            self.get_logger().warning(self.dt_problem)
 
     def _on_path(self, msg):
         try:
@@ -540,6 +571,7 @@ class ControllerNode(Node):
             self.hold(ns, why)
             return
         local_T = pq_to_matrices(pq)
+        self._check_dt(ns)
         out = self.controller.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None)
         self.last_output = out
         self._watch_limits(t, out)
@@ -609,7 +641,7 @@ class ControllerNode(Node):
         G_T_0 = (self.arm.back_propagate(G_T_tip, local_T) if G_T is None else G_T)[0]
         base_err = float(np.linalg.norm(G_T_0[:3, 3] - self.arm.G_T_0[:3, 3]))
         lost = self._lost_names()
-        warn = out.limited_by or lost or self.unreachable
+        warn = out.limited_by or lost or self.unreachable or self.dt_problem
         level = diag.ERROR if out.stopped else (diag.WARN if warn else diag.OK)
         e = float(np.linalg.norm(out.tip_error))
         wp = f", waypoint {out.waypoint + 1}/{len(self.controller.P)}" if out.waypoint >= 0 else ""
@@ -618,6 +650,8 @@ class ControllerNode(Node):
             message += f"; continuing without {', '.join(lost)} (held)"
         if self.unreachable and not out.stopped:
             message += f"; target cannot be reached within the leg limits ({out.limited_by})"
+        if self.dt_problem and not out.stopped:
+            message += f"; {self.dt_problem}"
         st = diag.status("controller", "controller", level, message, {
             "step": int(out.step), "sim_time_s": float(t), "status": out.status, "waypoint": int(out.waypoint),
             "tip_error_m": e, "condition": float(out.condition), "damping": float(out.damping),
@@ -625,7 +659,7 @@ class ControllerNode(Node):
             "segment": int(out.segment), "base_error_m": base_err, "dwell_count": len(dwell),
             "dwell_new": [dict(d) for d in new], "lost": lost, "on_segment_loss": self.policy,
             "lost_residual_m": float(self._lost_residual), "vision_silent": self.vision_silent,
-            "unreachable": self.unreachable,
+            "unreachable": self.unreachable, "dt_problem": self.dt_problem,
         })
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

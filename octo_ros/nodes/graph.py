@@ -36,6 +36,7 @@ from . import (
     VISION_TIP,
     StopFlag,
     make_executor,
+    record_qos,
     segment_name,
     segment_topic,
     state_qos,
@@ -165,7 +166,7 @@ def make_collector(settings, options: GraphOptions, context):
             self.steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.record = RunRebuilder(settings, namespace=self.get_namespace(), realtime=options.realtime,
                                        progress=options.progress)
-            qos = state_qos(100000)
+            qos = record_qos(100000)      # transient-local: what was published before a writer matched us
             feeds = self.record.topics
             self._subs = [
                 self.create_subscription(kind, topic, lambda data, t=topic: self._feed(t, data), q, raw=True)
@@ -201,7 +202,7 @@ def make_collector(settings, options: GraphOptions, context):
                          (t(segment_topic(i, "leg_velocity_cmd")), "pub", 1),
                          (t(segment_topic(i, "leg_velocity_cmd")), "sub", 1)]
             need += [(t(SIMULATOR_TIP), "sub", 2), (t(SIMULATOR_TIP), "pub", 1), (t(VISION_TIP), "sub", 1),
-                     (t(VISION_TIP), "pub", 1), (t(CONTROLLER_TARGET), "pub", 1), (DIAGNOSTICS, "pub", N + 2)]
+                     (t(VISION_TIP), "pub", 1), (t(CONTROLLER_TARGET), "pub", 1), (DIAGNOSTICS, "pub", N + 3)]
             return need
 
         def missing_endpoints(self):
@@ -214,7 +215,9 @@ def make_collector(settings, options: GraphOptions, context):
             # discovered is not yet matched: a reliable message published before its writer has matched this
             # reader is never delivered to it, and a lock-step record missing its first state waits for ever
             # (seen across processes), so the collector's own readers must be matched too
-            need = (1, 1, 1, self.N + 2)
+            # /diagnostics: the N segments, the simulator, tip_vision and the controller all publish there, and
+            # the controller's and the simulator's report of every state are part of the record
+            need = (1, 1, 1, self.N + 3)
             for sub, n in zip(self._subs, need):
                 have = sub.get_publisher_count()
                 if have < n:

@@ -61,6 +61,7 @@ from . import (
     joint_names_blob,
     matrix_pq,
     node_main,
+    record_qos,
     segment_frame,
     segment_name,
     segment_topic,
@@ -125,8 +126,8 @@ class SegmentNode(Node):
         qos = state_qos(depth)
         self._frame, self._child = segment_frame(i - 1), segment_frame(i)
         self._pub_pose = self.create_publisher(TransformStamped, segment_topic(i, "local_pose"), qos)
-        self._pub_chain = self.create_publisher(PoseArray, segment_topic(i, "chain"), qos)
-        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self._pub_chain = self.create_publisher(PoseArray, segment_topic(i, "chain"), record_qos(depth))
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._sub_joint = self.create_subscription(JointState, segment_topic(i, "joint_states"), self._on_joint,
                                                    qos, raw=True)
         self._neighbours = [j for j in (i - 1, i + 1) if 1 <= j <= arm.N]

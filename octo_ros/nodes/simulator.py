@@ -74,6 +74,7 @@ from . import (
     latched_qos,
     matrix_pq,
     node_main,
+    record_qos,
     segment_topic,
     state_qos,
 )
@@ -184,10 +185,10 @@ class SimulatorNode(Node):
         self._pub_clock = self.create_publisher(ClockMsg, CLOCK, qos)
         self._pub_joint = [self.create_publisher(JointState, segment_topic(i, "joint_states"), qos)
                            for i in range(1, N + 1)]
-        self._pub_tip = self.create_publisher(PoseStamped, SIMULATOR_TIP, qos)
+        self._pub_tip = self.create_publisher(PoseStamped, SIMULATOR_TIP, record_qos(depth))
         self._pub_markers = self.create_publisher(MarkerArray, MARKERS, state_qos(10))
         self._pub_ref = self.create_publisher(Path, SIMULATOR_REFERENCE, latched_qos())
-        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._names = [leg_joint_names(i) for i in range(1, N + 1)]
         self._blobs = [joint_names_blob(n) for n in self._names]
         self._subs = [self.create_subscription(JointState, segment_topic(i, "leg_velocity_cmd"),

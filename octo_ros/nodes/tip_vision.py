@@ -27,7 +27,16 @@ from rclpy.node import Node
 
 from ..kinematics import exp_so3
 from ..kinematics.quaternion import DEFAULT_UNIT_TOL
-from . import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME, default_use_sim_time, node_main, state_qos
+from . import (
+    DIAGNOSTICS,
+    SIMULATOR_TIP,
+    VISION_TIP,
+    WORLD_FRAME,
+    default_use_sim_time,
+    node_main,
+    record_qos,
+    state_qos,
+)
 from .guard import NEW, RESTART, SAME, InputGuard, StampGate
 from .params import ParamSpec, declare
 from .wire import decode_pose_stamped, encode_pose_stamped, matrix_pq, pose_stamped_problem, pq_matrix
@@ -69,7 +78,8 @@ class TipVisionNode(Node):
         self._last_ns = -1               # newest ground-truth stamp seen
         self._next_sample_ns = None
         self._last_out = None            # (stamp ns, message) last published, for resends
-        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, qos)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS,
+                                               record_qos(int(values["qos_depth"])))
         self.guard = InputGuard(self, self._pub_diag, lambda: self._last_ns)
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
 
