@@ -123,10 +123,11 @@ def record_qos(depth: int = 100):
     record for ever. Every other reader keeps volatile durability (compatible with these writers), so a
     node that joins or restarts late does not replay old states.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    qos = state_qos(depth)
+    qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
 
 
 def latched_qos():

@@ -66,7 +66,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..control import ArmController
-from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from ..settings import (
     ARM_SPECS,
     CONTROLLER_SPECS,
@@ -102,9 +101,9 @@ from .conversions import (
     leg_joint_names,
     path_stamps_ns,
 )
-from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload
-from .params import ParamSpec, declare
-from .wire import decode_pose_stamped, encode_pose_stamped, encode_vector3_stamped, pose_stamped_problem, pq_matrix
+from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, pose_stamped_values
+from .params import QOS_DEPTH_SPEC, ParamSpec, declare
+from .wire import encode_pose_stamped, encode_vector3_stamped, pq_matrix
 
 __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "trajectory_from_path", "main"]
 
@@ -132,7 +131,7 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
-    ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
+    QOS_DEPTH_SPEC,
 ]
 
 
@@ -311,11 +310,7 @@ class ControllerNode(Node):
 
     def _on_tip(self, data):
         """The measured tip pose (serialized PoseStamped in world), kept as its (7,) row until its chain."""
-        try:
-            ns, frame, pq = decode_pose_stamped(data)
-            reason = pose_stamped_problem(frame, pq, WORLD_FRAME, DEFAULT_UNIT_TOL)
-        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-            ns, reason = None, "undecodable PoseStamped payload"
+        ns, pq, reason = pose_stamped_values(data, WORLD_FRAME)
         if reason is None:
             verdict = self._stamps.check("tip", ns)
             if verdict == SAME:

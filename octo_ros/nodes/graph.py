@@ -179,7 +179,6 @@ def make_collector(settings, options: GraphOptions, context):
                 ]]
             assert all(sub.topic_name in feeds for sub in self._subs), "collector topics and the record disagree"
             self.future = Future()
-            self.wall0 = None
             self.last_record_wall = None
             self.result = None
             self._watch = self.create_timer(0.5, self._check_stall, clock=self.steady)
@@ -238,8 +237,6 @@ def make_collector(settings, options: GraphOptions, context):
                                           throttle_duration_sec=1.0)
                 return
             if len(rec.log.t) > steps:
-                if self.wall0 is None:
-                    self.wall0 = rec.wall0
                 self.last_record_wall = now
             if rec.finished:
                 self._done()
@@ -248,7 +245,7 @@ def make_collector(settings, options: GraphOptions, context):
             if self.future.done():
                 return
             rec = self.record
-            wall = (self.steady.now().nanoseconds - self.wall0) * 1e-9 if self.wall0 is not None else 0.0
+            wall = (self.steady.now().nanoseconds - rec.wall0) * 1e-9 if rec.wall0 is not None else 0.0
             self.result = rec.result(wall=wall)
             self.future.set_result(self.result)
 

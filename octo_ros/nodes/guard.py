@@ -26,8 +26,10 @@ from rclpy.clock import Clock, ClockType
 from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from . import decode_joint_state, decode_leg_values
 from . import diagnostics as diag
+from .wire import decode_pose_stamped, pose_stamped_problem
 
-__all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "chain_rows_problem", "GAP_ROW"]
+__all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "pose_stamped_values",
+           "chain_rows_problem", "GAP_ROW"]
 
 NEW, SAME, RESTART = "new", "same", "restart"
 
@@ -181,6 +183,19 @@ def leg_values(data: bytes, blob: bytes, names, field: str):
     if not np.all(np.isfinite(values)):
         return None, None, f"{field} holds NaN or inf"
     return ns, values, None
+
+
+def pose_stamped_values(data: bytes, frame_id: str, tol: float = DEFAULT_UNIT_TOL):
+    """The pose of a serialized PoseStamped in ``frame_id``, checked.
+
+    :return: (stamp ns, (px, py, pz, qx, qy, qz, qw), None), or (stamp ns or None, None, one-line reason).
+    """
+    try:
+        ns, frame, pq = decode_pose_stamped(data)
+    except Exception:  # noqa: BLE001 - any undecodable payload is a rejected message, never a crash
+        return None, None, "undecodable PoseStamped payload"
+    reason = pose_stamped_problem(frame, pq, frame_id, tol)
+    return ns, (pq if reason is None else None), reason
 
 
 def chain_rows_problem(pq: np.ndarray, tol: float = DEFAULT_UNIT_TOL):

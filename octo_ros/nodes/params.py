@@ -42,6 +42,11 @@ __all__ = [
 ]
 
 
+#: ``qos_depth``, declared by every node of the graph.
+QOS_DEPTH_SPEC = ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000,
+                           read_only=True)
+
+
 def _node_label(node: Node) -> str:
     return node.get_fully_qualified_name()
 

@@ -101,11 +101,15 @@ class RunRebuilder:
     def _entry(self, ns: int) -> dict:
         return self.pending.setdefault(ns, {})
 
-    def on_tip(self, data: bytes) -> None:
+    def _on_point(self, key: str, data: bytes) -> None:
+        """A PoseStamped whose position is the step's ``key`` ("tip" or "target")."""
         ns, _, pq = decode_pose_stamped(data)
         if ns > self.last_ns:
-            self._entry(ns)["tip"] = np.array(pq[:3])
+            self._entry(ns)[key] = np.array(pq[:3])
             self._advance()
+
+    def on_tip(self, data: bytes) -> None:
+        self._on_point("tip", data)
 
     def on_chain(self, data: bytes) -> None:
         ns, count = chain_header(data)
@@ -114,10 +118,7 @@ class RunRebuilder:
             self._advance()
 
     def on_target(self, data: bytes) -> None:
-        ns, _, pq = decode_pose_stamped(data)
-        if ns > self.last_ns:
-            self._entry(ns)["target"] = np.array(pq[:3])
-            self._advance()
+        self._on_point("target", data)
 
     def on_diag(self, data: bytes) -> None:
         from .controller import parse_report

@@ -36,8 +36,6 @@ back too means the simulator restarted: the pose history starts over.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, TransformStamped
@@ -61,6 +59,7 @@ from . import (
     joint_names_blob,
     matrix_pq,
     node_main,
+    pose_row_problem,
     record_qos,
     segment_frame,
     segment_name,
@@ -70,7 +69,7 @@ from . import (
 from . import diagnostics as diag
 from .conversions import leg_joint_names
 from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, leg_values
-from .params import ParamSpec, declare
+from .params import QOS_DEPTH_SPEC, ParamSpec, declare
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
 
@@ -89,7 +88,7 @@ SEGMENT_SPECS = [
     ParamSpec("watch_period", 0.05, "Period of the neighbour watch, wall s.", min=0.01),
     ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
               "from the future (keep it above the simulator's clock_period), sim s.", min=0.0),
-    ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
+    QOS_DEPTH_SPEC,
 ]
 
 
@@ -328,10 +327,7 @@ class SegmentNode(Node):
             except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
                 ns, reason = None, "undecodable TransformStamped payload"
         if reason is None:
-            if not all(map(math.isfinite, x)):
-                reason = "transform holds NaN or inf"
-            elif abs((x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]) ** 0.5 - 1.0) > DEFAULT_UNIT_TOL:
-                reason = f"non-unit quaternion, |q| = {(x[3] ** 2 + x[4] ** 2 + x[5] ** 2 + x[6] ** 2) ** 0.5:.9g}"
+            reason = pose_row_problem(x, DEFAULT_UNIT_TOL)
         if reason is None:
             verdict = self._stamps.check(("local_pose", j), ns)
             if verdict not in (NEW, SAME, RESTART):

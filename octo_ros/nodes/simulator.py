@@ -86,7 +86,7 @@ from .conversions import (
     ns_to_time,
 )
 from .guard import NEW, SAME, InputGuard, StampGate, leg_values
-from .params import ParamSpec, declare
+from .params import QOS_DEPTH_SPEC, ParamSpec, declare
 
 __all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
 
@@ -111,7 +111,7 @@ SIMULATOR_SPECS = [
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
-    ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
+    QOS_DEPTH_SPEC,
 ]
 
 

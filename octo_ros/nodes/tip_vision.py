@@ -26,7 +26,6 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
 from ..kinematics import exp_so3
-from ..kinematics.quaternion import DEFAULT_UNIT_TOL
 from . import (
     DIAGNOSTICS,
     SIMULATOR_TIP,
@@ -37,9 +36,9 @@ from . import (
     record_qos,
     state_qos,
 )
-from .guard import NEW, RESTART, SAME, InputGuard, StampGate
-from .params import ParamSpec, declare
-from .wire import decode_pose_stamped, encode_pose_stamped, matrix_pq, pose_stamped_problem, pq_matrix
+from .guard import NEW, RESTART, SAME, InputGuard, StampGate, pose_stamped_values
+from .params import QOS_DEPTH_SPEC, ParamSpec, declare
+from .wire import encode_pose_stamped, matrix_pq, pq_matrix
 
 __all__ = ["TipVisionNode", "TIP_VISION_SPECS", "main"]
 
@@ -53,7 +52,7 @@ TIP_VISION_SPECS = [
     ParamSpec("dropout", 0.0, "Probability that a measurement is lost.", min=0.0, max=1.0),
     ParamSpec("stamp_tolerance", 0.5, "A ground-truth pose stamped more than this ahead of the ROS clock is "
               "rejected as from the future, sim s.", min=0.0),
-    ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000, read_only=True),
+    QOS_DEPTH_SPEC,
 ]
 
 
@@ -104,11 +103,7 @@ class TipVisionNode(Node):
 
     def _on_truth(self, data):
         """Ground-truth tip pose (serialized PoseStamped)."""
-        try:
-            ns, frame, pq = decode_pose_stamped(data)
-            reason = pose_stamped_problem(frame, pq, WORLD_FRAME, DEFAULT_UNIT_TOL)
-        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-            ns, reason = None, "undecodable PoseStamped payload"
+        ns, pq, reason = pose_stamped_values(data, WORLD_FRAME)
         if reason is None:
             verdict = self._stamps.check("truth", ns)
             if verdict == SAME:

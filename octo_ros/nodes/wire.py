@@ -33,6 +33,8 @@ __all__ = [
 _CDR_LE = b"\x00\x01\x00\x00"   # encapsulation: plain CDR, little endian, no options
 _I32U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
+_SEVEN = struct.Struct("<7d")
+_THREE = struct.Struct("<3d")
 
 
 def _stamp_bytes(ns: int) -> bytes:
@@ -272,7 +274,6 @@ class TransformLayout:
     """
 
     __slots__ = ("_frame", "_child", "_child_at", "_size", "_at")
-    _SEVEN = struct.Struct("<7d")
 
     def __init__(self, frame_id: str, child_frame_id: str):
         blank = encode_transform_stamped(0, frame_id, child_frame_id, np.zeros(7))
@@ -288,7 +289,7 @@ class TransformLayout:
         if (len(data) != self._size or data[:2] != _CDR_LE[:2] or not data.startswith(self._frame, 12)
                 or not data.startswith(self._child, self._child_at)):
             return None
-        return _stamp_ns(data), self._SEVEN.unpack_from(data, self._at)
+        return _stamp_ns(data), _SEVEN.unpack_from(data, self._at)
 
 
 def encode_pose_array(stamp_ns: int, frame_id: str, pq) -> bytes:
@@ -357,8 +358,19 @@ def chain_append(data: bytes, pq) -> bytes:
 
 # --------------------------------------------------------------------------- single poses and vectors
 
-_SEVEN = struct.Struct("<7d")
-_THREE = struct.Struct("<3d")
+def _encode_stamped(stamp_ns: int, frame_id: str, values) -> bytes:
+    """CDR of a std_msgs/Header followed by fixed float64 fields (PoseStamped, Vector3Stamped)."""
+    out = _Out(stamp_ns)
+    out.string(frame_id)
+    out.doubles(values, seq=False)
+    return bytes(out.b)
+
+
+def _decode_stamped(data: bytes, fields: struct.Struct):
+    """(stamp ns, frame_id, the float64 fields as a tuple) of a plain-CDR header + fixed doubles."""
+    frame, o = _header_end(data)
+    o += (4 - o) % 8
+    return _stamp_ns(data), frame, fields.unpack_from(data, o)
 
 
 def _header_end(data: bytes):
@@ -369,10 +381,7 @@ def _header_end(data: bytes):
 
 def encode_pose_stamped(stamp_ns: int, frame_id: str, pq) -> bytes:
     """geometry_msgs/PoseStamped as CDR from (px, py, pz, qx, qy, qz, qw)."""
-    out = _Out(stamp_ns)
-    out.string(frame_id)
-    out.doubles(pq, seq=False)
-    return bytes(out.b)
+    return _encode_stamped(stamp_ns, frame_id, pq)
 
 
 def decode_pose_stamped(data: bytes):
@@ -387,17 +396,12 @@ def decode_pose_stamped(data: bytes):
         p, q = m.pose.position, m.pose.orientation
         return (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id,
                 (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-    frame, o = _header_end(data)
-    o += (4 - o) % 8
-    return _stamp_ns(data), frame, _SEVEN.unpack_from(data, o)
+    return _decode_stamped(data, _SEVEN)
 
 
 def encode_vector3_stamped(stamp_ns: int, frame_id: str, v) -> bytes:
     """geometry_msgs/Vector3Stamped as CDR from (x, y, z)."""
-    out = _Out(stamp_ns)
-    out.string(frame_id)
-    out.doubles(v, seq=False)
-    return bytes(out.b)
+    return _encode_stamped(stamp_ns, frame_id, v)
 
 
 def decode_vector3_stamped(data: bytes):
@@ -408,9 +412,7 @@ def decode_vector3_stamped(data: bytes):
         m = _deserialize(data, Vector3Stamped)
         v = m.vector
         return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.header.frame_id, (v.x, v.y, v.z)
-    frame, o = _header_end(data)
-    o += (4 - o) % 8
-    return _stamp_ns(data), frame, _THREE.unpack_from(data, o)
+    return _decode_stamped(data, _THREE)
 
 
 def pose_row_problem(pq, tol: float) -> str | None:
