@@ -10,7 +10,7 @@ Sections (each can be skipped):
 - ``control``: one full controller step at N = 20 (Eq. 15 back-propagation, Jacobian, resolution,
   command), one whole simulated step (controller + integration + forward kinematics), and one segment's
   own forward kinematics with the Newton iterations it takes from each warm-start guess.
-- ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.nodes.graph).
+- ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.launch.graph).
 
 Timing is wall-clock (time.perf_counter) over repeated calls, median reported. Run with numpy's
 OpenBLAS unthrottled and single-threaded for the figures in the README:
@@ -167,11 +167,11 @@ def bench_segment_fk(repeat, steps=1500):
 
 def bench_graph(duration):
     try:
-        from octo_ros.nodes import graph
+        from octo_ros.launch import graph
     except ImportError as exc:   # the ROS extra not installed
-        return {"skipped": f"octo_ros.nodes.graph unavailable: {exc}"}
+        return {"skipped": f"octo_ros.launch.graph unavailable: {exc}"}
     if not hasattr(graph, "benchmark"):
-        return {"skipped": "octo_ros.nodes.graph has no benchmark()"}
+        return {"skipped": "octo_ros.launch.graph has no benchmark()"}
     return graph.benchmark(duration=duration, processes=True)
 
 

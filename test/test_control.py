@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from octo_ros import settings
 from octo_ros.control import ArmController, ControllerConfig, LegLimits, damped_solve, resolve_twist
 from octo_ros.control.dls import damping_for
 from octo_ros.kinematics import ArmModel
 from octo_ros.sim import ArmSimulator, run
+from octo_ros.spec import settings
 from octo_ros.trajectories import BUILTIN_NAMES, get_trajectory
 
 PRESETS = ("paper", "equal_length")

@@ -1,4 +1,4 @@
-"""Tests of octo_ros.nodes.conversions (message <-> array converters and validators)."""
+"""Tests of octo_ros.ros.conversions (message <-> array converters and validators)."""
 
 import math
 
@@ -12,7 +12,7 @@ from nav_msgs.msg import Path  # noqa: E402
 from rclpy.time import Time as RclpyTime  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from octo_ros.nodes import conversions as cv  # noqa: E402
+from octo_ros.ros import conversions as cv  # noqa: E402
 
 
 def random_transforms(n, seed=0):

@@ -27,10 +27,13 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
-from octo_ros.nodes import StopFlag, decode_joint_state, make_executor, segment_topic, state_qos  # noqa: E402
-from octo_ros.nodes import graph as graph_mod  # noqa: E402
-from octo_ros.nodes.diagnostics import level_name, values_of  # noqa: E402
-from octo_ros.nodes.graph import GraphOptions, make_collector, node_parameters  # noqa: E402
+from octo_ros.launch import graph as graph_mod  # noqa: E402
+from octo_ros.launch.graph import GraphOptions, make_collector, node_parameters  # noqa: E402
+from octo_ros.ros.diagnostics import level_name, values_of  # noqa: E402
+from octo_ros.ros.executor import StopFlag, make_executor  # noqa: E402
+from octo_ros.ros.names import segment_topic  # noqa: E402
+from octo_ros.ros.qos import state_qos  # noqa: E402
+from octo_ros.ros.wire import decode_joint_state  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -352,7 +355,7 @@ def test_tip_vision_noise_of_1_mm_tracking_stays_stable():
     """tip_vision noise 1 mm (sigma per axis), tracking controller, in-process lock-step graph: the run
     converges, the tip RMSE to p_d(t) stays near the noise-free value and does not grow over the run."""
     from octo_ros.control import ArmController
-    from octo_ros.nodes.graph import run_graph
+    from octo_ros.launch.graph import run_graph
     from octo_ros.sim import run
 
     s = settings("--trajectory", "ellipse", "--controller", "tracking", "--segments", "6", "--dt", "0.005",
@@ -439,7 +442,7 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
     from nav_msgs.msg import Path as PathMsg
 
     from octo_ros.control import ArmController
-    from octo_ros.nodes.graph import build_nodes
+    from octo_ros.launch.graph import build_nodes
     from octo_ros.sim import run
 
     s = settings("--trajectory", "ellipse", "--controller", "switching", "--segments", "4", "--dt", "0.005")
@@ -583,7 +586,7 @@ def test_limits_the_controller_reports_a_target_out_of_reach_within_them(tmp_pat
     """A target inside the straight-arm reach (5.943 m for N = 4, l_max = 1.5 m) that the isovolumetric arm
     cannot reach with legs <= l_max: the controller scales every step (l_max), keeps every leg inside the
     limits (the simulator never clamps), and says so on /diagnostics (``unreachable``) after stuck_time."""
-    from octo_ros.nodes.graph import build_nodes
+    from octo_ros.launch.graph import build_nodes
 
     csv = tmp_path / "up.csv"
     csv.write_text("t,x,y,z\n0,0,0,5\n1,0,0,5.9\n")
@@ -632,9 +635,9 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
     the legs move at v_max exactly, stop at l_max exactly, and the simulator reports both on /diagnostics."""
     from rclpy.parameter import Parameter
 
-    from octo_ros.nodes import encode_joint_state, joint_names_blob
-    from octo_ros.nodes.conversions import leg_joint_names
     from octo_ros.nodes.simulator import SimulatorNode
+    from octo_ros.ros.conversions import leg_joint_names
+    from octo_ros.ros.wire import encode_joint_state, joint_names_blob
 
     dt, N = 0.01, 4
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[

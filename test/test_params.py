@@ -1,4 +1,4 @@
-"""Tests of octo_ros.nodes.params: specs, declaring on a real rclpy node, parameter files."""
+"""Tests of octo_ros.ros.params: specs, declaring on a real rclpy node, parameter files."""
 
 import math
 import os
@@ -10,7 +10,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from octo_ros.nodes.params import (  # noqa: E402
+from octo_ros.ros.params import (  # noqa: E402
     ParameterError,
     ParamSpec,
     declare,

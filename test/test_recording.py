@@ -462,8 +462,8 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     from rclpy.serialization import serialize_message
 
     from octo_ros.cli.common import build_parser, settings_from_args
-    from octo_ros.nodes.conversions import matrices_to_pose_array
     from octo_ros.recording.replay import RunRebuilder
+    from octo_ros.ros.conversions import matrices_to_pose_array
 
     s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
     rb = RunRebuilder(s)

@@ -1,4 +1,4 @@
-"""scripts/simulate.py end to end (subprocesses), and the settings it reads (octo_ros.settings, config/*.yaml)."""
+"""scripts/simulate.py end to end (subprocesses), and the settings it reads (octo_ros.spec.settings, config/*.yaml)."""
 
 import csv
 import json
@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from octo_ros import settings
 from octo_ros.plots import SNAPSHOT_SIZE_PX, XYZ_SIZE_PX
+from octo_ros.spec import settings
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "simulate.py"

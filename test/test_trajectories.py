@@ -5,13 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from octo_ros.trajectories import (
-    BUILTIN_NAMES,
-    Trajectory,
-    TrajectoryError,
-    get_trajectory,
-    load_csv,
-)
+from octo_ros.trajectories import BUILTIN_NAMES, Trajectory, TrajectoryError, get_trajectory, load_csv
 
 E = math.e
 SQ3_2 = math.sqrt(3.0) / 2.0

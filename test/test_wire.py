@@ -1,5 +1,5 @@
 """Wire codecs of the per-step streams against rclpy's own serialization, and the fast checks against the
-full ones (octo_ros.nodes.wire, octo_ros.nodes.guard, octo_ros.nodes.diagnostics)."""
+full ones (octo_ros.ros.wire, octo_ros.ros.guard, octo_ros.ros.diagnostics)."""
 import math
 
 import numpy as np
@@ -13,10 +13,10 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 
 from octo_ros.kinematics import exp_so3, make_T  # noqa: E402
 from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL  # noqa: E402
-from octo_ros.nodes import diagnostics as diag  # noqa: E402
-from octo_ros.nodes.conversions import check_pose_stamped  # noqa: E402
-from octo_ros.nodes.guard import GAP_ROW, chain_rows_problem  # noqa: E402
-from octo_ros.nodes.wire import (  # noqa: E402
+from octo_ros.ros import diagnostics as diag  # noqa: E402
+from octo_ros.ros.conversions import check_pose_stamped  # noqa: E402
+from octo_ros.ros.guard import GAP_ROW, chain_rows_problem  # noqa: E402
+from octo_ros.ros.wire import (  # noqa: E402
     Status,
     TransformLayout,
     decode_diagnostic_array,
@@ -129,7 +129,7 @@ def test_chain_check_fast_path_agrees_with_the_row_by_row_check():
 
 def test_pq_to_matrices_equals_the_quaternion_formula_and_checks_its_rows():
     from octo_ros.kinematics.quaternion import quaternion_to_rotation
-    from octo_ros.nodes.wire import pq_to_matrices
+    from octo_ros.ros.wire import pq_to_matrices
 
     pq = RNG.normal(size=(20, 7))
     pq[:, 3:] /= np.linalg.norm(pq[:, 3:], axis=1, keepdims=True)

@@ -29,10 +29,10 @@ from typing import Any, Callable, Optional, TextIO
 
 import numpy as np
 
-from octo_ros import settings
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
+from octo_ros.spec import settings
 from octo_ros.trajectories import BUILTIN_NAMES, Trajectory, TrajectoryError, get_trajectory
 
 __all__ = [

@@ -19,14 +19,7 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-from octo_ros.cli.common import (
-    UserError,
-    build_parser,
-    finish_run,
-    progress_printer,
-    run_main,
-    settings_from_args,
-)
+from octo_ros.cli.common import UserError, build_parser, finish_run, progress_printer, run_main, settings_from_args
 
 PROG = "launch_arm"
 DESCRIPTION = ("Run the octopus arm's node graph (simulator, one node per segment, tip camera, controller; "
@@ -37,7 +30,8 @@ _NAMESPACE = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 def _parser():
-    from octo_ros.nodes import DEFAULT_NAMESPACE, EXECUTORS
+    from octo_ros.ros.executor import EXECUTORS
+    from octo_ros.ros.names import DEFAULT_NAMESPACE
 
     p = build_parser(PROG, DESCRIPTION)
     p.add_argument("--processes", action="store_true",
@@ -60,7 +54,7 @@ def _node_config_files(args, s):
     """Parameter files read for the nodes: --config as given, else the package's config/*.yaml."""
     if getattr(args, "config", None):
         return list(args.config)
-    from octo_ros.settings import config_dir
+    from octo_ros.spec.settings import config_dir
 
     d = config_dir()
     files = list(s.info.get("config_files", []))
@@ -76,7 +70,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
                         "underscores, segments separated by '/', not starting with a digit)")
     s = settings_from_args(args)
     try:
-        from octo_ros.nodes.graph import GraphError, GraphOptions, run_graph
+        from octo_ros.launch.graph import GraphError, GraphOptions, run_graph
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
                         "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None

@@ -13,13 +13,7 @@ from __future__ import annotations
 import sys
 from typing import Optional, Sequence
 
-from octo_ros.cli.common import (
-    build_parser,
-    finish_run,
-    progress_printer,
-    run_main,
-    settings_from_args,
-)
+from octo_ros.cli.common import build_parser, finish_run, progress_printer, run_main, settings_from_args
 
 PROG = "simulate"
 DESCRIPTION = ("Run the octopus arm's tip controller on a reference trajectory in the ROS-free simulation "

@@ -4,10 +4,17 @@
 >>> ctrl = ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode="switching"))
 >>> out = ctrl.step(t, G_T_tip, local_T)     # out.leg_rates: (N, 6) m/s
 """
-from .controller import MODES, ArmController, ControllerConfig, ControlOutput
-from .dls import damped_solve
-from .limits import LegLimits
-from .resolution import RESOLUTIONS, Resolution, ResolutionError, apply_twists, resolve_leg_pinv, resolve_twist
+from octo_ros.control.controller import MODES, ArmController, ControllerConfig, ControlOutput
+from octo_ros.control.dls import damped_solve
+from octo_ros.control.limits import LegLimits
+from octo_ros.control.resolution import (
+    RESOLUTIONS,
+    Resolution,
+    ResolutionError,
+    apply_twists,
+    resolve_leg_pinv,
+    resolve_twist,
+)
 
 __all__ = [
     "ArmController", "ControllerConfig", "ControlOutput", "MODES", "RESOLUTIONS", "LegLimits", "Resolution",

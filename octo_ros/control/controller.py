@@ -14,14 +14,18 @@ and resolves it into leg rates (:mod:`octo_ros.control.resolution`):
 
 A controller that cannot continue (unreachable legs, singular, diverging, non-finite input) returns a
 ``stopped`` output with zero rates, the reason, the segment and the step. No NaN leaves the controller.
+
+Each output also carries the position command of DESIGN.md section 7: the leg set-points Q* for t + dt
+(the inverse kinematics of the predicted poses pose (+) xi dt, so reachable), the twists xi and those poses;
+the leg rates are the feed-forward (Q* - Q) / dt.
 """
 from dataclasses import dataclass, field
 from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .limits import LegLimits
-from .resolution import RESOLUTIONS, ResolutionError, resolve_leg_pinv, resolve_twist
+from octo_ros.control.limits import LegLimits
+from octo_ros.control.resolution import RESOLUTIONS, ResolutionError, resolve_leg_pinv, resolve_twist
 
 MODES = ("switching", "tracking", "regulate")
 
@@ -94,6 +98,11 @@ class ControlOutput(NamedTuple):
     reason: str             #: why the controller stopped ("" otherwise)
     segment: int            #: segment (1-based) named by the reason, 0 if none
     step: int               #: number of this control step, from 0
+    leg_setpoints: Optional[np.ndarray] = None  #: (N, 6) set-points Q* for t + dt, m: the inverse kinematics of
+                                                #: local_T_next (twist), legs + rates dt; the current legs when
+                                                #: stopped or done; None if the input had no finite poses
+    twists: Optional[np.ndarray] = None         #: (N, 6) local segment twists xi of the step (v, w), m/s, rad/s
+    local_T_next: Optional[np.ndarray] = None   #: (N, 4, 4) predicted local poses at t + dt (pose (+) xi dt)
 
     @property
     def done(self):
@@ -195,9 +204,10 @@ class ArmController:
     def step(self, t, G_T_tip, local_T, locked=None):
         """One control step.
 
-        :param t: time of the measurement, s.
-        :param G_T_tip: (4, 4) measured tip pose in the world.
-        :param local_T: (N, 4, 4) local poses reported by the segments.
+        :param t: reference time of the step, s: the time of the measurement in lock-step, or the time t_a the
+            command will act from when the poses are predicted for it (:class:`~octo_ros.control.latency.LatencyCompensator`).
+        :param G_T_tip: (4, 4) measured (or predicted) tip pose in the world.
+        :param local_T: (N, 4, 4) local poses reported by the segments (or predicted for t).
         :param locked: (N,) bool, segments held still (e.g. lost: their legs do not move, their rates are
             zero and the others share the tip task), or None.
         :return: a :class:`ControlOutput`.
@@ -213,28 +223,30 @@ class ArmController:
         G_T_tip = np.asarray(G_T_tip, dtype=float)
         local_T = np.asarray(local_T, dtype=float)
         nan3 = np.zeros(3)
+        hold = self._hold_values(local_T)
         if self.stop_reason:
             return ControlOutput(zero, nan3, nan3, "stopped", self.waypoint, 0.0, 0.0, 0.0, "", self.stop_reason,
-                                 0, k)
+                                 0, k, *hold)
         if G_T_tip.shape != (4, 4) or not np.all(np.isfinite(G_T_tip)):
-            return self._stop("tip pose is not a finite 4x4 transform", 0, k, zero)
-        if local_T.shape != (arm.N, 4, 4) or not np.all(np.isfinite(local_T)):
+            return self._stop("tip pose is not a finite 4x4 transform", 0, k, zero, hold=hold)
+        if hold[0] is None:
             return self._stop(f"local poses must be finite with shape ({arm.N}, 4, 4)", 0, k, zero)
         p_tip = G_T_tip[:3, 3]
         try:
             target, v_des = self._reference(t, p_tip)
         except ResolutionError as exc:
-            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero)
+            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero, hold=hold)
         err = p_tip - target
         mode_wp = self.waypoint if cfg.mode == "switching" else -1
         if self.finished:
-            self.finished_output = ControlOutput(zero, target, err, "done", mode_wp, 0.0, 0.0, 1.0, "", "", 0, k)
+            self.finished_output = ControlOutput(zero, target, err, "done", mode_wp, 0.0, 0.0, 1.0, "", "", 0, k,
+                                                 *hold)
             return self.finished_output
         if np.linalg.norm(err) > cfg.error_limit:
             return self._stop(f"step {k}: tip error {np.linalg.norm(err):.3g} m exceeds error_limit "
-                              f"{cfg.error_limit:g} m (diverging)", 0, k, zero, target, err)
+                              f"{cfg.error_limit:g} m (diverging)", 0, k, zero, target, err, hold)
         G_T = self.G_T = arm.back_propagate(G_T_tip, local_T)
-        legs = arm.leg_lengths(local_T)
+        legs = hold[0]
         try:
             if cfg.resolution == "twist":
                 res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
@@ -243,15 +255,23 @@ class ArmController:
                 res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
                                        epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)
         except ResolutionError as exc:
-            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero, target, err)
+            return self._stop(f"step {k}: {exc.reason}", exc.segment or 0, k, zero, target, err, hold)
         if not np.all(np.isfinite(res.leg_rates)):
-            return self._stop(f"step {k}: leg-rate command is not finite", 0, k, zero, target, err)
+            return self._stop(f"step {k}: leg-rate command is not finite", 0, k, zero, target, err, hold)
         status = self.phase if cfg.mode == "tracking" else "tracking"
         return ControlOutput(res.leg_rates, target, err, status, mode_wp, res.condition, res.damping, res.scale,
-                             res.limited_by, "", 0, k)
+                             res.limited_by, "", 0, k, res.setpoints, res.twists, res.poses)
 
-    def _stop(self, reason, segment, k, zero, target=None, err=None):
+    def _hold_values(self, local_T):
+        """(leg_setpoints, twists, local_T_next) of a command that holds the arm at ``local_T``: its legs, zero
+        twists, the same poses; (None, None, None) when ``local_T`` is not (N, 4, 4) finite."""
+        N = self.arm.N
+        if local_T.shape != (N, 4, 4) or not np.all(np.isfinite(local_T)):
+            return None, None, None
+        return self.arm.leg_lengths(local_T), np.zeros((N, 6)), local_T.copy()
+
+    def _stop(self, reason, segment, k, zero, target=None, err=None, hold=(None, None, None)):
         self.stop_reason = reason
         z = np.zeros(3)
         return ControlOutput(zero, z if target is None else target, z if err is None else err, "stopped",
-                             self.waypoint, 0.0, 0.0, 0.0, "", reason, int(segment), k)
+                             self.waypoint, 0.0, 0.0, 0.0, "", reason, int(segment), k, *hold)

@@ -14,15 +14,15 @@ Two resolutions, chosen by name:
 Both scale the whole step down, keeping its direction, so that leg speeds and lengths stay inside
 :class:`~octo_ros.control.limits.LegLimits`, and report the scale.
 """
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 
-from ..kinematics.forward import UnreachableLegsError
-from ..kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
-from ..kinematics.se3 import make_T
-from ..kinematics.so3 import exp_so3
-from .dls import damped_solve
+from octo_ros.control.dls import damped_solve
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
+from octo_ros.kinematics.se3 import make_T
+from octo_ros.kinematics.so3 import exp_so3
 
 RESOLUTIONS = ("twist", "leg_pinv")
 
@@ -45,6 +45,9 @@ class Resolution(NamedTuple):
     condition: float        #: condition number of the resolved matrix
     scale: float            #: factor (0, 1] applied to respect leg limits (1: none)
     limited_by: str         #: "" or which limit scaled the step, e.g. "speed seg 3 leg 2"
+    setpoints: Optional[np.ndarray] = None   #: (N, 6) leg set-points Q* for t + dt, m (legs + rates dt)
+    poses: Optional[np.ndarray] = None       #: (N, 4, 4) local poses whose inverse kinematics is Q* (None if
+                                             #: not known: leg_pinv without check_reachable)
 
 
 def apply_twists(local_T, twists, dt):
@@ -139,7 +142,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         twists = np.zeros_like(twists)
         rates = np.zeros_like(legs)
         scale = 0.0
-    return Resolution(rates, twists * scale, sol.damping, sol.condition, scale, limited)
+        pred, legs_next = local_T, legs
+    return Resolution(rates, twists * scale, sol.damping, sol.condition, scale, limited, legs_next, pred)
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
@@ -178,12 +182,14 @@ def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_rad
         peak = np.max(np.abs(rates * scale))
         scale *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") else 0.5
     rates = rates * scale
+    setpoints = legs + rates * dt
+    poses = None
     if check_reachable:
         try:
-            arm.forward_local(legs + rates * dt, guess=local_T)
+            poses = arm.forward_local(setpoints, guess=local_T)
         except UnreachableLegsError as exc:
             raise ResolutionError(
                 f"commanded legs unreachable: {str(exc).split(': ', 1)[1]} (the leg_pinv law cannot pass "
                 "the fold of the isovolumetric model; use the 'twist' resolution)", exc.segments[0]) from None
     twists = np.linalg.solve(M, rates[..., None])[..., 0]
-    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited)
+    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited, setpoints, poses)

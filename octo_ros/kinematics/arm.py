@@ -6,15 +6,15 @@ is the joint vector Q of Eq. 9. Twists are linear first. Lengths in metres, angl
 """
 import numpy as np
 
-from . import isovolumetric as iso
-from .chain import back_propagate as _back_propagate
-from .chain import chain as _chain
-from .forward import solve_forward
-from .jacobian import angular_blocks, leg_space_blocks, lever_arms, stack_blocks
-from .layout import get_layout
-from .legs import inverse_jacobian, leg_geometry
-from .legs import leg_lengths as _leg_lengths
-from .se3 import make_T
+from octo_ros.kinematics import isovolumetric as iso
+from octo_ros.kinematics.chain import back_propagate as _back_propagate
+from octo_ros.kinematics.chain import chain as _chain
+from octo_ros.kinematics.forward import solve_forward
+from octo_ros.kinematics.jacobian import angular_blocks, leg_space_blocks, lever_arms, stack_blocks
+from octo_ros.kinematics.layout import get_layout
+from octo_ros.kinematics.legs import inverse_jacobian, leg_geometry
+from octo_ros.kinematics.legs import leg_lengths as _leg_lengths
+from octo_ros.kinematics.se3 import make_T
 
 PRESETS = ("paper", "equal_length")
 

@@ -1,7 +1,7 @@
 """Global poses of the segments: the chain of Eq. 8 and the tip-to-base back-propagation of Eq. 15."""
 import numpy as np
 
-from .se3 import inv_T, prefix_products
+from octo_ros.kinematics.se3 import inv_T, prefix_products
 
 
 def chain(local_T, G_T_0=None):

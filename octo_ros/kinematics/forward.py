@@ -10,9 +10,9 @@ naming the segment, the legs and the shortfall, never a silent wrong pose or a N
 """
 import numpy as np
 
-from .forward_single import solve_forward_single
-from .legs import inverse_jacobian, leg_geometry_pR
-from .so3 import exp_so3
+from octo_ros.kinematics.forward_single import solve_forward_single
+from octo_ros.kinematics.legs import inverse_jacobian, leg_geometry_pR
+from octo_ros.kinematics.so3 import exp_so3
 
 
 class UnreachableLegsError(ValueError):

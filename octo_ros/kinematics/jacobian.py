@@ -11,7 +11,7 @@ Lambda_i M_i^-1.
 """
 import numpy as np
 
-from .so3 import skew
+from octo_ros.kinematics.so3 import skew
 
 
 def lever_arms(G_T):

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .isovolumetric import base_radius
+from octo_ros.kinematics.isovolumetric import base_radius
 
 
 class LegGeometry(NamedTuple):

@@ -47,7 +47,7 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   it answered in its first :data:`DT_CHECK_STATES` were not ``controller.dt`` apart, it says so (one
   warning, ``dt_problem`` in every later report, WARN) and goes on.
 
-Bad input (:mod:`octo_ros.nodes.guard`): a chain of the wrong length or frame, with a NaN (other than a
+Bad input (:mod:`octo_ros.ros.guard`): a chain of the wrong length or frame, with a NaN (other than a
 gap) or a non-unit quaternion, a tip pose with NaN, a non-unit quaternion or another frame than ``world``,
 a stamp from the past (older than the newest on its stream) or the future (``stamp_tolerance`` ahead of
 the ROS clock), and a Path that :func:`reference_from_path` refuses are rejected, counted and reported as
@@ -65,8 +65,43 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..control import ArmController
-from ..settings import (
+from octo_ros.control import ArmController
+from octo_ros.ros import diagnostics as diag
+from octo_ros.ros.conversions import check_path, leg_joint_names, path_stamps_ns
+from octo_ros.ros.executor import default_use_sim_time, node_main
+from octo_ros.ros.guard import (
+    GAP_ROW,
+    NEW,
+    RESTART,
+    SAME,
+    InputGuard,
+    StampGate,
+    check_chain_payload,
+    pose_stamped_values,
+)
+from octo_ros.ros.names import (
+    CONTROLLER_ERROR,
+    CONTROLLER_PATH,
+    CONTROLLER_TARGET,
+    DIAGNOSTICS,
+    VISION_TIP,
+    WORLD_FRAME,
+    segment_name,
+    segment_topic,
+    step_seconds,
+)
+from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.qos import record_qos, state_qos
+from octo_ros.ros.wire import (
+    encode_joint_state,
+    encode_pose_stamped,
+    encode_vector3_stamped,
+    joint_names_blob,
+    matrix_pq,
+    pq_matrix,
+    pq_to_matrices,
+)
+from octo_ros.spec.settings import (
     ARM_SPECS,
     CONTROLLER_SPECS,
     LIMIT_SPECS,
@@ -75,42 +110,14 @@ from ..settings import (
     controller_config_from,
     leg_limits_from,
 )
-from ..trajectories import Trajectory, TrajectoryError, get_trajectory
-from . import (
-    CONTROLLER_ERROR,
-    CONTROLLER_PATH,
-    CONTROLLER_TARGET,
-    DIAGNOSTICS,
-    VISION_TIP,
-    WORLD_FRAME,
-    default_use_sim_time,
-    encode_joint_state,
-    joint_names_blob,
-    matrix_pq,
-    node_main,
-    pq_to_matrices,
-    record_qos,
-    segment_name,
-    segment_topic,
-    state_qos,
-    step_seconds,
-)
-from . import diagnostics as diag
-from .conversions import (
-    check_path,
-    leg_joint_names,
-    path_stamps_ns,
-)
-from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, pose_stamped_values
-from .params import QOS_DEPTH_SPEC, ParamSpec, declare
-from .wire import encode_pose_stamped, encode_vector3_stamped, pq_matrix
+from octo_ros.trajectories import Trajectory, TrajectoryError, get_trajectory
 
 __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "trajectory_from_path", "main"]
 
 #: States answered before the controller judges whether they come ``controller.dt`` apart.
 DT_CHECK_STATES = 20
 
-#: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.settings).
+#: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.spec.settings).
 CONTROLLER_NODE_SPECS = [
     ParamSpec("trajectory", "ellipse", "Reference at start-up: a builtin name (line, ellipse, sinusoid, reach, "
               "fetch) or a CSV path (t,x,y,z); replaced by a Path on controller/path.", read_only=True),

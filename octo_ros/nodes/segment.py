@@ -22,12 +22,12 @@ Segment i (NN = i, two digits):
   silent ``bridge_timeout`` (longer than the report, so that a slow neighbour is reported but not
   bridged), segment i subscribes to the chain of
   segment i-2 (created on demand, destroyed when i-1 is heard again) and relays a chain with a *gap* at
-  i-1, a pose whose seven fields are NaN (:data:`~octo_ros.nodes.guard.GAP_ROW`: "unknown", never a pose),
+  i-1, a pose whose seven fields are NaN (:data:`~octo_ros.ros.guard.GAP_ROW`: "unknown", never a pose),
   so that the segments above and the controller keep hearing every segment that is alive. The controller
   decides what to do with the gap (its ``on_segment_loss``). Two adjacent silent segments cannot be bridged.
 
 A repeated stamp (the simulator resending a state) is answered with the cached pose and chain. Bad input
-(:mod:`octo_ros.nodes.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
+(:mod:`octo_ros.ros.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
 are not six finite leg lengths named ``segNN_leg1..6`` or whose legs have no pose, chains of the wrong
 length or frame or with a NaN or non-unit-quaternion pose, neighbour poses with the wrong frames, NaN or a
 non-unit quaternion, and any stamp from the past (older than the newest on its stream) or the future (more
@@ -43,37 +43,31 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..kinematics.forward import UnreachableLegsError
-from ..kinematics.quaternion import DEFAULT_UNIT_TOL
-from ..settings import ARM_SPECS, arm_from
-from ..sim import extrapolate
-from . import (
-    BASE_FRAME,
-    DIAGNOSTICS,
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL
+from octo_ros.ros import diagnostics as diag
+from octo_ros.ros.conversions import leg_joint_names
+from octo_ros.ros.executor import default_use_sim_time, node_main
+from octo_ros.ros.guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, leg_values
+from octo_ros.ros.names import BASE_FRAME, DIAGNOSTICS, segment_frame, segment_name, segment_topic
+from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.qos import record_qos, state_qos
+from octo_ros.ros.wire import (
     TransformLayout,
     chain_append,
     decode_transform_stamped,
-    default_use_sim_time,
     encode_pose_array,
     encode_transform_stamped,
     joint_names_blob,
     matrix_pq,
-    node_main,
     pose_row_problem,
-    record_qos,
-    segment_frame,
-    segment_name,
-    segment_topic,
-    state_qos,
 )
-from . import diagnostics as diag
-from .conversions import leg_joint_names
-from .guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, leg_values
-from .params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.sim import extrapolate
+from octo_ros.spec.settings import ARM_SPECS, arm_from
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
 
-#: Parameters of a segment besides ``arm.*`` (octo_ros.settings).
+#: Parameters of a segment besides ``arm.*`` (octo_ros.spec.settings).
 SEGMENT_SPECS = [
     ParamSpec("index", 1, "Number i of this segment, 1..N (segment 1 sits on the base).", min=1, max=100000,
               read_only=True),

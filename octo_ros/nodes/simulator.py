@@ -35,7 +35,7 @@ Bad input: a command that is not six finite velocities named ``segNN_leg1..6``, 
 current state (from the future) or before the newest command of its segment (from the past), and a
 reference Path on ``controller/path`` that the controller would refuse (empty, NaN, non-unit quaternion,
 fewer than 2 poses, out of reach) are rejected, counted and reported as ``simulator/inputs`` on
-/diagnostics (:mod:`octo_ros.nodes.guard`); nothing in them reaches the arm. Legs never go past the
+/diagnostics (:mod:`octo_ros.ros.guard`); nothing in them reaches the arm. Legs never go past the
 limits: a step that would is clamped (:class:`~octo_ros.sim.ArmSimulator`), counted in
 ``clamped_leg_steps`` and reported WARN (which leg, which limit) in the next report.
 
@@ -56,11 +56,12 @@ from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..kinematics.forward import UnreachableLegsError
-from ..settings import ARM_SPECS, LIMIT_SPECS, arm_from, check_home_within_limits, leg_limits_from
-from ..sim import ArmSimulator, plate_radii
-from ..trajectories import get_trajectory
-from . import (
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.ros import diagnostics as diag
+from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, matrix_to_pose, ns_to_time
+from octo_ros.ros.executor import node_main
+from octo_ros.ros.guard import NEW, SAME, InputGuard, StampGate, leg_values
+from octo_ros.ros.names import (
     CLOCK,
     CONTROLLER_PATH,
     DIAGNOSTICS,
@@ -68,29 +69,18 @@ from . import (
     SIMULATOR_REFERENCE,
     SIMULATOR_TIP,
     WORLD_FRAME,
-    encode_joint_state,
-    encode_pose_stamped,
-    joint_names_blob,
-    latched_qos,
-    matrix_pq,
-    node_main,
-    record_qos,
     segment_topic,
-    state_qos,
 )
-from . import diagnostics as diag
-from .conversions import (
-    leg_joint_names,
-    matrices_to_path,
-    matrix_to_pose,
-    ns_to_time,
-)
-from .guard import NEW, SAME, InputGuard, StampGate, leg_values
-from .params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.qos import latched_qos, record_qos, state_qos
+from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob, matrix_pq
+from octo_ros.sim import ArmSimulator, plate_radii
+from octo_ros.spec.settings import ARM_SPECS, LIMIT_SPECS, arm_from, check_home_within_limits, leg_limits_from
+from octo_ros.trajectories import get_trajectory
 
 __all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
 
-#: Parameters of the simulator besides ``arm.*`` and ``limits.*`` (octo_ros.settings).
+#: Parameters of the simulator besides ``arm.*`` and ``limits.*`` (octo_ros.spec.settings).
 SIMULATOR_SPECS = [
     ParamSpec("dt", 1e-3, "Simulation step, s.", min=1e-6, max=1.0, read_only=True),
     ParamSpec("realtime", False, "Step on a timer at 1/dt instead of lock-step.", read_only=True),
@@ -508,7 +498,7 @@ class SimulatorNode(Node):
     def _on_path(self, msg):
         """A new reference (nav_msgs/Path): published densely sampled on simulator/reference once the
         controller's checks pass (:func:`~octo_ros.nodes.controller.reference_from_path`)."""
-        from .controller import reference_from_path
+        from octo_ros.nodes.controller import reference_from_path
 
         try:
             traj = reference_from_path(msg, self.arm, self.limits.l_max)

@@ -13,7 +13,7 @@ is the ground truth:
 - ``dropout`` (probability): a measurement is lost with this probability.
 
 A ground-truth pose that is malformed (NaN, non-unit quaternion, not in ``world``) or stamped from the
-past or the future (:mod:`octo_ros.nodes.guard`) is rejected, counted and reported as
+past or the future (:mod:`octo_ros.ros.guard`) is rejected, counted and reported as
 ``tip_vision/inputs`` on /diagnostics; no measurement is made from it.
 """
 from __future__ import annotations
@@ -25,20 +25,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
-from ..kinematics import exp_so3
-from . import (
-    DIAGNOSTICS,
-    SIMULATOR_TIP,
-    VISION_TIP,
-    WORLD_FRAME,
-    default_use_sim_time,
-    node_main,
-    record_qos,
-    state_qos,
-)
-from .guard import NEW, RESTART, SAME, InputGuard, StampGate, pose_stamped_values
-from .params import QOS_DEPTH_SPEC, ParamSpec, declare
-from .wire import encode_pose_stamped, matrix_pq, pq_matrix
+from octo_ros.kinematics import exp_so3
+from octo_ros.ros.executor import default_use_sim_time, node_main
+from octo_ros.ros.guard import NEW, RESTART, SAME, InputGuard, StampGate, pose_stamped_values
+from octo_ros.ros.names import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME
+from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.qos import record_qos, state_qos
+from octo_ros.ros.wire import encode_pose_stamped, matrix_pq, pq_matrix
 
 __all__ = ["TipVisionNode", "TIP_VISION_SPECS", "main"]
 

@@ -41,7 +41,14 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from .bag import DEFAULT_CHUNK_SIZE, BagError, BagWriter, jazzy_typestore, message_class, qos_from_rclpy
+from octo_ros.recording.bag import (
+    DEFAULT_CHUNK_SIZE,
+    BagError,
+    BagWriter,
+    jazzy_typestore,
+    message_class,
+    qos_from_rclpy,
+)
 
 __all__ = [
     "DEFAULT_EXCLUDE",

@@ -11,7 +11,7 @@ The bag holds everything needed (see :mod:`octo_ros.recording.recorder`):
   clamped legs, stop reason);
 - ``controller/path`` (the reference the controller was given), when published.
 
-:class:`~octo_ros.nodes.run_record.RunRebuilder`, the very code the launcher's live collector runs,
+:class:`~octo_ros.ros.run_record.RunRebuilder`, the very code the launcher's live collector runs,
 turns those messages (their CDR bytes), in the order they were recorded, into the run record of
 :func:`octo_ros.sim.run`: a step is recorded once its tip, chain, target and controller report (and, in
 lock-step, the simulator's report) are in; volume drift, fold crossings and snapshots (every 0.05 s) come
@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
-from ..nodes.run_record import RunRebuilder
-from .bag import BagError, BagInfo, read_messages
+from octo_ros.recording.bag import BagError, BagInfo, read_messages
+from octo_ros.ros.run_record import RunRebuilder
 
 __all__ = ["ReplayError", "Replay", "RunRebuilder", "load_replay", "replay_bag", "settings_from_run_info"]
 
@@ -49,8 +49,8 @@ def settings_from_run_info(run_info: dict, path_msg=None):
         trajectory source (a CSV file) cannot be loaded here.
     :raises ReplayError: if the settings cannot be rebuilt.
     """
-    from octo_ros import settings as S
     from octo_ros.cli.common import RunSettings
+    from octo_ros.spec import settings as S
     from octo_ros.trajectories import TrajectoryError, get_trajectory
 
     try:

@@ -2,16 +2,18 @@
 
 Each step the controller sees the true tip pose and the local poses the segments would report (the
 simulator's forward kinematics), exactly what the node graph delivers in lock-step mode, so a lock-step
-run of the graph reproduces this loop.
+run of the graph reproduces this loop. Its command (set-points for t + dt, leg rates as feed-forward) moves
+the legs through the simulator's position actuators (:mod:`octo_ros.sim.actuator`); on time, that is
+legs + rates dt to round-off.
 """
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import metrics
-from ..kinematics.forward import UnreachableLegsError
-from .simulator import ArmSimulator
+from octo_ros import metrics
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.sim.simulator import ArmSimulator
 
 
 @dataclass
@@ -122,7 +124,11 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
         if out.limited_by:
             log.limited += 1
         try:
-            rep = sim.step(out.leg_rates)
+            if out.leg_setpoints is None:
+                rep = sim.step(out.leg_rates)
+            else:
+                sim.command(sim.t + sim.dt, out.leg_setpoints, out.leg_rates)
+                rep = sim.step_command()
         except UnreachableLegsError as exc:
             stop_reason = f"step {out.step}: simulator: {exc}"
             stop_segment = exc.segments[0]

@@ -1,5 +1,5 @@
-"""The simulated arm: integrates commanded leg rates (the true state) and recovers every pose by
-forward kinematics each step.
+"""The simulated arm: moves the legs (the true state) by commanded leg rates or through the position
+actuators (:mod:`octo_ros.sim.actuator`), and recovers every pose by forward kinematics each step.
 
 Forward kinematics is warm-started from the pose extrapolated from the last three steps (constant
 acceleration, :func:`extrapolate`), so a segment moving through the fold keeps going to the branch it was
@@ -9,6 +9,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+from octo_ros.sim.actuator import PositionActuators, clamp_lengths
 
 #: largest change of the step, relative to the step, for which :func:`extrapolate` predicts with constant
 #: acceleration (above it, constant velocity)
@@ -95,21 +97,26 @@ class StepReport(NamedTuple):
 
 
 class ArmSimulator:
-    """The arm's true state, stepped with leg-rate commands.
+    """The arm's true state, stepped with leg-rate commands (:meth:`step`) or with set-point commands
+    through its position actuators (:meth:`command`, :meth:`step_command`).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
     :param dt: time step, s.
     :param legs: (N, 6) initial leg lengths, m (default: home).
     :param limits: :class:`~octo_ros.control.LegLimits` the actuators obey (None: unlimited). The
         simulator never goes past them: it clamps and reports.
+    :param max_command_age: s, how long the actuators follow a set-point's feed-forward after its stamp
+        (default 2 dt; see :class:`~octo_ros.sim.actuator.PositionActuators`).
+    :ivar actuators: the :class:`~octo_ros.sim.actuator.PositionActuators` that :meth:`step_command` uses.
     """
 
-    def __init__(self, arm, dt, legs=None, limits=None):
+    def __init__(self, arm, dt, legs=None, limits=None, max_command_age=None):
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"simulator dt must be a finite number > 0 s, got {dt!r}")
         self.arm = arm
         self.dt = float(dt)
         self.limits = limits
+        self.actuators = PositionActuators(arm.N, self.dt, limits, max_command_age)
         self.reset(legs)
 
     def reset(self, legs=None):
@@ -122,6 +129,7 @@ class ArmSimulator:
         self.G_T = arm.chain(self.local_T)
         self.k = 0
         self.t = 0.0
+        self.actuators.clear()
 
     def step(self, leg_rates, hold=None):
         """Advance one step: legs += rates dt (clamped to the limits), then forward kinematics.
@@ -147,12 +155,34 @@ class ArmSimulator:
             speed = np.abs(rates) > v
             if np.any(speed):
                 legs = self.legs + np.clip(rates, -v, v) * self.dt
-            lo, hi = self.limits.l_min, self.limits.l_max
-            length = ((legs < lo) & (legs < self.legs)) | ((legs > hi) & (legs > self.legs))
-            if np.any(length):
-                # stop at the limit; a leg already beyond it (e.g. at home) stays where it is, never jumps
-                legs = np.where(length & (legs < lo), np.maximum(np.minimum(lo, self.legs), legs), legs)
-                legs = np.where(length & (legs > hi), np.minimum(np.maximum(hi, self.legs), legs), legs)
+            legs, length = clamp_lengths(self.legs, legs, self.limits)
+        self._move_to(legs)
+        return StepReport(speed, length, held)
+
+    def command(self, stamps, setpoints, rates, segments=None):
+        """Give the actuators a set-point command (see :meth:`PositionActuators.command`).
+
+        :param stamps: scalar or (H,) times the set-points are for, s.
+        :param setpoints: (N, 6) or (H, N, 6) leg set-points L*, m.  :param rates: same shape, feed-forward, m/s.
+        :param segments: (N,) bool or indices of the segments commanded (default all).
+        :return: (N,) bool, segments whose command was taken.
+        """
+        return self.actuators.command(stamps, setpoints, rates, segments)
+
+    def step_command(self, hold=None):
+        """Advance one step through the position actuators, then forward kinematics.
+
+        :param hold: (N,) bool, segments to hold still this step (e.g. unreachable, lost), or None.
+        :return: an :class:`~octo_ros.sim.actuator.ActuatorReport`.
+        :raises UnreachableLegsError: the legs have no pose; the state is left unchanged.
+        """
+        legs, rep = self.actuators.advance(self.t, self.legs, hold)
+        self._move_to(legs)
+        return rep
+
+    def _move_to(self, legs):
+        """Forward kinematics of the new legs (warm start :func:`extrapolate`), then advance the clock."""
+        arm = self.arm
         guess = extrapolate(self.local_T_prev2, self.local_T_prev, self.local_T)
         local_T = arm.forward_local(legs, guess=guess)
         self.local_T_prev2 = self.local_T_prev
@@ -162,4 +192,3 @@ class ArmSimulator:
         self.G_T = arm.chain(local_T)
         self.k += 1
         self.t = self.k * self.dt
-        return StepReport(speed, length, held)

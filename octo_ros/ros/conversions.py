@@ -38,11 +38,7 @@ from rclpy.time import Time as RclpyTime
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from octo_ros.kinematics.quaternion import (
-    DEFAULT_UNIT_TOL,
-    quaternion_to_rotation,
-    rotation_to_quaternion,
-)
+from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL, quaternion_to_rotation, rotation_to_quaternion
 
 __all__ = [
     "LEGS_PER_SEGMENT",

@@ -158,7 +158,7 @@ def pq_to_matrices(pq: np.ndarray) -> np.ndarray:
 
     :raises ValueError: (one line) naming the first bad row.
     """
-    from ..kinematics.quaternion import DEFAULT_UNIT_TOL
+    from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL
 
     pq = np.asarray(pq, dtype=float).reshape(-1, 7)
     if not np.isfinite(pq).all():
@@ -417,7 +417,7 @@ def decode_vector3_stamped(data: bytes):
 
 def pose_row_problem(pq, tol: float) -> str | None:
     """None if (px, py, pz, qx, qy, qz, qw) is a pose (finite, | ||q|| - 1 | <= tol), else a one-line reason
-    (worded as :func:`octo_ros.nodes.conversions.check_pose`)."""
+    (worded as :func:`octo_ros.ros.conversions.check_pose`)."""
     x = [float(v) for v in pq]
     if not all(map(math.isfinite, x[:3])):
         return f"position ({x[0]}, {x[1]}, {x[2]}) holds NaN or inf"
@@ -431,7 +431,7 @@ def pose_row_problem(pq, tol: float) -> str | None:
 
 def pose_stamped_problem(frame: str, pq, frame_id: str, tol: float) -> str | None:
     """None if a decoded PoseStamped (frame, pq) is a pose in ``frame_id``, else a one-line reason (worded as
-    :func:`octo_ros.nodes.conversions.check_pose_stamped`)."""
+    :func:`octo_ros.ros.conversions.check_pose_stamped`)."""
     if frame != frame_id:
         return f"frame_id {frame!r}, expected {frame_id!r}"
     return pose_row_problem(pq, tol)

@@ -2,7 +2,7 @@
 
 Every configurable value of the package is listed once as a :class:`ParamSpec` (name, default,
 description with unit, range, choices), the way MoveIt Servo documents ``servo_parameters.yaml``.
-The CLIs validate with the same specs the nodes declare (:func:`octo_ros.nodes.params.declare`
+The CLIs validate with the same specs the nodes declare (:func:`octo_ros.ros.params.declare`
 turns a spec into a ParameterDescriptor on an rclpy node). :func:`load_params_file` reads a ROS 2
 parameter file for one node with the node-name matching of rcl (``/**``, ``/*``, ``/<ns>/<node>``,
 ``<node>``, nested namespace keys; later matching sections override earlier ones), so in-process

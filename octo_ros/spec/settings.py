@@ -1,6 +1,6 @@
 """Every configurable value of the arm, the controller and the leg limits, listed once.
 
-The three lists of :class:`~octo_ros.nodes.params.ParamSpec` below are the single source of the
+The three lists of :class:`~octo_ros.ros.params.ParamSpec` below are the single source of the
 parameter names, defaults, units and ranges. The ROS 2 nodes declare the same specs (so ``ros2 param
 describe`` shows the same text), ``config/arm.yaml``, ``config/controller.yaml`` and
 ``config/limits.yaml`` hold the same defaults in ROS 2 parameter-file format, and the command-line
@@ -32,7 +32,7 @@ import numpy as np
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
-from octo_ros.params import ParamSpec, load_params_file
+from octo_ros.spec.params import ParamSpec, load_params_file
 
 __all__ = [
     "ARM_SPECS",
@@ -146,8 +146,8 @@ def config_dir() -> Optional[Path]:
     def complete(d: Path) -> bool:
         return all((d / f).is_file() for f in CONFIG_FILES)
 
-    here = Path(__file__).resolve().parent
-    candidates = [here.parent / "config", here / "config"]
+    package = Path(__file__).resolve().parents[1]          # octo_ros/
+    candidates = [package.parent / "config", package / "config"]
     for c in candidates:
         if complete(c):
             return c

@@ -30,7 +30,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..params import ParameterError, ParamSpec, ParamValue, _kind, format_params_yaml, load_params_file
+from octo_ros.spec.params import ParameterError, ParamSpec, ParamValue, _kind, format_params_yaml, load_params_file
 
 __all__ = [
     "ParamSpec",

@@ -1,7 +1,7 @@
 """diagnostic_msgs helpers: one DiagnosticStatus per report, key/values as strings, parsed back exactly.
 
 Floats are written with ``repr`` (shortest round-trip form), so a reader recovers the very float64 the
-writer had; lists and dicts travel as JSON. A status is a plain :class:`~octo_ros.nodes.wire.Status` and
+writer had; lists and dicts travel as JSON. A status is a plain :class:`~octo_ros.ros.wire.Status` and
 :func:`array` gives the serialized DiagnosticArray (publish it as it is: ``publisher.publish(bytes)``); the
 launcher's collector reads the controller's and the simulator's report of every step, and rclpy message
 objects with twenty key/values cost ~250 us each way. :func:`values_of` and :func:`level_name` take either
@@ -13,7 +13,7 @@ import json
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from .wire import Status, decode_diagnostic_array, encode_diagnostic_array
+from octo_ros.ros.wire import Status, decode_diagnostic_array, encode_diagnostic_array
 
 __all__ = ["OK", "WARN", "ERROR", "STALE", "Status", "status", "array", "decode", "values_of", "level_name"]
 

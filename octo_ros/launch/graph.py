@@ -1,13 +1,13 @@
 """Orchestration of the node graph: in one process on one executor, or one OS process per node over DDS.
 
->>> from octo_ros.nodes.graph import GraphOptions, run_graph
+>>> from octo_ros.launch.graph import GraphOptions, run_graph
 >>> result = run_graph(settings, GraphOptions(executor="events"))      # an octo_ros.sim.RunResult
 
 Either way the launcher's own process hosts a :class:`Collector` node that listens to the run like any
 observer (the ground-truth tip pose, the distal chain, the controller's target and /diagnostics, the
 simulator's /diagnostics) and rebuilds the run record of :func:`octo_ros.sim.run` step by step (times,
 tips, targets, statuses, waypoints, snapshots, dwell, clamped and limited steps, volume drift, fold
-crossings) with :class:`~octo_ros.nodes.run_record.RunRebuilder`, the code a bag replay runs, so that
+crossings) with :class:`~octo_ros.ros.run_record.RunRebuilder`, the code a bag replay runs, so that
 :func:`octo_ros.sim.summarize` gives the same summary. In lock-step mode the numbers
 equal the ROS-free run's (to round-off of the quaternions on the wire, far below 1e-9 m).
 
@@ -27,21 +27,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
-from . import (
+from octo_ros.ros.executor import StopFlag, make_executor
+from octo_ros.ros.names import (
     CONTROLLER_PATH,
     CONTROLLER_TARGET,
     DEFAULT_NAMESPACE,
     DIAGNOSTICS,
     SIMULATOR_TIP,
     VISION_TIP,
-    StopFlag,
-    make_executor,
-    record_qos,
     segment_name,
     segment_topic,
-    state_qos,
     step_seconds,
 )
+from octo_ros.ros.qos import record_qos, state_qos
 
 __all__ = ["GraphOptions", "GraphError", "build_nodes", "make_collector", "node_parameters", "run_graph", "benchmark"]
 
@@ -93,7 +91,7 @@ def node_parameters(settings, options: GraphOptions) -> dict:
     latency + 1/rate + 3 dt), for a noisy one ``controller.start_tolerance`` >= 4 noise_position (the tracking
     mode starts once the measured tip is that close to its start point).
     """
-    from .params import load_params_file
+    from octo_ros.ros.params import load_params_file
 
     ns = options.namespace.rstrip("/") or ""
     values = dict(settings.values)
@@ -140,7 +138,7 @@ def node_parameters(settings, options: GraphOptions) -> dict:
 def make_collector(settings, options: GraphOptions, context):
     """The collector node: observes a run and rebuilds its record (see the module docstring).
 
-    Its raw subscriptions hand the serialized messages to a :class:`~octo_ros.nodes.run_record.RunRebuilder`
+    Its raw subscriptions hand the serialized messages to a :class:`~octo_ros.ros.run_record.RunRebuilder`
     (the code a bag replay runs too); the node adds what only a live observer has: the readiness of the
     graph, the progress line, the stall watch and the end of the run as a Future.
 
@@ -156,7 +154,7 @@ def make_collector(settings, options: GraphOptions, context):
     from rclpy.node import Node
     from rclpy.task import Future
 
-    from .run_record import RunRebuilder
+    from octo_ros.ros.run_record import RunRebuilder
 
     class Collector(Node):
         def __init__(self):
@@ -343,7 +341,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if _dead(procs):
             raise GraphError(f"node process {_dead(procs)} exited")
         if options.record:
-            from ..recording import add_recorder, run_info_dict
+            from octo_ros.recording import add_recorder, run_info_dict
 
             bag = add_recorder(executor, options.record, namespace=options.namespace, context=context,
                                run_info=run_info_dict(settings, graph=graph_info))
@@ -395,11 +393,11 @@ def build_nodes(params, options, context):
 
     :param params: :func:`node_parameters`.  :param options: :class:`GraphOptions` (namespace).
     """
-    from .controller import ControllerNode
-    from .params import to_parameters
-    from .segment import SegmentNode
-    from .simulator import SimulatorNode
-    from .tip_vision import TipVisionNode
+    from octo_ros.nodes.controller import ControllerNode
+    from octo_ros.nodes.segment import SegmentNode
+    from octo_ros.nodes.simulator import SimulatorNode
+    from octo_ros.nodes.tip_vision import TipVisionNode
+    from octo_ros.ros.params import to_parameters
 
     kw = {"context": context, "namespace": options.namespace}
     sim = SimulatorNode(parameter_overrides=to_parameters(params["simulator"]), **kw)
@@ -557,7 +555,7 @@ def benchmark(duration=1.0, segments=20, executors=("events", "single"), process
         load moves single runs by 20 %).
     :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "runs", "steps", "wall_time_s"}, ...}``.
     """
-    from ..cli.common import build_parser, settings_from_args
+    from octo_ros.cli.common import build_parser, settings_from_args
 
     out = {"segments": segments, "dt_s": dt}
     runs = [(False, ex) for ex in executors] + ([(True, executors[0])] if processes else [])

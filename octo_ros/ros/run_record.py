@@ -1,7 +1,7 @@
 """The run record of a graph run, rebuilt from the messages an observer hears (live or from a bag).
 
 :class:`RunRebuilder` is the one implementation of the rules; the launcher's collector node
-(:func:`octo_ros.nodes.graph.make_collector`) feeds it what it receives, :func:`octo_ros.recording.replay`
+(:func:`octo_ros.launch.graph.make_collector`) feeds it what it receives, :func:`octo_ros.recording.replay`
 what a bag holds, so a replayed run equals the live one by construction.
 
 It takes the serialized messages (CDR bytes, as a raw subscription and a bag give them) of:
@@ -27,8 +27,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import step_seconds
-from .wire import chain_header, decode_diagnostic_array, decode_pose_array, decode_pose_stamped, pq_to_matrices
+from octo_ros.ros.names import step_seconds
+from octo_ros.ros.wire import (
+    chain_header,
+    decode_diagnostic_array,
+    decode_pose_array,
+    decode_pose_stamped,
+    pq_to_matrices,
+)
 
 __all__ = ["RunRebuilder"]
 
@@ -47,7 +53,7 @@ class RunRebuilder:
 
     def __init__(self, settings, namespace: str = "/octo", realtime: bool = False,
                  progress: Optional[Callable[[float, str], None]] = None) -> None:
-        from ..sim.run import RunLog
+        from octo_ros.sim.run import RunLog
 
         self.settings = settings
         self.arm = settings.arm
@@ -121,8 +127,8 @@ class RunRebuilder:
         self._on_point("target", data)
 
     def on_diag(self, data: bytes) -> None:
-        from .controller import parse_report
-        from .diagnostics import level_name
+        from octo_ros.nodes.controller import parse_report
+        from octo_ros.ros.diagnostics import level_name
 
         ns, statuses = decode_diagnostic_array(data)
         for st in statuses:
@@ -145,7 +151,7 @@ class RunRebuilder:
         from nav_msgs.msg import Path as PathMsg
         from rclpy.serialization import deserialize_message
 
-        from .controller import trajectory_from_path
+        from octo_ros.nodes.controller import trajectory_from_path
 
         try:
             self.trajectory = trajectory_from_path(deserialize_message(data, PathMsg))
@@ -225,7 +231,7 @@ class RunRebuilder:
         :param wall: wall time of the run, s (default: between the receive times of the first and the
             last recorded step).
         """
-        from ..sim.run import RunResult, summarize
+        from octo_ros.sim.run import RunResult, summarize
 
         if not self.finished:
             t_end = self.log.t[-1] if self.log.t else 0.0

@@ -1,0 +1,4 @@
+"""Bringing the node graph up and running it: parameter composition (:mod:`.parameters`), the run
+collector (:mod:`.collector`), the in-process runner (:mod:`.inprocess`), the process runner
+(:mod:`.processes`) and the run itself (:mod:`.graph`).
+"""
