@@ -167,12 +167,50 @@ def bench_segment_fk(repeat, steps=1500):
 
 def bench_graph(duration):
     try:
-        from octo_ros.launch import graph
+        import octo_ros.launch  # noqa: F401
     except ImportError as exc:   # the ROS extra not installed
-        return {"skipped": f"octo_ros.launch.graph unavailable: {exc}"}
-    if not hasattr(graph, "benchmark"):
-        return {"skipped": "octo_ros.launch.graph has no benchmark()"}
-    return graph.benchmark(duration=duration, processes=True)
+        return {"skipped": f"octo_ros.launch unavailable: {exc}"}
+    return graph_benchmark(duration=duration, processes=True)
+
+
+def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
+              single_duration=0.1, realtime_dt=0.01, realtime_duration=2.0, repeats=3):
+    """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
+
+    :param duration: simulated seconds per run (``single_duration`` for the SingleThreadedExecutor, about
+        ten times slower).
+    :param executors: the executors to measure in one process.
+    :param processes: also measure one process per node (with the first executor).
+    :param realtime_dt: also run real time at this step (0: skip) for ``realtime_duration`` simulated s and
+        count the late steps (timer ticks at which some segment had no fresh command, so it was held).
+    :param repeats: runs of the first executor in one process (the figure is their median; the machine's
+        load moves single runs by 20 %).
+    :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "runs", "steps", "wall_time_s"}, ...}``.
+    """
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.launch import GraphOptions, run_graph
+
+    out = {"segments": segments, "dt_s": dt}
+    runs = [(False, ex) for ex in executors] + ([(True, executors[0])] if processes else [])
+    for proc, ex in runs:
+        limit = single_duration if ex == "single" else duration
+        argv = ["--segments", str(segments), "--dt", str(dt), "--time-limit", str(limit), "--no-output"]
+        s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+        n = repeats if (not proc and ex == executors[0]) else 1
+        sms = [run_graph(s, GraphOptions(processes=proc, executor=ex, quiet=True)).summary for _ in range(n)]
+        rates = sorted(sm["cycles_per_s"] for sm in sms)
+        sm = sms[-1]
+        out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
+            "cycles_per_s": rates[len(rates) // 2], "runs": rates, "steps": sm["steps"],
+            "wall_time_s": sm["wall_time_s"]}
+    if realtime_dt:
+        argv = ["--segments", str(segments), "--dt", str(realtime_dt), "--time-limit", str(realtime_duration),
+                "--no-output"]
+        s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+        g = run_graph(s, GraphOptions(realtime=True, executor=executors[0], quiet=True)).summary["graph"]
+        out[f"realtime/{executors[0]}"] = {"dt_s": realtime_dt, "ticks": g["ticks"], "late_steps": g["late_steps"],
+                                           "late_share": g["late_steps"] / max(g["ticks"], 1)}
+    return out
 
 
 def print_tables(res, out):

@@ -27,8 +27,11 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
-from octo_ros.launch import graph as graph_mod  # noqa: E402
-from octo_ros.launch.graph import GraphOptions, make_collector, node_parameters  # noqa: E402
+from octo_ros.launch import processes  # noqa: E402
+from octo_ros.launch.collector import make_collector  # noqa: E402
+from octo_ros.launch.options import GraphOptions  # noqa: E402
+from octo_ros.launch.parameters import node_parameters  # noqa: E402
+from octo_ros.launch.spin import spin_until  # noqa: E402
 from octo_ros.ros.diagnostics import level_name, values_of  # noqa: E402
 from octo_ros.ros.executor import StopFlag, make_executor  # noqa: E402
 from octo_ros.ros.names import segment_topic  # noqa: E402
@@ -149,11 +152,11 @@ class ProcessGraph:
         collector = make_collector(self.s, self.opts, self.context)
         self.ex.add_node(collector)
         try:
-            for name, p, log in graph_mod._spawn(self.params, self.opts):
+            for name, p, log in processes.spawn(self.params, self.opts):
                 self.procs[name] = (p, log)
-            graph_mod._spin_until(self.ex, collector, lambda: not collector.missing_endpoints(), 90.0,
+            spin_until(self.ex, collector, lambda: not collector.missing_endpoints(), 90.0,
                                   "the node graph", self.stop)
-            graph_mod._start_remote(self.ex, collector, self.opts, self.stop)
+            processes.start_remote(self.ex, collector, self.opts, self.stop)
         except BaseException:
             self.__exit__()
             raise
@@ -163,7 +166,7 @@ class ProcessGraph:
         return self
 
     def __exit__(self, *exc):
-        graph_mod._stop_children([(n, p, log) for n, (p, log) in self.procs.items()], quick=True)
+        processes.stop_children([(n, p, log) for n, (p, log) in self.procs.items()], quick=True)
         try:
             self.ex.shutdown()
         except Exception:  # noqa: BLE001
@@ -199,7 +202,7 @@ class ProcessGraph:
 
     def restart(self, name):
         """Start the node's process again (same parameters); returns the wall time."""
-        (entry,) = graph_mod._spawn(self.params, self.opts, names=[name])
+        (entry,) = processes.spawn(self.params, self.opts, names=[name])
         self.procs[name] = (entry[1], entry[2])
         self.killed = self.killed - {name}
         return time.monotonic()
@@ -355,7 +358,7 @@ def test_tip_vision_noise_of_1_mm_tracking_stays_stable():
     """tip_vision noise 1 mm (sigma per axis), tracking controller, in-process lock-step graph: the run
     converges, the tip RMSE to p_d(t) stays near the noise-free value and does not grow over the run."""
     from octo_ros.control import ArmController
-    from octo_ros.launch.graph import run_graph
+    from octo_ros.launch import run_graph
     from octo_ros.sim import run
 
     s = settings("--trajectory", "ellipse", "--controller", "tracking", "--segments", "6", "--dt", "0.005",
@@ -442,7 +445,7 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
     from nav_msgs.msg import Path as PathMsg
 
     from octo_ros.control import ArmController
-    from octo_ros.launch.graph import build_nodes
+    from octo_ros.launch.inprocess import build_nodes
     from octo_ros.sim import run
 
     s = settings("--trajectory", "ellipse", "--controller", "switching", "--segments", "4", "--dt", "0.005")
@@ -586,7 +589,7 @@ def test_limits_the_controller_reports_a_target_out_of_reach_within_them(tmp_pat
     """A target inside the straight-arm reach (5.943 m for N = 4, l_max = 1.5 m) that the isovolumetric arm
     cannot reach with legs <= l_max: the controller scales every step (l_max), keeps every leg inside the
     limits (the simulator never clamps), and says so on /diagnostics (``unreachable``) after stuck_time."""
-    from octo_ros.launch.graph import build_nodes
+    from octo_ros.launch.inprocess import build_nodes
 
     csv = tmp_path / "up.csv"
     csv.write_text("t,x,y,z\n0,0,0,5\n1,0,0,5.9\n")

@@ -16,7 +16,7 @@ pytest.importorskip("rclpy")
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
 from octo_ros.control import ArmController  # noqa: E402
-from octo_ros.launch.graph import GraphOptions, run_graph  # noqa: E402
+from octo_ros.launch import GraphOptions, run_graph  # noqa: E402
 from octo_ros.sim import run  # noqa: E402
 from octo_ros.trajectories import BUILTIN_NAMES  # noqa: E402
 

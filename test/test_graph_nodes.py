@@ -21,14 +21,20 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
 from octo_ros.kinematics import exp_so3  # noqa: E402
-from octo_ros.kinematics.quaternion import rotation_to_quaternion  # noqa: E402
-from octo_ros.launch.graph import GraphOptions, build_nodes, node_parameters, run_graph  # noqa: E402
-from octo_ros.nodes.controller import ControllerNode, trajectory_from_path  # noqa: E402
+from octo_ros.kinematics.quaternion import (  # noqa: E402
+    quaternion_xyzw,
+    rotation_to_quaternion,  # noqa: E402
+)
+from octo_ros.launch import GraphOptions, run_graph  # noqa: E402
+from octo_ros.launch.inprocess import build_nodes  # noqa: E402
+from octo_ros.launch.parameters import node_parameters  # noqa: E402
+from octo_ros.nodes.controller import ControllerNode  # noqa: E402
 from octo_ros.nodes.segment import SegmentNode  # noqa: E402
 from octo_ros.nodes.simulator import SimulatorNode  # noqa: E402
 from octo_ros.nodes.tip_vision import TipVisionNode  # noqa: E402
 from octo_ros.ros.conversions import matrices_to_path  # noqa: E402
 from octo_ros.ros.executor import make_executor  # noqa: E402
+from octo_ros.ros.path import trajectory_from_path  # noqa: E402
 from octo_ros.ros.qos import state_qos  # noqa: E402
 from octo_ros.ros.wire import (  # noqa: E402
     chain_append,
@@ -40,7 +46,6 @@ from octo_ros.ros.wire import (  # noqa: E402
     encode_pose_array,
     encode_transform_stamped,
     joint_names_blob,
-    quaternion_xyzw,
 )
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -173,7 +178,7 @@ def test_simulator_and_controller_refuse_an_arm_that_starts_outside_its_leg_limi
 def test_controller_reports_a_simulator_step_other_than_its_dt(ros_context, sim_dt_factor):
     """Nodes set up with the simulator's dt twice controller.dt (as by hand): the controller says so on
     /diagnostics once it has answered DT_CHECK_STATES states; with equal steps it says nothing."""
-    from octo_ros.launch.graph import make_collector
+    from octo_ros.launch.collector import make_collector
     from octo_ros.nodes.controller import DT_CHECK_STATES
 
     s = coarse(4, "--time-limit", "0.3")

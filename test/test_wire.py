@@ -12,7 +12,11 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, Vector3Stamped  # n
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 from octo_ros.kinematics import exp_so3, make_T  # noqa: E402
-from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL  # noqa: E402
+from octo_ros.kinematics.quaternion import (  # noqa: E402
+    DEFAULT_UNIT_TOL,  # noqa: E402
+    matrix_pq,
+    pq_matrix,
+)
 from octo_ros.ros import diagnostics as diag  # noqa: E402
 from octo_ros.ros.conversions import check_pose_stamped  # noqa: E402
 from octo_ros.ros.guard import GAP_ROW, chain_rows_problem  # noqa: E402
@@ -26,10 +30,8 @@ from octo_ros.ros.wire import (  # noqa: E402
     encode_pose_stamped,
     encode_transform_stamped,
     encode_vector3_stamped,
-    matrix_pq,
     pose_row_problem,
     pose_stamped_problem,
-    pq_matrix,
 )
 
 RNG = np.random.default_rng(11)
@@ -128,8 +130,7 @@ def test_chain_check_fast_path_agrees_with_the_row_by_row_check():
 
 
 def test_pq_to_matrices_equals_the_quaternion_formula_and_checks_its_rows():
-    from octo_ros.kinematics.quaternion import quaternion_to_rotation
-    from octo_ros.ros.wire import pq_to_matrices
+    from octo_ros.kinematics.quaternion import pq_to_matrices, quaternion_to_rotation
 
     pq = RNG.normal(size=(20, 7))
     pq[:, 3:] /= np.linalg.norm(pq[:, 3:], axis=1, keepdims=True)

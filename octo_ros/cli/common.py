@@ -16,38 +16,29 @@ gives one line that names the option (or the file and the parameter) and what wo
 from __future__ import annotations
 
 import argparse
-import csv
-import json
-import math
 import os
 import sys
 import time
-import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional, TextIO
 
-import numpy as np
-
-from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
-from octo_ros.kinematics import ArmModel
+from octo_ros.control import MODES, RESOLUTIONS
 from octo_ros.kinematics.arm import PRESETS
+from octo_ros.outputs import write_outputs
 from octo_ros.spec import settings
-from octo_ros.trajectories import BUILTIN_NAMES, Trajectory, TrajectoryError, get_trajectory
+from octo_ros.spec.run import RunSettings, UserError, build_run_settings
+from octo_ros.trajectories import BUILTIN_NAMES
 
 __all__ = [
     "PAPER_CLAIM_PCT",
     "OPTION_PARAMS",
-    "RunSettings",
     "UserError",
     "build_parser",
-    "check_reach",
     "finish_run",
     "print_summary",
     "progress_printer",
     "run_main",
     "settings_from_args",
-    "write_outputs",
 ]
 
 #: The paper's claim: tip RMSE below 0.3 % of the initial length L0.
@@ -67,13 +58,6 @@ OPTION_PARAMS = {
 }
 
 _PROG = [None]  # prog of the last parser built (for run_main's messages)
-
-
-class UserError(ValueError):
-    """Bad input from the user; ``str()`` is one line saying what is wrong and what would be valid."""
-
-    def __init__(self, message: str):
-        super().__init__(" ".join(str(message).split()))
 
 
 def _one_line(text: Any) -> str:
@@ -142,76 +126,6 @@ def build_parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 # --------------------------------------------------------------------------- settings
 
-@dataclass
-class RunSettings:
-    """Everything a run needs, validated.
-
-    :ivar arm: the arm model.  :ivar trajectory: the reference.
-    :ivar controller_config: controller settings (with ``limits``).  :ivar limits: the leg limits.
-    :ivar dt: control period and simulation step, s.  :ivar time_limit: simulated seconds allowed.
-    :ivar output: directory for the outputs, or None (``--no-output``).
-    :ivar info: extra summary fields (trajectory, trajectory_source, preset, config_files).
-    :ivar values: every parameter value used (``{name: value}``).
-    :ivar sources: where each value came from (file path or command-line option), for messages.
-    :ivar quiet: ``--quiet`` was given.
-    """
-
-    arm: ArmModel
-    trajectory: Trajectory
-    controller_config: ControllerConfig
-    limits: LegLimits
-    dt: float
-    time_limit: float
-    output: Optional[Path]
-    info: dict
-    values: dict = field(default_factory=dict)
-    sources: dict = field(default_factory=dict)
-    quiet: bool = False
-
-
-def _strip_value(reason: str) -> str:
-    """A ParamSpec.check reason ``= value is ...`` -> ``value is ...``."""
-    return reason[2:] if reason.startswith("= ") else reason
-
-
-def _where(name: str, sources: dict) -> str:
-    src = sources.get(name)
-    return f"{name} from {src}" if src else f"{name} (default)"
-
-
-def check_reach(arm: ArmModel, trajectory: Trajectory, waypoints: int, l_max: float, mode: str = "switching",
-                duration: Optional[float] = None) -> None:
-    """Raise :class:`UserError` naming the first reference point farther from the base than the arm reaches.
-
-    The reach is :meth:`ArmModel.max_length` (the straight arm with every leg at ``l_max``). The
-    waypoints of Eq. 20 are checked first, then (tracking mode) the densely sampled curve.
-    """
-    reach = arm.max_length(l_max)
-    base = np.asarray(arm.G_T_0, dtype=float)[:3, 3]
-    P = trajectory.waypoints(int(waypoints))
-    d = np.linalg.norm(P - base, axis=1)
-    far = np.flatnonzero(~(d <= reach))
-    what = None
-    if far.size:
-        i = int(far[0])
-        what = f"waypoint {i} (of 0..{len(P) - 1})", P[i], d[i]
-    elif mode == "tracking":
-        s = np.linspace(0.0, 1.0, 4001)
-        C = trajectory.position(s)
-        dc = np.linalg.norm(C - base, axis=1)
-        farc = np.flatnonzero(~(dc <= reach))
-        if farc.size:
-            i = int(farc[0])
-            at = f", t = {s[i] * duration:.4g} s" if duration else ""
-            what = f"point at s = {s[i]:.4g}{at}", C[i], dc[i]
-    if what is not None:
-        label, p, dist = what
-        raise UserError(
-            f"argument --trajectory: trajectory '{trajectory.name}' {label} at ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m "
-            f"is {dist:.4g} m from the base, beyond the arm's reach of {reach:.4g} m (N = {arm.N}, every leg at "
-            f"limits.l_max = {l_max:g} m); move the point closer or raise limits.l_max")
-
-
 def settings_from_args(args: argparse.Namespace) -> RunSettings:
     """Validated :class:`RunSettings` from parsed arguments (config files, then command-line overrides).
 
@@ -233,164 +147,16 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
             continue
         reason = settings.check_value(name, given)
         if reason:
-            raise UserError(f"argument {flag}: {_strip_value(reason)} ({name})")
+            raise UserError(f"argument {flag}: {reason[2:] if reason.startswith('= ') else reason} ({name})")
         values[name] = settings.SPECS_BY_NAME[name].coerce(given)
         sources[name] = flag
 
-    gain, dt = float(values["controller.gain"]), float(values["controller.dt"])
-    if gain * dt >= 1.0:
-        raise UserError(
-            f"gain * dt = {gain:g} * {dt:g} = {gain * dt:g} must be < 1 for the discrete loop to be stable "
-            f"({_where('controller.gain', sources)}, {_where('controller.dt', sources)}); lower --gain or --dt")
-
-    try:
-        limits = settings.leg_limits_from(values)
-    except ValueError as exc:
-        names = [n for n in ("limits.l_min", "limits.l_max", "limits.margin") if n in sources]
-        where = ", ".join(_where(n, sources) for n in names) or "defaults"
-        raise UserError(f"{exc} ({where})") from None
-    try:
-        config = settings.controller_config_from(values, limits)
-        arm = settings.arm_from(values)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    try:
-        settings.check_home_within_limits(arm, limits)
-    except ValueError as exc:
-        names = [n for n in ("arm.segments", "arm.preset", "limits.l_min", "limits.l_max")
-                 if n in sources and (n.startswith("arm.") or str(exc).startswith(n))]
-        where = ", ".join(_where(n, sources) for n in names) or "defaults"
-        raise UserError(f"{exc} ({where})") from None
-
-    try:
-        trajectory = get_trajectory(args.trajectory)
-    except TrajectoryError as exc:
-        raise UserError(f"argument --trajectory: {exc}") from None
-    check_reach(arm, trajectory, config.waypoints, limits.l_max, config.mode, config.duration)
-
-    time_limit = getattr(args, "time_limit", None)
-    if time_limit is None:
-        time_limit = 60.0
-        if config.mode == "tracking":
-            time_limit = max(time_limit, config.regulate_timeout + config.duration + 1.0)
-    elif not (math.isfinite(time_limit) and time_limit > 0):
-        raise UserError(f"argument --time-limit: {time_limit!r} is not valid; give a finite number of seconds > 0")
-
-    if getattr(args, "no_output", False):
-        output = None
-    elif getattr(args, "output", None):
-        output = Path(args.output)
-    else:
-        output = Path("runs") / f"{trajectory.name}-{config.mode}"
-    if output is not None and output.exists() and not output.is_dir():
-        raise UserError(f"argument --output: '{output}' exists and is not a directory")
-
-    info = {
-        "trajectory": trajectory.name,
-        "trajectory_source": str(args.trajectory),
-        "preset": arm.preset,
-        "config_files": [str(p) for p in paths],
-    }
-    return RunSettings(arm=arm, trajectory=trajectory, controller_config=config, limits=limits, dt=config.dt,
-                       time_limit=float(time_limit), output=output, info=info, values=values, sources=sources,
-                       quiet=bool(getattr(args, "quiet", False)))
+    return build_run_settings(args.trajectory, values, sources, paths, time_limit=getattr(args, "time_limit", None),
+                              output=getattr(args, "output", None), no_output=bool(getattr(args, "no_output", False)),
+                              quiet=bool(getattr(args, "quiet", False)))
 
 
 # --------------------------------------------------------------------------- outputs
-
-def _jsonable(x: Any) -> Any:
-    """JSON-ready copy: numpy -> Python, non-finite floats -> None, tuples -> lists."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, Path):
-        return str(x)
-    return x
-
-
-def _pick(n: int, k: int) -> list:
-    """k indices spread evenly over range(n), first and last included."""
-    if n <= k:
-        return list(range(n))
-    return sorted({int(round(i)) for i in np.linspace(0, n - 1, k)})
-
-
-def write_outputs(s: RunSettings, result, outdir) -> dict:
-    """Write a run's files into ``outdir`` (created if needed).
-
-    - ``summary.json``: ``result.summary`` (DESIGN.md section 4) with trajectory, segments, preset,
-      controller, resolution, converged, and the parameter values used; non-finite numbers as null.
-    - ``tip.csv``: ``t,x,y,z,x_d,y_d,z_d`` per control step (s, m): the tip and the reference point of
-      the step (the active waypoint when switching, p_d(t) when tracking).
-    - ``snapshots.png``: the arm at up to 8 instants with the reference curve (the paper's Figs. 3a-6a).
-    - ``tip_xyz.png``: x, y, z of the tip and the reference over time, waypoints when reached.
-
-    :return: ``{"summary": path, "tip": path, "snapshots": path, "tip_xyz": path}``.
-    """
-    from octo_ros.plots import plot_snapshots, plot_tip_xyz
-
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg = s.controller_config
-    summary = dict(result.summary)
-    summary.update({
-        "trajectory": s.trajectory.name,
-        "segments": s.arm.N,
-        "preset": s.arm.preset,
-        "controller": cfg.mode,
-        "resolution": cfg.resolution,
-        "converged": bool(result.converged),
-        "stop_reason": _one_line(result.stop_reason),
-        "parameters": dict(s.values),
-    })
-    for k, v in s.info.items():
-        summary.setdefault(k, v)
-    paths = {"summary": out / "summary.json", "tip": out / "tip.csv", "snapshots": out / "snapshots.png",
-             "tip_xyz": out / "tip_xyz.png"}
-    paths["summary"].write_text(json.dumps(_jsonable(summary), indent=2, allow_nan=False) + "\n")
-
-    t = np.asarray(result.t, dtype=float).reshape(-1)
-    tip = np.asarray(result.tip, dtype=float).reshape(-1, 3)
-    target = np.asarray(result.target, dtype=float).reshape(-1, 3)
-    with open(paths["tip"], "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", "x", "y", "z", "x_d", "y_d", "z_d"])
-        for k in range(len(t)):
-            w.writerow([f"{t[k]:.9g}"] + [f"{v:.9g}" for v in tip[k]] + [f"{v:.9g}" for v in target[k]])
-
-    title = (f"{s.trajectory.name}, {s.arm.preset} preset, N = {s.arm.N}, {cfg.mode} / {cfg.resolution}"
-             + ("" if result.converged else " (not converged)"))
-    curve = s.trajectory.dense(2001)
-    P = s.trajectory.waypoints(int(cfg.waypoints))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # e.g. matplotlib on a one-sample run (identical axis limits)
-        snaps = result.snapshots
-        idx = _pick(len(snaps), 8)
-        if idx:
-            G = np.stack([snaps[i][1] for i in idx])
-            radii = np.stack([snaps[i][2] for i in idx])
-            plot_snapshots(paths["snapshots"], G, curve, P if cfg.mode == "switching" else None, radii, title=title)
-        else:
-            plot_snapshots(paths["snapshots"], np.stack([s.arm.chain(s.arm.home_local_T())]), curve, P, title=title)
-        dwell = [d for d in (result.dwell or []) if 0 <= int(d["index"]) < len(P)]
-        wt = np.array([d["t_reached"] for d in dwell], dtype=float) if dwell else None
-        wp = P[[int(d["index"]) for d in dwell]] if dwell else None
-        if len(t):
-            plot_tip_xyz(paths["tip_xyz"], t, tip, target, wt, wp, title=title)
-        else:
-            plot_tip_xyz(paths["tip_xyz"], np.zeros(1), np.zeros((1, 3)), title=title)
-    return paths
-
 
 def _mm(x: Optional[float]) -> str:
     return "-" if x is None else f"{1e3 * x:.4g} mm"

@@ -10,9 +10,12 @@ Both functions accept any leading batch shape ``(...)`` and never loop over it i
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["rotation_to_quaternion", "quaternion_to_rotation", "DEFAULT_UNIT_TOL"]
+__all__ = ["rotation_to_quaternion", "quaternion_to_rotation", "DEFAULT_UNIT_TOL", "quaternion_xyzw", "matrix_pq",
+           "pq_matrix", "pq_to_matrices"]
 
 #: Default tolerance on | ||q|| - 1 | accepted by :func:`quaternion_to_rotation`.
 DEFAULT_UNIT_TOL = 1e-6
@@ -93,3 +96,81 @@ def quaternion_to_rotation(q: np.ndarray, tol: float = DEFAULT_UNIT_TOL) -> np.n
     R[..., 2, 1] = 2.0 * (yz + wx)
     R[..., 2, 2] = 1.0 - 2.0 * (xx + yy)
     return R
+
+
+# --------------------------------------------------------------------------- poses as (7,) rows
+# A pose travels in a geometry_msgs Pose / Transform as (px, py, pz, qx, qy, qz, qw). The forms below are the
+# per-message fast paths of the two functions above (Python floats for a single pose, fewer numpy calls for
+# a stack), with the same conventions; test_quaternion checks them against scipy.spatial.transform.Rotation.
+
+
+def quaternion_xyzw(R) -> tuple:
+    """Unit quaternion (x, y, z, w), w >= 0, of one rotation matrix (3, 3): Shepperd's method on Python
+    floats, the same branch rule as :func:`rotation_to_quaternion` (which
+    costs ~50 us per call through numpy for a single matrix; this ~3 us)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R[0, :3].tolist(), R[1, :3].tolist(), R[2, :3].tolist()
+    tr = r00 + r11 + r22
+    m = max(tr, r00, r11, r22)
+    if m == tr:
+        q = (r21 - r12, r02 - r20, r10 - r01, 1.0 + tr)
+    elif m == r00:
+        q = (1.0 + r00 - r11 - r22, r01 + r10, r02 + r20, r21 - r12)
+    elif m == r11:
+        q = (r01 + r10, 1.0 - r00 + r11 - r22, r12 + r21, r02 - r20)
+    else:
+        q = (r02 + r20, r12 + r21, 1.0 - r00 - r11 + r22, r10 - r01)
+    n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) ** 0.5
+    if q[3] < 0.0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def matrix_pq(T) -> np.ndarray:
+    """(4, 4) transform -> (7,) row (px, py, pz, qx, qy, qz, qw) as it travels in a Pose/Transform."""
+    return np.array(T[:3, 3].tolist() + list(quaternion_xyzw(T)))
+
+
+def pq_to_matrices(pq: np.ndarray) -> np.ndarray:
+    """(n, 7) rows (px, py, pz, qx, qy, qz, qw) -> (n, 4, 4) transforms (checked: finite, unit quaternions).
+
+    R = (w^2 - v.v) I + 2 v v^T + 2 w [v] for the normalised q = (v, w): the formula of
+    :func:`quaternion_to_rotation` in a third of the numpy calls.
+
+    :raises ValueError: (one line) naming the first bad row.
+    """
+    pq = np.asarray(pq, dtype=float).reshape(-1, 7)
+    if not np.isfinite(pq).all():
+        raise ValueError(f"pose {int(np.argmin(np.all(np.isfinite(pq), axis=1)))} holds NaN or inf")
+    norm = np.sqrt(np.einsum("ij,ij->i", pq[:, 3:], pq[:, 3:]))
+    if len(pq) and np.any(np.abs(norm - 1.0) > DEFAULT_UNIT_TOL):
+        bad = int(np.argmax(np.abs(norm - 1.0)))
+        raise ValueError(f"pose {bad}: non-unit quaternion, |q| = {norm[bad]:.9g}")
+    q = pq[:, 3:] / norm[:, None]
+    v, w = q[:, :3], q[:, 3]
+    T = np.zeros((len(pq), 4, 4))
+    R = T[:, :3, :3]
+    np.multiply(v[:, :, None], 2.0 * v[:, None, :], out=R)
+    R[:, _DIAG, _DIAG] += (w * w - np.einsum("ij,ij->i", v, v))[:, None]
+    wv = (2.0 * w)[:, None] * v
+    R[:, _ROW, _COL] += wv[:, _AXIS] * _SIGN
+    T[:, :3, 3] = pq[:, :3]
+    T[:, 3, 3] = 1.0
+    return T
+
+
+_DIAG = np.arange(3)
+# 2 w [v]: entry (row, col) gets sign * 2 w v[axis]
+_ROW, _COL = np.array([0, 0, 1, 1, 2, 2]), np.array([1, 2, 0, 2, 0, 1])
+_AXIS, _SIGN = np.array([2, 1, 2, 0, 1, 0]), np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def pq_matrix(pq) -> np.ndarray:
+    """(px, py, pz, qx, qy, qz, qw) with a unit quaternion (normalised here) -> (4, 4) transform, on Python
+    floats (the inverse of :func:`matrix_pq`)."""
+    px, py, pz, x, y, z, w = (float(v) for v in pq)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w), px],
+                     [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w), py],
+                     [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y), pz],
+                     [0.0, 0.0, 0.0, 1.0]])

@@ -55,8 +55,6 @@ the ROS clock), and a Path that :func:`reference_from_path` refuses are rejected
 """
 from __future__ import annotations
 
-import json
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
@@ -66,8 +64,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from octo_ros.control import ArmController
+from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
+from octo_ros.policy import LimitWatch, SegmentLossPolicy, StampPairing, StepCheck
 from octo_ros.ros import diagnostics as diag
-from octo_ros.ros.conversions import check_path, leg_joint_names, path_stamps_ns
+from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
 from octo_ros.ros.guard import (
     GAP_ROW,
@@ -91,15 +91,14 @@ from octo_ros.ros.names import (
     step_seconds,
 )
 from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import record_qos, state_qos
+from octo_ros.ros.report import ControllerReport
 from octo_ros.ros.wire import (
     encode_joint_state,
     encode_pose_stamped,
     encode_vector3_stamped,
     joint_names_blob,
-    matrix_pq,
-    pq_matrix,
-    pq_to_matrices,
 )
 from octo_ros.spec.settings import (
     ARM_SPECS,
@@ -110,9 +109,9 @@ from octo_ros.spec.settings import (
     controller_config_from,
     leg_limits_from,
 )
-from octo_ros.trajectories import Trajectory, TrajectoryError, get_trajectory
+from octo_ros.trajectories import TrajectoryError, get_trajectory
 
-__all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "trajectory_from_path", "main"]
+__all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "main"]
 
 #: States answered before the controller judges whether they come ``controller.dt`` apart.
 DT_CHECK_STATES = 20
@@ -140,48 +139,6 @@ CONTROLLER_NODE_SPECS = [
               "always reported).", min=0.0),
     QOS_DEPTH_SPEC,
 ]
-
-
-def trajectory_from_path(msg: Path, name: str = "path") -> Trajectory:
-    """The reference of a nav_msgs/Path: positions over the header stamps when they strictly increase,
-    else over uniform spacing (s = 0..1).
-
-    :raises ValueError: (one line) an empty or malformed Path, fewer than 2 poses.
-    """
-    reason = check_path(msg, WORLD_FRAME if msg.header.frame_id else None)
-    if reason:
-        raise ValueError(f"controller/path: {reason}")
-    if len(msg.poses) < 2:
-        raise ValueError("controller/path: need at least 2 poses")
-    xyz = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in msg.poses])
-    ns = path_stamps_ns(msg)
-    t = (ns - ns[0]) * 1e-9 if np.all(np.diff(ns) > 0) else np.linspace(0.0, 1.0, len(xyz))
-    try:
-        return Trajectory.from_points(name, t, xyz)
-    except TrajectoryError as exc:
-        raise ValueError(f"controller/path: {exc}") from None
-
-
-def reference_from_path(msg: Path, arm, l_max: float, name: str = "path") -> Trajectory:
-    """:func:`trajectory_from_path`, and every pose and point of the curve within the arm's reach.
-
-    :param arm: :class:`~octo_ros.kinematics.ArmModel`.  :param l_max: longest leg, m (the reach is the
-        straight arm with every leg at l_max, :meth:`~octo_ros.kinematics.ArmModel.max_length`).
-    :raises ValueError: (one line) as trajectory_from_path, or naming the first pose out of reach.
-    """
-    traj = trajectory_from_path(msg, name)
-    reach = float(arm.max_length(l_max))
-    base = np.asarray(arm.G_T_0, dtype=float)[:3, 3]
-    for what, pts in (("pose", np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
-                                         for p in msg.poses])), ("curve point", traj.dense(2001))):
-        d = np.linalg.norm(pts - base, axis=1)
-        if np.any(d > reach):
-            i = int(np.argmax(d > reach))
-            x, y, z = pts[i]
-            raise ValueError(f"controller/path: {what} {i} at ({x:.4g}, {y:.4g}, {z:.4g}) m is {d[i]:.4g} m from "
-                             f"the base, beyond the arm's reach of {reach:.4g} m (every leg at limits.l_max = "
-                             f"{l_max:g} m)")
-    return traj
 
 
 class ControllerNode(Node):
@@ -222,28 +179,21 @@ class ControllerNode(Node):
         self.guard = InputGuard(self, self._pub_diag, lambda: max(self._answered_ns, 0))
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._known = np.full((N, 7), np.nan)   # newest pose heard of each segment (a lost one: as held)
-        self.lost = np.zeros(N, dtype=bool)      # segments missing from the chain (gaps), as last answered
+        self.loss = SegmentLossPolicy(self.arm.G_T_0, N, self.policy)
+        self.pairing = StampPairing(self.max_age_ns)
+        self.limit_watch = LimitWatch(float(values["stuck_time"]))
+        self.step_check = StepCheck(self.dt, DT_CHECK_STATES)
         self.vision_silent = False
         self.n_silent = False                    # segment N's chain stays away: use N-1's with a gap at N
         self._bypass = None                      # subscription to segment_{N-1}/chain
         self._bypass_chains = {}                 # stamp ns -> (pq, gaps) from the bypass, not used yet
         self._newest_tip_ns = -1                 # stamp of the newest tip pose
         self._newest_chain_ns = -1               # stamp of the newest chain of segment N
-        self._chain_wall = {}                    # stamp ns -> steady ns the chain arrived
-        self._limited = None                     # (sim t, |e|) when the limits began to scale the steps
-        self.unreachable = False
         self._tip_ahead = None                   # steady ns since a tip pose is newer than every chain
         self._bypass_ahead = None                # steady ns since segment N-1's chain is newer than N's
         self._lost_changed = False
-        self._dt_gaps = []                       # spacing of the first states answered, ns (the dt check)
-        self._prev_control_ns = None
-        self.dt_problem = ""                     # the step the states come at is not controller.dt
-        self._lost_residual = 0.0                # |p| Eq. 15 recovery - last pose heard of a lost segment, m
         self._hold_why = ""
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
-        self._chains = {}                # stamp ns -> (pq (N, 7), gaps (N,)) waiting for its tip pose
-        self._tips = {}                  # stamp ns -> tip pose row (px, py, pz, qx, qy, qz, qw) waiting for its chain
         self._answered_ns = -1           # stamp of the last state answered
         self._answer = None              # the messages of that answer, for resends
         self._dwell_sent = 0
@@ -255,6 +205,21 @@ class ControllerNode(Node):
     def policy(self) -> str:
         """``on_segment_loss``: ``hold`` or ``continue`` (may be set at run time)."""
         return str(self.values["on_segment_loss"])
+
+    @property
+    def lost(self):
+        """(N,) bool: the segments missing from the chain, as last answered."""
+        return self.loss.lost
+
+    @property
+    def unreachable(self) -> bool:
+        """A target out of reach within the leg limits (:class:`~octo_ros.policy.LimitWatch`)."""
+        return self.limit_watch.unreachable
+
+    @property
+    def dt_problem(self) -> str:
+        """The states come at another step than ``dt`` (:class:`~octo_ros.policy.StepCheck`), or ""."""
+        return self.step_check.problem
 
     # ------------------------------------------------------------------ inputs
     def _decode_chain(self, data, key, count, topic):
@@ -287,13 +252,8 @@ class ControllerNode(Node):
         self._store_chain(ns, pq, gaps)
 
     def _store_chain(self, ns, pq, gaps):
-        self._known[~gaps] = pq[~gaps]
-        self._chains[ns] = (pq, gaps)
-        self._chain_wall.setdefault(ns, self._steady.now().nanoseconds)   # a resent chain keeps its first time
-        if len(self._chains) > 1000:
-            for old in sorted(self._chains)[:-100]:
-                del self._chains[old]
-                self._chain_wall.pop(old, None)
+        self.loss.heard(pq, gaps)
+        self.pairing.add_chain(ns, (pq, gaps), self._steady.now().nanoseconds)
         self._try(ns)
 
     def _on_bypass(self, data):
@@ -336,45 +296,20 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {ns * 1e-9:g} s: tip poses again; tracking resumes")
         if ns < self._answered_ns - self.max_age_ns and ns != 0:
             return
-        self._tips[ns] = pq
-        if len(self._tips) > 1000:
-            for old in sorted(self._tips)[:-100]:
-                del self._tips[old]
-        if ns in self._chains:
+        if self.pairing.add_tip(ns, pq):
             self._try(ns)
 
     def _try(self, ns):
-        """Answer the state ``ns`` if its chain and a tip pose are there.
-
-        tip_max_age = 0: the tip pose of the same stamp is needed (lock-step waits for it). tip_max_age > 0:
-        the newest tip pose at most that old is used at once; without one the arm is held (zero rates)."""
-        chain = self._chains.get(ns)
-        if chain is None:
-            return
-        tip = self._tips.get(ns)
-        if tip is None and self.vision_silent:
-            self._forget(ns)
+        """Answer the state ``ns`` if its chain and a tip pose are there (:class:`~octo_ros.policy.StampPairing`:
+        lock-step waits for the tip pose of the same stamp; with tip_max_age the newest one that young is used,
+        else the arm is held)."""
+        got = self.pairing.pair(ns, self.vision_silent)
+        if got.kind == "control":
+            self.control(ns, got.chain, got.tip)
+        elif got.kind == "silent":
             self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)")
-            return
-        if tip is None and self.max_age_ns > 0:
-            older = [s for s in self._tips if ns - self.max_age_ns <= s <= ns]
-            tip = self._tips[max(older)] if older else None
-            if tip is None:
-                self._forget(ns)
-                self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s")
-                return
-        if tip is None:
-            return
-        self._forget(ns)
-        self.control(ns, chain, tip)
-
-    def _forget(self, ns):
-        """Drop the chains up to ``ns`` and the tip poses too old for any later state."""
-        for s in [s for s in self._chains if s <= ns]:
-            del self._chains[s]
-            self._chain_wall.pop(s, None)
-        for s in [s for s in self._tips if s < ns - self.max_age_ns]:
-            del self._tips[s]
+        elif got.kind == "stale":
+            self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s")
 
     def _publish_cmds(self, ns, rates):
         """Publish the commands of state ``ns`` to every segment heard (the lost ones get none: the simulator
@@ -387,7 +322,7 @@ class ControllerNode(Node):
         return pairs
 
     def _lost_names(self):
-        return [segment_name(i + 1) for i in np.flatnonzero(self.lost)]
+        return self.loss.lost_names()
 
     def hold(self, ns, why):
         """Answer the state ``ns`` with zero rates (the arm held still) without a control step; reported."""
@@ -404,13 +339,12 @@ class ControllerNode(Node):
         if (period <= 0 or why != self._hold_why or self._last_status != "holding"
                 or t >= self._next_diag - 1e-12):
             self._next_diag = t + period
-            st = diag.status("controller", "controller", diag.WARN, f"holding: {why}", {
-                "step": int(self.controller.k), "sim_time_s": t, "status": "holding",
-                "waypoint": int(last.waypoint) if last is not None else -1, "tip_error_m": 0.0, "condition": 0.0,
-                "damping": 0.0, "scale": 0.0, "limited_by": "", "reason": why, "segment": 0, "base_error_m": 0.0,
-                "dwell_count": len(self.controller.dwell), "dwell_new": [], "lost": self._lost_names(),
-                "on_segment_loss": self.policy, "vision_silent": self.vision_silent,
-                "unreachable": self.unreachable})
+            rep = ControllerReport(
+                step=int(self.controller.k), sim_time_s=t, status="holding",
+                waypoint=int(last.waypoint) if last is not None else -1, reason=why,
+                dwell_count=len(self.controller.dwell), lost=self._lost_names(), on_segment_loss=self.policy,
+                vision_silent=self.vision_silent, unreachable=self.unreachable)
+            st = diag.status("controller", "controller", diag.WARN, f"holding: {why}", rep.values())
             report = diag.array(ns, st)
             self._pub_diag.publish(report)
         self._answered_ns = ns
@@ -426,31 +360,15 @@ class ControllerNode(Node):
         self._answered_ns = -1
         self._answer = None
         self._dwell_sent = 0
-        self._chains.clear()
-        self._chain_wall.clear()
-        self._tips = {s: m for s, m in self._tips.items() if s == 0}
+        self.pairing.clear(keep_tip_stamps=(0,))
         self._next_diag = 0.0
-        self._known[:] = np.nan
-        self.lost[:] = False
-        self._limited = None
-        self.unreachable = False
-        self._dt_gaps = []
-        self._prev_control_ns = None
-        self.dt_problem = ""
+        self.loss.reset()
+        self.limit_watch.reset()
+        self.step_check.reset()
 
     def _check_dt(self, ns):
         """The dt check of the module docstring, on the state ``ns`` about to be answered."""
-        prev, self._prev_control_ns = self._prev_control_ns, ns
-        if prev is None or ns <= prev or len(self._dt_gaps) >= DT_CHECK_STATES:
-            return
-        self._dt_gaps.append(ns - prev)
-        if len(self._dt_gaps) < DT_CHECK_STATES:
-            return
-        gap = min(self._dt_gaps) * 1e-9
-        if abs(gap - self.dt) > 1e-6:
-            self.dt_problem = (f"the states answered are at least {gap:g} s apart but controller.dt = {self.dt:g} s: "
-                               "set the simulator's dt and controller.dt equal (or the controller does not keep "
-                               "up with the simulator)")
+        if self.step_check.check(ns):
             self._lost_changed = True
             self.get_logger().warning(self.dt_problem)
 
@@ -463,56 +381,29 @@ class ControllerNode(Node):
         self.controller.set_trajectory(traj)
         self._dwell_sent = 0
         self._next_diag = 0.0
-        self._limited = None
+        self.limit_watch.restart_window()
         self.get_logger().info(f"new reference: {len(msg.poses)} poses; starting over on it")
 
     # ------------------------------------------------------------------ faults
     def _update_lost(self, ns, pq, gaps, G_T_tip):
-        """Bookkeeping of the lost segments (the gaps of the chain of state ``ns``).
+        """The lost segments of the state ``ns`` (:class:`~octo_ros.policy.SegmentLossPolicy`), logged as they
+        change.
 
         :return: (pq (N, 7) with every lost segment's held pose, "") to go on, or (None, why) to hold.
         """
-        newly = gaps & ~self.lost
-        back = self.lost & ~gaps
+        self.loss.policy = self.policy
+        verdict = self.loss.update(pq, gaps, G_T_tip)
         t = ns * 1e-9
-        if newly.any():
-            names = [segment_name(i + 1) for i in np.flatnonzero(newly)]
-            if gaps.sum() == 1 and not gaps.all():
-                i = int(np.flatnonzero(gaps)[0])
-                before = self._known[i].copy()
-                self._known[i] = self._recover(i, pq, G_T_tip)
-                if np.all(np.isfinite(before)):
-                    self._lost_residual = float(np.linalg.norm(self._known[i, :3] - before[:3]))
+        if verdict.newly.any():
+            names = [segment_name(i + 1) for i in np.flatnonzero(verdict.newly)]
             self.get_logger().warning(f"t = {t:g} s: {', '.join(names)} lost (a gap in the chain); "
                                       f"on_segment_loss = {self.policy}")
             self._lost_changed = True
-        if back.any():
-            names = [segment_name(i + 1) for i in np.flatnonzero(back)]
+        if verdict.back.any():
+            names = [segment_name(i + 1) for i in np.flatnonzero(verdict.back)]
             self.get_logger().info(f"t = {t:g} s: {', '.join(names)} heard again; commanding it again")
             self._lost_changed = True
-        self.lost = gaps.copy()
-        if not gaps.any():
-            return pq, ""
-        names = ", ".join(self._lost_names())
-        if self.policy == "hold" or gaps.all():
-            return None, f"{names} lost (gap in the chain); on_segment_loss = {self.policy}"
-        if not np.all(np.isfinite(self._known[gaps])):
-            return None, f"{names} lost before its pose was ever heard"
-        return np.where(gaps[:, None], self._known, pq), ""
-
-    def _recover(self, i, pq, G_T_tip):
-        """Eq. 15 for the one missing segment i (0-based): i-1_T_i = (G_T_{i-1})^-1 G_T_tip (i_T_N)^-1, with
-        G_T_{i-1} from the base side of the chain and i_T_N from the tip side; as (7,) position + quaternion."""
-        filled = pq.copy()
-        filled[i] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-        T = pq_to_matrices(filled)
-        A = np.asarray(self.arm.G_T_0, dtype=float).copy()
-        for k in range(i):
-            A = A @ T[k]
-        B = np.eye(4)
-        for k in range(i + 1, self.arm.N):
-            B = B @ T[k]
-        return matrix_pq(np.linalg.inv(A) @ G_T_tip @ np.linalg.inv(B))
+        return verdict.pq, verdict.why
 
     def _set_bypass(self, on, why):
         """Start / stop listening to segment_{N-1}/chain (see the module docstring)."""
@@ -534,9 +425,9 @@ class ControllerNode(Node):
     def _watch_tick(self):
         """Every 0.05 wall s: tip_vision silent (a chain waits for its tip pose), segment N silent."""
         now = self._steady.now().nanoseconds
-        waiting = [s for s in self._chains if s > self._answered_ns]
+        waiting = self.pairing.waiting(self._answered_ns)
         if waiting and not self.vision_silent and self._newest_tip_ns >= 0:
-            first = min(self._chain_wall.get(s, now) for s in waiting)
+            first = self.pairing.first_arrival(waiting, now)
             if now - first >= float(self.values["tip_timeout"]) * 1e9:
                 self.vision_silent = True
                 self.get_logger().warning(f"no tip pose for {(now - first) * 1e-9:.2f} s after the chain of t = "
@@ -594,27 +485,19 @@ class ControllerNode(Node):
         self._last_status = out.status
 
     def _watch_limits(self, t, out):
-        """``unreachable``: steps scaled by the leg limits for stuck_time s without |e| falling by 1 %."""
-        stuck = float(self.values["stuck_time"])
+        """``unreachable``: steps scaled by the leg limits for stuck_time s without |e| falling by 1 %
+        (:class:`~octo_ros.policy.LimitWatch`), logged when it begins and when it ends."""
         e = float(np.linalg.norm(out.tip_error))
-        if not out.limited_by or out.stopped or out.done:
-            self._limited = None
-            if self.unreachable:
-                self.unreachable = False
-                self._lost_changed = True
-                self.get_logger().info(f"t = {t:g} s: the steps are within the leg limits again")
-            return
-        if self._limited is None:
-            self._limited = (t, e)
-        elif e <= 0.99 * self._limited[1]:
-            self._limited = (t, e)                 # progress: a new window
-        elif t - self._limited[0] >= stuck - 1e-12 and not self.unreachable:
-            self.unreachable = True
+        event = self.limit_watch.update(t, e, bool(out.limited_by) and not out.stopped and not out.done)
+        if event == "ended":
+            self._lost_changed = True
+            self.get_logger().info(f"t = {t:g} s: the steps are within the leg limits again")
+        elif event == "began":
             self._lost_changed = True
             x, y, z = np.asarray(out.target, dtype=float).tolist()
             self.get_logger().warning(
                 f"t = {t:g} s: target ({x:.4g}, {y:.4g}, {z:.4g}) m cannot be reached within the leg limits: "
-                f"|e| = {1e3 * e:.3f} mm has not fallen for {t - self._limited[0]:.3g} s of steps limited by "
+                f"|e| = {1e3 * e:.3f} mm has not fallen for {self.limit_watch.since(t):.3g} s of steps limited by "
                 f"{out.limited_by}")
 
     def _resend(self):
@@ -654,32 +537,17 @@ class ControllerNode(Node):
             message += f"; target cannot be reached within the leg limits ({out.limited_by})"
         if self.dt_problem and not out.stopped:
             message += f"; {self.dt_problem}"
-        st = diag.status("controller", "controller", level, message, {
-            "step": int(out.step), "sim_time_s": float(t), "status": out.status, "waypoint": int(out.waypoint),
-            "tip_error_m": e, "condition": float(out.condition), "damping": float(out.damping),
-            "scale": float(out.scale), "limited_by": out.limited_by, "reason": out.reason,
-            "segment": int(out.segment), "base_error_m": base_err, "dwell_count": len(dwell),
-            "dwell_new": [dict(d) for d in new], "lost": lost, "on_segment_loss": self.policy,
-            "lost_residual_m": float(self._lost_residual), "vision_silent": self.vision_silent,
-            "unreachable": self.unreachable, "dt_problem": self.dt_problem,
-        })
+        rep = ControllerReport(
+            step=int(out.step), sim_time_s=float(t), status=out.status, waypoint=int(out.waypoint), tip_error_m=e,
+            condition=float(out.condition), damping=float(out.damping), scale=float(out.scale),
+            limited_by=out.limited_by, reason=out.reason, segment=int(out.segment), base_error_m=base_err,
+            dwell_count=len(dwell), dwell_new=[dict(d) for d in new], lost=lost, on_segment_loss=self.policy,
+            lost_residual_m=float(self.loss.residual), vision_silent=self.vision_silent,
+            unreachable=self.unreachable, dt_problem=self.dt_problem)
+        st = diag.status("controller", "controller", level, message, rep.values())
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)
         return msg
-
-
-def parse_report(values: dict) -> dict:
-    """The controller's /diagnostics key/values (strings) back as Python values (floats exact)."""
-    out = dict(values)
-    for k in ("step", "waypoint", "segment", "dwell_count"):
-        if k in out:
-            out[k] = int(out[k])
-    for k in ("sim_time_s", "tip_error_m", "condition", "damping", "scale", "base_error_m"):
-        if k in out:
-            out[k] = float(out[k])
-    if "dwell_new" in out:
-        out["dwell_new"] = json.loads(out["dwell_new"])
-    return out
 
 
 def main(args=None):

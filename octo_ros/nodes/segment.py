@@ -44,7 +44,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from octo_ros.kinematics.forward import UnreachableLegsError
-from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL
+from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL, matrix_pq
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
@@ -59,7 +59,6 @@ from octo_ros.ros.wire import (
     encode_pose_array,
     encode_transform_stamped,
     joint_names_blob,
-    matrix_pq,
     pose_row_problem,
 )
 from octo_ros.sim import extrapolate

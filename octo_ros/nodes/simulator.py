@@ -57,6 +57,8 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.quaternion import matrix_pq
+from octo_ros.policy import LockStepBarrier
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, matrix_to_pose, ns_to_time
 from octo_ros.ros.executor import node_main
@@ -72,8 +74,9 @@ from octo_ros.ros.names import (
     segment_topic,
 )
 from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
-from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob, matrix_pq
+from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob
 from octo_ros.sim import ArmSimulator, plate_radii
 from octo_ros.spec.settings import ARM_SPECS, LIMIT_SPECS, arm_from, check_home_within_limits, leg_limits_from
 from octo_ros.trajectories import get_trajectory
@@ -187,8 +190,7 @@ class SimulatorNode(Node):
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
         self._srv = self.create_service(Trigger, "simulator/start", self._on_start)
         # per segment: rates answering the current state (lock-step) / newest (stamp ns, rates) (real-time)
-        self._cmd = np.full((N, 6), np.nan)
-        self._have = np.zeros(N, dtype=bool)
+        self.barrier = LockStepBarrier(N)   # lock-step: the commands answering the current state, lost segments
         self._latest_ns = np.full(N, -1, dtype=np.int64)
         self._latest = np.zeros((N, 6))
         self._rates = np.zeros((N, 6))      # rates that produced the current state (velocity of joint_states)
@@ -210,8 +212,6 @@ class SimulatorNode(Node):
         self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
         # commands: older than the newest of their segment = from the past, after the state = from the future
         self._stamps = StampGate(self, 0.0, now_ns=lambda: self.state_ns)
-        self._lost = np.zeros(N, dtype=bool)   # lock-step: held and not waited for (no command in time)
-        self._armed = False                    # lock-step: every segment was commanded once
         self._pace = None                      # lock-step, every segment lost: real-time pacing timer
         self._clamp_note = ""                  # clamping since the last report ("" if none)
         self._publish_reference(self.trajectory.dense(int(values["reference_points"])))
@@ -385,32 +385,25 @@ class SimulatorNode(Node):
             return
         if not self.started:
             return
-        if self._lost[i - 1]:
+        if self.barrier.lost[i - 1]:
             self._rejoin(i)
         if ns != self.state_ns:
             return                      # an answer to an earlier state
-        self._cmd[i - 1] = rates
-        self._have[i - 1] = True
-        self._maybe_step()
+        if self.barrier.offer(i - 1, rates):
+            self._step_lockstep()
 
-    def _maybe_step(self):
-        """Lock-step: advance once every segment not lost holds its command for the current state."""
-        have, lost = self._have, self._lost
-        if not have.any() or not (have | lost).all():
-            return
-        cmd = np.where(lost[:, None], 0.0, self._cmd)
-        self._have[:] = False
-        if not lost.any():
-            self._armed = True
-        if self._advance(cmd, hold=lost.copy() if lost.any() else None):
+    def _step_lockstep(self):
+        """Lock-step: every segment not lost holds its command for the current state: advance."""
+        cmd, hold = self.barrier.take()
+        if self._advance(cmd, hold=hold):
             self.publish_state()
 
     def _held_names(self):
-        return tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(self._lost))
+        return tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(self.barrier.lost))
 
     def _rejoin(self, i):
         """A command for lost segment ``i`` came: lock-step waits for it again from now on."""
-        self._lost[i - 1] = False
+        self.barrier.rejoin(i - 1)
         self._held_prev = self._held_names()
         self.get_logger().info(f"t = {self.sim.t:g} s: segment_{i:02d} commanded again; lock-step waits for it")
         self._report(self.sim.t, self.state_ns, diag.OK, f"segment_{i:02d} commanded again", {})
@@ -420,8 +413,7 @@ class SimulatorNode(Node):
 
     def _mark_lost(self, waited):
         """Lock-step: the segments still without a command for the current state are held from now on."""
-        newly = ~self._have & ~self._lost
-        self._lost |= newly
+        newly = self.barrier.mark_missing_lost()
         held = self._held_names()
         self._held_prev = held
         names = [f"segment_{i + 1:02d}" for i in np.flatnonzero(newly)]
@@ -430,20 +422,20 @@ class SimulatorNode(Node):
         self.get_logger().warning(text)
         self._report(self.sim.t, self.state_ns, diag.WARN, f"holding {len(held)} segment(s): no command for "
                      f"{float(self.values['command_timeout']):g} s", {})
-        if self._lost.all():
+        if self.barrier.lost.all():
             if self._pace is None:
                 self._pace = self.create_timer(max(self.dt, 1e-3), self._on_pace, clock=self._steady)
-        else:
-            self._maybe_step()
+        elif self.barrier.ready():
+            self._step_lockstep()
 
     def _on_pace(self):
         """Lock-step with every segment lost: one step per dt of wall time, every leg held."""
-        if not self._lost.all():
+        if not self.barrier.lost.all():
             self.destroy_timer(self._pace)
             self._pace = None
             return
-        self._have[:] = False
-        if self._advance(np.zeros((self.arm.N, 6)), hold=self._lost.copy()):
+        self.barrier.skip()
+        if self._advance(np.zeros((self.arm.N, 6)), hold=self.barrier.lost.copy()):
             self.publish_state()
 
     def _check_resend(self):
@@ -454,14 +446,14 @@ class SimulatorNode(Node):
             return
         waited = (self._steady.now() - self._state_wall).nanoseconds * 1e-9
         timeout = float(self.values["command_timeout"])
-        if self._lost.all():
+        if self.barrier.lost.all():
             return                      # paced by _on_pace
-        if self._armed and timeout > 0 and waited >= timeout:
+        if self.barrier.armed and timeout > 0 and waited >= timeout:
             self._mark_lost(waited)
             return
         since = (self._steady.now() - self._sent_wall).nanoseconds * 1e-9
         if since >= float(self.values["resend_period"]):
-            missing = [f"segment_{i + 1:02d}" for i in np.flatnonzero(~self._have & ~self._lost)]
+            missing = [f"segment_{i + 1:02d}" for i in self.barrier.missing()]
             self._resends += 1
             self.get_logger().warning(
                 f"t = {self.sim.t:g} s: no command yet from {', '.join(missing[:5])}"
@@ -497,9 +489,7 @@ class SimulatorNode(Node):
 
     def _on_path(self, msg):
         """A new reference (nav_msgs/Path): published densely sampled on simulator/reference once the
-        controller's checks pass (:func:`~octo_ros.nodes.controller.reference_from_path`)."""
-        from octo_ros.nodes.controller import reference_from_path
-
+        controller's checks pass (:func:`~octo_ros.ros.path.reference_from_path`)."""
         try:
             traj = reference_from_path(msg, self.arm, self.limits.l_max)
         except ValueError as exc:

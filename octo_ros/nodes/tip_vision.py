@@ -26,12 +26,13 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 
 from octo_ros.kinematics import exp_so3
+from octo_ros.kinematics.quaternion import matrix_pq, pq_matrix
 from octo_ros.ros.executor import default_use_sim_time, node_main
 from octo_ros.ros.guard import NEW, RESTART, SAME, InputGuard, StampGate, pose_stamped_values
 from octo_ros.ros.names import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME
 from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
 from octo_ros.ros.qos import record_qos, state_qos
-from octo_ros.ros.wire import encode_pose_stamped, matrix_pq, pq_matrix
+from octo_ros.ros.wire import encode_pose_stamped
 
 __all__ = ["TipVisionNode", "TIP_VISION_SPECS", "main"]
 

@@ -28,8 +28,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+from nav_msgs.msg import Path as PathMsg
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+
+from octo_ros.outputs import write_outputs
 from octo_ros.recording.bag import BagError, BagInfo, read_messages
+from octo_ros.ros.path import trajectory_from_path
 from octo_ros.ros.run_record import RunRebuilder
+from octo_ros.spec import settings as S
+from octo_ros.spec.run import RunSettings
+from octo_ros.trajectories import TrajectoryError, get_trajectory
 
 __all__ = ["ReplayError", "Replay", "RunRebuilder", "load_replay", "replay_bag", "settings_from_run_info"]
 
@@ -49,9 +58,6 @@ def settings_from_run_info(run_info: dict, path_msg=None):
         trajectory source (a CSV file) cannot be loaded here.
     :raises ReplayError: if the settings cannot be rebuilt.
     """
-    from octo_ros.cli.common import RunSettings
-    from octo_ros.spec import settings as S
-    from octo_ros.trajectories import TrajectoryError, get_trajectory
 
     try:
         values = dict(run_info["values"])
@@ -68,8 +74,6 @@ def settings_from_run_info(run_info: dict, path_msg=None):
         if path_msg is None:
             msg = f"trajectory '{source}' cannot be loaded and the bag has no controller/path: {exc}"
             raise ReplayError(msg) from None
-        from octo_ros.nodes.controller import trajectory_from_path
-
         trajectory = trajectory_from_path(path_msg, name=str(info.get("trajectory", "path")))
     time_limit = float(run_info.get("time_limit", 60.0))
     return RunSettings(
@@ -115,9 +119,6 @@ def _find_run_info(path) -> tuple[dict, Optional[str], object, BagInfo]:
     found, ns, path_msg = None, None, None
     for m in read_messages(path, decode=False, info=info):
         if m.topic.endswith("/run_info") and m.type == "std_msgs/msg/String" and found is None:
-            from rclpy.serialization import deserialize_message
-            from std_msgs.msg import String
-
             text = deserialize_message(m.msg, String).data
             try:
                 found = json.loads(text)
@@ -125,9 +126,6 @@ def _find_run_info(path) -> tuple[dict, Optional[str], object, BagInfo]:
                 raise ReplayError(f"{m.topic} is not JSON: {exc}") from None
             ns = m.topic[: -len("/run_info")] or "/"
         elif m.topic.endswith("/controller/path") and m.type == "nav_msgs/msg/Path" and path_msg is None:
-            from nav_msgs.msg import Path as PathMsg
-            from rclpy.serialization import deserialize_message
-
             path_msg = deserialize_message(m.msg, PathMsg)
     if found is None:
         raise ReplayError(
@@ -166,8 +164,6 @@ def replay_bag(path, output=None) -> Replay:
         ``<bag>_replay`` beside the bag).
     :return: the :class:`Replay`, with ``outputs`` the paths written.
     """
-    from octo_ros.cli.common import write_outputs
-
     rep = load_replay(path)
     if output is None:
         bag = rep.bag.path if rep.bag.path.is_dir() else rep.bag.path.parent

@@ -23,14 +23,24 @@ Behaviour of rclpy 7.1 (Jazzy) that this module smooths over:
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from octo_ros.spec.params import ParameterError, ParamSpec, ParamValue, _kind, format_params_yaml, load_params_file
+from octo_ros.spec.params import (
+    INT64_MAX,
+    INT64_MIN,
+    ParameterError,
+    ParamSpec,
+    ParamValue,
+    _kind,
+    format_params_yaml,
+    load_params_file,
+)
 
 __all__ = [
     "ParamSpec",
@@ -45,6 +55,24 @@ __all__ = [
 #: ``qos_depth``, declared by every node of the graph.
 QOS_DEPTH_SPEC = ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000,
                            read_only=True)
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The rcl_interfaces ParameterDescriptor of a spec: its description, its range and read_only."""
+    d = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+    if spec.choices is not None:
+        d.additional_constraints = spec.range_text()
+    kind = spec.kind
+    if kind == "float":
+        lo = -math.inf if spec.min is None else float(spec.min)
+        hi = math.inf if spec.max is None else float(spec.max)
+        # Also installed when unbounded: rclpy then refuses NaN (it fails every comparison).
+        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    elif kind == "int" and (spec.min is not None or spec.max is not None):
+        lo = INT64_MIN if spec.min is None else int(math.ceil(spec.min))
+        hi = INT64_MAX if spec.max is None else int(math.floor(spec.max))
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    return d
 
 
 def _node_label(node: Node) -> str:
@@ -79,7 +107,7 @@ def declare(node: Node, specs: Sequence[ParamSpec]) -> dict[str, ParamValue]:
             if _kind(coerced) != _kind(given) or not isinstance(given, (bool, int, float, str, list)):
                 overrides[spec.name] = Parameter(spec.name, value=coerced)
         try:
-            param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except ParameterException as exc:
             first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise ParameterError(f"{_node_label(node)}: parameter {spec.name}: {first}") from None

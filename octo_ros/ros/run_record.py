@@ -26,15 +26,21 @@ from types import SimpleNamespace
 from typing import Callable, Optional
 
 import numpy as np
+from nav_msgs.msg import Path as PathMsg
+from rclpy.serialization import deserialize_message
 
+from octo_ros.kinematics.quaternion import pq_to_matrices
+from octo_ros.ros.diagnostics import level_name
 from octo_ros.ros.names import step_seconds
+from octo_ros.ros.path import trajectory_from_path
+from octo_ros.ros.report import ControllerReport
 from octo_ros.ros.wire import (
     chain_header,
     decode_diagnostic_array,
     decode_pose_array,
     decode_pose_stamped,
-    pq_to_matrices,
 )
+from octo_ros.sim.run import RunLog, RunResult, summarize
 
 __all__ = ["RunRebuilder"]
 
@@ -53,8 +59,6 @@ class RunRebuilder:
 
     def __init__(self, settings, namespace: str = "/octo", realtime: bool = False,
                  progress: Optional[Callable[[float, str], None]] = None) -> None:
-        from octo_ros.sim.run import RunLog
-
         self.settings = settings
         self.arm = settings.arm
         self.N = settings.arm.N
@@ -127,14 +131,11 @@ class RunRebuilder:
         self._on_point("target", data)
 
     def on_diag(self, data: bytes) -> None:
-        from octo_ros.nodes.controller import parse_report
-        from octo_ros.ros.diagnostics import level_name
-
         ns, statuses = decode_diagnostic_array(data)
         for st in statuses:
             if st.name == "controller":
                 if ns > self.last_ns:
-                    self._entry(ns)["ctrl"] = parse_report(dict(st.values))
+                    self._entry(ns)["ctrl"] = ControllerReport.parse(dict(st.values))
             elif st.name == "simulator":
                 v = dict(st.values)
                 if "clamped_leg_steps" in v:
@@ -148,11 +149,6 @@ class RunRebuilder:
         self._advance()
 
     def on_path(self, data: bytes) -> None:
-        from nav_msgs.msg import Path as PathMsg
-        from rclpy.serialization import deserialize_message
-
-        from octo_ros.nodes.controller import trajectory_from_path
-
         try:
             self.trajectory = trajectory_from_path(deserialize_message(data, PathMsg))
         except Exception:  # noqa: BLE001 - a Path the controller refused changes nothing here either
@@ -193,27 +189,27 @@ class RunRebuilder:
             pq[gaps] = self.last_pq[gaps] if self.last_pq is not None else (0, 0, 0, 0, 0, 0, 1)
         self.last_pq = pq
         local_T = pq_to_matrices(pq)
-        status = c["status"]
-        self.dwell.extend(c.get("dwell_new", []))
-        log.add_state(arm, t, e["tip"], e["target"], status, int(c["waypoint"]), local_T)
+        status = c.status
+        self.dwell.extend(c.dwell_new)
+        log.add_state(arm, t, e["tip"], e["target"], status, c.waypoint, local_T)
         if self.progress is not None and t >= self.next_progress - 1e-12:
-            wp = f" waypoint {c['waypoint'] + 1}" if c["waypoint"] >= 0 else ""
-            self.progress(t, f"{status}{wp} |e| = {1e3 * c['tip_error_m']:.3f} mm")
+            wp = f" waypoint {c.waypoint + 1}" if c.waypoint >= 0 else ""
+            self.progress(t, f"{status}{wp} |e| = {1e3 * c.tip_error_m:.3f} mm")
             self.next_progress += 0.25
         self.last_ns = ns
-        self.last_step = int(c["step"])
+        self.last_step = c.step
         if any(s <= ns for s in self.sim_clamped):
             log.clamped = self.sim_clamped[max(s for s in self.sim_clamped if s <= ns)]
         for s in [s for s in self.sim_clamped if s < ns]:
             del self.sim_clamped[s]
         if status == "stopped":
-            self.finish(c["reason"], int(c["segment"]))
+            self.finish(c.reason, c.segment)
         elif status == "done":
             self.converged = True
             self.finish("", 0)
         elif t >= self.time_limit - 1e-12:
-            self.finish(f"time limit {self.time_limit:g} s reached at step {c['step']}", 0)
-        elif c.get("limited_by"):
+            self.finish(f"time limit {self.time_limit:g} s reached at step {c.step}", 0)
+        elif c.limited_by:
             log.limited += 1
 
     def finish(self, reason: str, segment: int = 0) -> None:
@@ -231,8 +227,6 @@ class RunRebuilder:
         :param wall: wall time of the run, s (default: between the receive times of the first and the
             last recorded step).
         """
-        from octo_ros.sim.run import RunResult, summarize
-
         if not self.finished:
             t_end = self.log.t[-1] if self.log.t else 0.0
             self.finish(f"recording ends at t = {t_end:g} s (step {self.last_step}): bag cut short", 0)

@@ -26,7 +26,7 @@ import yaml
 
 __all__ = ["ParamSpec", "ParameterError", "ParamValue", "load_params_file", "format_params_yaml"]
 
-_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 ParamValue = Union[bool, int, float, str, list]
 
 
@@ -146,25 +146,6 @@ class ParamSpec:
         if (self.min is not None and value < self.min) or (self.max is not None and value > self.max):
             return f"= {value!r} is out of range {self.range_text()}"
         return None
-
-    def descriptor(self):
-        """rcl_interfaces ParameterDescriptor with the description, the range and read_only."""
-        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
-        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
-        if self.choices is not None:
-            d.additional_constraints = self.range_text()
-        kind = self.kind
-        if kind == "float":
-            lo = -math.inf if self.min is None else float(self.min)
-            hi = math.inf if self.max is None else float(self.max)
-            # Also installed when unbounded: rclpy then refuses NaN (it fails every comparison).
-            d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-        elif kind == "int" and (self.min is not None or self.max is not None):
-            lo = _INT64_MIN if self.min is None else int(math.ceil(self.min))
-            hi = _INT64_MAX if self.max is None else int(math.floor(self.max))
-            d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
-        return d
 
 
 # --------------------------------------------------------------------------- parameter files

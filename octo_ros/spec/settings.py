@@ -152,13 +152,11 @@ def config_dir() -> Optional[Path]:
         if complete(c):
             return c
     installed = []
-    if os.environ.get("AMENT_PREFIX_PATH"):  # a colcon / ament install
-        try:
-            from ament_index_python.packages import get_package_share_directory
-
-            installed.append(Path(get_package_share_directory("octo_ros")) / "config")
-        except Exception:  # noqa: BLE001 - not installed in the ament index, or no ament_index_python
-            pass
+    # a colcon / ament install: <prefix>/share/octo_ros of the prefix whose ament index holds the package
+    # (what ament_index_python's get_package_share_directory finds, without importing a ROS package here)
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix and (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / "octo_ros").is_file():
+            installed.append(Path(prefix) / "share" / "octo_ros" / "config")
     import site
 
     for prefix in (sys.prefix, sys.base_prefix, getattr(site, "USER_BASE", None) or ""):

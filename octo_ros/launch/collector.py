@@ -1,0 +1,168 @@
+"""The run collector: a node in the launcher's process that listens to the run like any observer (the
+ground-truth tip pose, the distal chain, the controller's target and /diagnostics) and rebuilds the run record
+of :func:`octo_ros.sim.run` step by step with :class:`~octo_ros.ros.run_record.RunRebuilder`, the code a bag
+replay runs, so that :func:`octo_ros.sim.summarize` gives the same summary.
+
+It also tells when the graph is up (every expected endpoint discovered and its own readers matched), watches
+for a stall, and ends the run as a Future.
+"""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, PoseStamped
+from nav_msgs.msg import Path as PathMsg
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+
+from octo_ros.launch.options import GraphOptions
+from octo_ros.ros.names import (
+    CONTROLLER_PATH,
+    CONTROLLER_TARGET,
+    DIAGNOSTICS,
+    SIMULATOR_TIP,
+    VISION_TIP,
+    segment_topic,
+    step_seconds,
+)
+from octo_ros.ros.qos import record_qos, state_qos
+from octo_ros.ros.run_record import RunRebuilder
+
+__all__ = ["Collector", "make_collector"]
+
+
+class Collector(Node):
+    """The collector node: observes a run and rebuilds its record.
+
+    Its raw subscriptions hand the serialized messages to a :class:`~octo_ros.ros.run_record.RunRebuilder`
+    (the code a bag replay runs too); the node adds what only a live observer has: the readiness of the
+    graph, the progress line, the stall watch and the end of the run as a Future.
+
+    :param settings: RunSettings (arm, trajectory, controller_config, dt, time_limit, info).
+    :param options: :class:`~octo_ros.launch.options.GraphOptions` (namespace, realtime, progress, stall_timeout).
+    :param context: rclpy Context.
+
+    ``.future`` completes with the :class:`~octo_ros.sim.RunResult`.
+    """
+
+    def __init__(self, settings, options: GraphOptions, context):
+        super().__init__("collector", namespace=options.namespace, context=context)
+        self.stall_timeout = float(options.stall_timeout)
+        self.N = settings.arm.N
+        self.dt = float(settings.dt)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.record = RunRebuilder(settings, namespace=self.get_namespace(), realtime=options.realtime,
+                                   progress=options.progress)
+        qos = record_qos(100000)      # transient-local: what was published before a writer matched us
+        feeds = self.record.topics
+        self._subs = [
+            self.create_subscription(kind, topic, lambda data, t=topic: self._feed(t, data), q, raw=True)
+            for kind, topic, q in [
+                (PoseStamped, self._abs(SIMULATOR_TIP), qos),
+                (PoseArray, self._abs(segment_topic(self.N, "chain")), qos),
+                (PoseStamped, self._abs(CONTROLLER_TARGET), qos),
+                (DiagnosticArray, DIAGNOSTICS, qos),
+                (PathMsg, self._abs(CONTROLLER_PATH), state_qos(10)),
+            ]]
+        assert all(sub.topic_name in feeds for sub in self._subs), "collector topics and the record disagree"
+        self.future = Future()
+        self.last_record_wall = None
+        self.result = None
+        self._watch = self.create_timer(0.5, self._check_stall, clock=self.steady)
+
+    def _abs(self, name):
+        base = self.get_namespace().rstrip("/")
+        return name if name.startswith("/") else f"{base}/{name}"
+
+    # ---------------------------------------------------------- graph readiness
+    def expected_endpoints(self):
+        """(topic, kind, minimum count) of every endpoint the run needs."""
+        N = self.N
+        t = self._abs
+        need = []
+        for i in range(1, N + 1):
+            need += [(t(segment_topic(i, "joint_states")), "sub", 1),
+                     (t(segment_topic(i, "local_pose")), "sub", (i > 1) + (i < N)),
+                     (t(segment_topic(i, "chain")), "sub", 1 if i < N else 2),
+                     (t(segment_topic(i, "chain")), "pub", 1),
+                     (t(segment_topic(i, "leg_velocity_cmd")), "pub", 1),
+                     (t(segment_topic(i, "leg_velocity_cmd")), "sub", 1)]
+        need += [(t(SIMULATOR_TIP), "sub", 2), (t(SIMULATOR_TIP), "pub", 1), (t(VISION_TIP), "sub", 1),
+                 (t(VISION_TIP), "pub", 1), (t(CONTROLLER_TARGET), "pub", 1), (DIAGNOSTICS, "pub", N + 3)]
+        return need
+
+    def missing_endpoints(self):
+        """The expected endpoints not discovered yet (list of one-line texts)."""
+        miss = []
+        for topic, kind, n in self.expected_endpoints():
+            have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
+            if have < n:
+                miss.append(f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}")
+        # discovered is not yet matched: a reliable message published before its writer has matched this
+        # reader is never delivered to it, and a lock-step record missing its first state waits for ever
+        # (seen across processes), so the collector's own readers must be matched too
+        # /diagnostics: the N segments, the simulator, tip_vision and the controller all publish there, and
+        # the controller's and the simulator's report of every state are part of the record
+        need = (1, 1, 1, self.N + 3)
+        for sub, n in zip(self._subs, need):
+            have = sub.get_publisher_count()
+            if have < n:
+                miss.append(f"{sub.topic_name}: {have}/{n} publishers matched to the collector")
+        return miss
+
+    # ---------------------------------------------------------- inputs
+    def _feed(self, topic, data):
+        rec = self.record
+        if rec.finished:
+            return
+        steps = len(rec.log.t)
+        now = self.steady.now().nanoseconds
+        try:
+            rec.feed(topic, data, now)
+        except Exception as exc:  # noqa: BLE001 - a message the record cannot read is not a run result
+            self.get_logger().warning(f"{topic}: message not recorded: {type(exc).__name__}: {exc}",
+                                      throttle_duration_sec=1.0)
+            return
+        if len(rec.log.t) > steps:
+            self.last_record_wall = now
+        if rec.finished:
+            self._done()
+
+    def _done(self):
+        if self.future.done():
+            return
+        rec = self.record
+        wall = (self.steady.now().nanoseconds - rec.wall0) * 1e-9 if rec.wall0 is not None else 0.0
+        self.result = rec.result(wall=wall)
+        self.future.set_result(self.result)
+
+    # ---------------------------------------------------------- the end
+    @property
+    def finished(self):
+        return self.record.finished
+
+    def armed(self):
+        """The simulator was started: from now on a silence of stall_timeout is a stall."""
+        if self.last_record_wall is None:
+            self.last_record_wall = self.steady.now().nanoseconds
+
+    def fail(self, reason):
+        """End the run now (a child died, Ctrl-C, a stall) with ``reason``."""
+        self.record.finish(reason, 0)
+        self._done()
+
+    def _check_stall(self):
+        if self.finished or self.last_record_wall is None:
+            return
+        quiet = (self.steady.now().nanoseconds - self.last_record_wall) * 1e-9
+        if quiet > self.stall_timeout:
+            rec = self.record
+            silent = [f"{k}: {m}" for k, (lvl, m) in sorted(rec.neighbour_reports.items()) if lvl != "OK"]
+            extra = f"; {'; '.join(silent[:4])}" if silent else ""
+            at = "since the start" if rec.last_ns < 0 else f"after t = {step_seconds(rec.last_ns, self.dt):g} s"
+            self.fail(f"graph stalled: no state recorded for {quiet:.0f} s {at}{extra}")
+
+
+def make_collector(settings, options: GraphOptions, context) -> Collector:
+    """A :class:`Collector` for a run of ``settings`` under ``options`` in ``context``."""
+    return Collector(settings, options, context)

@@ -1,0 +1,45 @@
+"""How a run of the node graph is asked for (:class:`GraphOptions`) and how it fails (:class:`GraphError`)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+from octo_ros.ros.names import DEFAULT_NAMESPACE
+
+__all__ = ["GraphError", "GraphOptions"]
+
+
+class GraphError(RuntimeError):
+    """The graph could not be brought up or died (a child process exited, discovery timed out)."""
+
+
+@dataclass
+class GraphOptions:
+    """How to run the graph.
+
+    :ivar processes: one OS process per node (``python -m octo_ros.nodes.X``) instead of one executor.
+    :ivar realtime: the simulator steps on a timer at 1/dt instead of lock-step.
+    :ivar executor: ``events`` (rclpy.experimental.EventsExecutor) or ``single`` (SingleThreadedExecutor).
+    :ivar namespace: namespace of every node.
+    :ivar progress: callable(sim_t, text) (see octo_ros.cli.common.progress_printer) or None.
+    :ivar discovery_timeout: wall seconds allowed for the graph to come up.
+    :ivar stall_timeout: wall seconds without a recorded state before the run is declared stalled.
+    :ivar extra: per-node parameter overrides ``{"tip_vision": {"noise_position": 0.001}, ...}``.
+    :ivar config_files: ROS 2 parameter files read for every node (sections matched by node name).
+    :ivar log_dir: where child processes write their output (default: a temporary directory).
+    :ivar quiet: in-process nodes log warnings and errors only.
+    :ivar record: directory of a rosbag2 (MCAP) bag recording every topic of the run (None: no bag).
+    """
+
+    processes: bool = False
+    realtime: bool = False
+    executor: str = "events"
+    namespace: str = DEFAULT_NAMESPACE
+    progress: Optional[Callable[[float, str], None]] = None
+    discovery_timeout: float = 60.0
+    stall_timeout: float = 30.0
+    extra: dict = field(default_factory=dict)
+    config_files: list = field(default_factory=list)
+    log_dir: Optional[str] = None
+    quiet: bool = False
+    record: Optional[str] = None

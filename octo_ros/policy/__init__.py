@@ -1,0 +1,14 @@
+"""Policies of the node graph, ROS-free: plain classes the nodes hand their inputs to, tested without rclpy.
+
+- :mod:`.pairing`: the controller pairs each state's chain with its tip pose by stamp.
+- :mod:`.segment_loss`: what the controller does while segments are missing from the chain (Eq. 15 recovery).
+- :mod:`.watchdog`: a target out of reach within the leg limits; states at another step than ``dt``.
+- :mod:`.barrier`: the simulator's lock-step barrier (one command per segment per state, lost segments).
+"""
+from octo_ros.policy.barrier import LockStepBarrier
+from octo_ros.policy.pairing import Pairing, StampPairing
+from octo_ros.policy.segment_loss import LossVerdict, SegmentLossPolicy
+from octo_ros.policy.watchdog import LimitWatch, StepCheck
+
+__all__ = ["LockStepBarrier", "Pairing", "StampPairing", "LossVerdict", "SegmentLossPolicy", "LimitWatch",
+           "StepCheck"]

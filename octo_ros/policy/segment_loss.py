@@ -1,0 +1,90 @@
+"""What the controller does while segments are missing from the chain (DESIGN.md section 3, faults).
+
+A segment that falls silent is bridged by the one above it, which relays the chain with a gap there (an
+all-NaN pose). The controller never commands a segment it cannot hear (the simulator holds it still), and by
+``policy``:
+
+- ``hold``: every state is answered with zero rates for the segments heard, the whole arm held, until the
+  chain is whole again;
+- ``continue``: tracking goes on with the others. The lost segment's legs are held, so its pose is fixed: it is
+  recovered once, when the segment is first missed, by Eq. 15 from the tip pose and the other N-1 local poses
+  (:func:`octo_ros.kinematics.chain.recover_local`) when it is the only gap, else its last pose heard.
+
+Poses are (7,) rows (px, py, pz, qx, qy, qz, qw), as they travel in the chain.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from octo_ros.kinematics.chain import recover_local
+from octo_ros.kinematics.quaternion import matrix_pq, pq_to_matrices
+
+__all__ = ["LossVerdict", "SegmentLossPolicy", "POLICIES"]
+
+#: The values of ``on_segment_loss``.
+POLICIES = ("hold", "continue")
+
+_IDENTITY_ROW = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+
+class LossVerdict(NamedTuple):
+    """The answer for one state."""
+
+    pq: Optional[np.ndarray]   #: (N, 7) poses to control with (the lost ones as held), or None: hold the arm
+    why: str                   #: why the arm is held ("" when pq is given)
+    newly: np.ndarray          #: (N,) bool, segments lost at this state
+    back: np.ndarray           #: (N,) bool, segments heard again at this state
+
+
+class SegmentLossPolicy:
+    """The lost-segment bookkeeping of the controller.
+
+    :param G_T_0: (4, 4) pose of the arm's base.  :param N: number of segments.
+    :param policy: ``hold`` or ``continue`` (may be changed at run time).
+    """
+
+    def __init__(self, G_T_0, N: int, policy: str = "hold"):
+        if policy not in POLICIES:
+            raise ValueError(f"on_segment_loss = {policy!r}; valid: {', '.join(POLICIES)}")
+        self.G_T_0 = np.asarray(G_T_0, dtype=float)
+        self.N = int(N)
+        self.policy = policy
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every pose heard and every loss."""
+        self.known = np.full((self.N, 7), np.nan)   # newest pose heard of each segment (a lost one: as held)
+        self.lost = np.zeros(self.N, dtype=bool)     # segments missing from the chain, as last answered
+        self.residual = 0.0                          # |p| Eq. 15 recovery - last pose heard of a lost segment, m
+
+    def heard(self, pq: np.ndarray, gaps: np.ndarray) -> None:
+        """A chain arrived: remember the poses it carries."""
+        self.known[~gaps] = pq[~gaps]
+
+    def update(self, pq: np.ndarray, gaps: np.ndarray, G_T_tip: np.ndarray) -> LossVerdict:
+        """The state with chain ``pq`` (N, 7) and ``gaps`` (N,) bool, measured tip pose ``G_T_tip`` (4, 4)."""
+        newly = gaps & ~self.lost
+        back = self.lost & ~gaps
+        if newly.any() and gaps.sum() == 1:
+            i = int(np.flatnonzero(gaps)[0])
+            before = self.known[i].copy()
+            filled = pq.copy()
+            filled[i] = _IDENTITY_ROW
+            self.known[i] = matrix_pq(recover_local(G_T_tip, pq_to_matrices(filled), i, self.G_T_0))
+            if np.all(np.isfinite(before)):
+                self.residual = float(np.linalg.norm(self.known[i, :3] - before[:3]))
+        self.lost = gaps.copy()
+        if not gaps.any():
+            return LossVerdict(pq, "", newly, back)
+        names = ", ".join(self.lost_names())
+        if self.policy == "hold" or gaps.all():
+            return LossVerdict(None, f"{names} lost (gap in the chain); on_segment_loss = {self.policy}", newly, back)
+        if not np.all(np.isfinite(self.known[gaps])):
+            return LossVerdict(None, f"{names} lost before its pose was ever heard", newly, back)
+        return LossVerdict(np.where(gaps[:, None], self.known, pq), "", newly, back)
+
+    def lost_names(self) -> list:
+        """``segment_NN`` of every segment lost."""
+        return [f"segment_{i + 1:02d}" for i in np.flatnonzero(self.lost)]

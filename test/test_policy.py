@@ -1,0 +1,159 @@
+"""The node graph's policies, without rclpy (octo_ros.policy): stamp pairing, segment loss with Eq. 15 recovery,
+the watchdogs and the simulator's lock-step barrier."""
+import numpy as np
+import pytest
+
+from octo_ros.kinematics import ArmModel, exp_so3, make_T
+from octo_ros.kinematics.chain import chain, recover_local
+from octo_ros.kinematics.quaternion import matrix_pq, pq_to_matrices
+from octo_ros.policy import LimitWatch, LockStepBarrier, SegmentLossPolicy, StampPairing, StepCheck
+
+RNG = np.random.default_rng(5)
+
+
+def _bent_arm(N=5):
+    arm = ArmModel.from_preset("paper", segments=N)
+    T = arm.home_local_T()
+    w = RNG.normal(scale=0.15, size=(N, 3))
+    T = make_T(exp_so3(w) @ T[:, :3, :3], T[:, :3, 3] + RNG.normal(scale=0.005, size=(N, 3)))
+    return arm, T
+
+
+# --------------------------------------------------------------------------- Eq. 15, one segment unknown
+
+@pytest.mark.parametrize("i", [0, 2, 4])
+def test_recover_local_is_the_inverse_of_the_chain(i):
+    arm, T = _bent_arm()
+    G_T_0 = make_T(exp_so3(np.array([0.1, -0.2, 0.3])), np.array([0.5, 0.0, -1.0]))
+    G_T = chain(T, G_T_0)
+    other = T.copy()
+    other[i] = np.eye(4)                       # the unknown one: anything
+    got = recover_local(G_T[-1], other, i, G_T_0)
+    assert np.allclose(got, T[i], atol=1e-12)
+
+
+# --------------------------------------------------------------------------- pairing
+
+def test_pairing_lockstep_waits_for_the_tip_of_the_same_stamp():
+    p = StampPairing(max_age_ns=0)
+    p.add_chain(10, ("c10",), wall_ns=1)
+    assert p.pair(10).kind == "wait"
+    assert not p.add_tip(5, "t5")              # no chain stamped 5
+    assert p.pair(10).kind == "wait"           # an older tip does not answer a lock-step state
+    assert p.add_tip(10, "t10")
+    got = p.pair(10)
+    assert got.kind == "control" and got.chain == ("c10",) and got.tip == "t10"
+    assert p.pair(10).kind == "wait" and 10 not in p.chains   # answered: forgotten
+
+
+def test_pairing_with_an_age_uses_the_newest_tip_within_it_or_holds():
+    p = StampPairing(max_age_ns=30)
+    p.add_tip(70, "t70")
+    p.add_tip(90, "t90")
+    p.add_chain(100, ("c",), wall_ns=0)
+    got = p.pair(100)
+    assert got.kind == "control" and got.tip == "t90"
+    p.add_chain(200, ("c2",), wall_ns=0)
+    assert p.pair(200).kind == "stale"         # newest tip 90 is 110 ns older than the state
+    assert 200 not in p.chains
+
+
+def test_pairing_silent_camera_holds_and_arrival_is_the_first():
+    p = StampPairing()
+    p.add_chain(10, ("a",), wall_ns=5)
+    p.add_chain(10, ("a",), wall_ns=9)          # a resend keeps its first arrival
+    p.add_chain(20, ("b",), wall_ns=7)
+    assert p.waiting(after_ns=5) == [10, 20]
+    assert p.first_arrival(p.waiting(5), now_ns=100) == 5
+    assert p.pair(20, vision_silent=True).kind == "silent"
+    assert p.chains == {}                        # 10 and 20 answered by holding
+
+
+def test_pairing_keeps_a_bounded_number():
+    p = StampPairing(keep=10, trim_to=3)
+    for s in range(20):
+        p.add_chain(s, (s,), wall_ns=s)
+        p.add_tip(1000 + s, s)
+    assert len(p.chains) <= 10 and len(p.tips) <= 10 and max(p.chains) == 19
+
+
+# --------------------------------------------------------------------------- segment loss
+
+def _rows(T):
+    return np.stack([matrix_pq(t) for t in T])
+
+
+def test_continue_recovers_a_lost_segment_by_eq15_and_holds_it():
+    arm, T = _bent_arm()
+    pol = SegmentLossPolicy(arm.G_T_0, arm.N, "continue")
+    pq = _rows(T)
+    gaps = np.zeros(arm.N, dtype=bool)
+    pol.heard(pq, gaps)
+    v = pol.update(pq, gaps, arm.chain(T)[-1])
+    assert v.pq is not None and not v.newly.any() and not v.back.any()
+    gaps[2] = True
+    gapped = pq.copy()
+    gapped[2] = np.nan
+    pol.heard(gapped, gaps)
+    v = pol.update(gapped, gaps, arm.chain(T)[-1])
+    assert v.newly[2] and v.why == ""
+    assert np.allclose(pq_to_matrices(v.pq), T, atol=1e-12)   # the recovered pose is the true one
+    assert pol.residual < 1e-12 and pol.lost_names() == ["segment_03"]
+    gaps[2] = False
+    v = pol.update(pq, gaps, arm.chain(T)[-1])
+    assert v.back[2] and not pol.lost.any()
+
+
+def test_hold_and_never_heard_hold_the_arm():
+    arm, T = _bent_arm()
+    pq = _rows(T)
+    gaps = np.zeros(arm.N, dtype=bool)
+    gaps[[1, 3]] = True
+    hold = SegmentLossPolicy(arm.G_T_0, arm.N, "hold")
+    v = hold.update(np.where(gaps[:, None], np.nan, pq), gaps, arm.chain(T)[-1])
+    assert v.pq is None and "segment_02, segment_04 lost" in v.why and "hold" in v.why
+    cont = SegmentLossPolicy(arm.G_T_0, arm.N, "continue")
+    v = cont.update(np.where(gaps[:, None], np.nan, pq), gaps, arm.chain(T)[-1])
+    assert v.pq is None and "ever heard" in v.why     # two gaps: no Eq. 15, and no pose heard before
+    with pytest.raises(ValueError, match="on_segment_loss"):
+        SegmentLossPolicy(arm.G_T_0, arm.N, "panic")
+
+
+# --------------------------------------------------------------------------- watchdogs
+
+def test_limit_watch_begins_after_stuck_time_without_progress_and_ends_once():
+    w = LimitWatch(stuck_time=0.5)
+    events = [w.update(t, 1.0, limited=True) for t in np.arange(0.0, 0.61, 0.1)]
+    assert events.count("began") == 1 and w.unreachable
+    assert w.update(0.7, 1.0, limited=True) is None      # said once
+    assert w.update(0.8, 1.0, limited=False) == "ended" and not w.unreachable
+    w2 = LimitWatch(stuck_time=0.5)
+    for t in np.arange(0.0, 2.0, 0.1):                  # progress (1 % per step) never makes it unreachable
+        assert w2.update(t, 0.98 ** (t * 10), limited=True) is None
+
+
+def test_step_check_finds_another_step_once():
+    ok = StepCheck(dt=0.001, states=5)
+    assert all(ok.check(k * 1_000_000) is None for k in range(10)) and ok.problem == ""
+    bad = StepCheck(dt=0.001, states=5)
+    found = [bad.check(k * 2_000_000) for k in range(10)]
+    assert sum(f is not None for f in found) == 1 and "0.002 s apart" in bad.problem
+
+
+# --------------------------------------------------------------------------- lock-step barrier
+
+def test_barrier_steps_when_every_segment_answered_or_is_lost():
+    b = LockStepBarrier(3)
+    assert not b.offer(0, np.ones(6)) and not b.offer(2, 2 * np.ones(6))
+    assert list(b.missing()) == [1]
+    assert b.offer(1, 3 * np.ones(6))
+    cmd, hold = b.take()
+    assert hold is None and b.armed and np.array_equal(cmd[:, 0], [1, 3, 2])
+    b.offer(0, np.ones(6))
+    newly = b.mark_missing_lost()
+    assert list(np.flatnonzero(newly)) == [1, 2] and b.ready()
+    cmd, hold = b.take()
+    assert list(hold) == [False, True, True] and np.all(cmd[1:] == 0.0)
+    assert b.rejoin(1) and not b.rejoin(1)
+    assert not b.offer(0, np.ones(6))              # waits for segment 2 again, not for 3 (still lost)
+    assert b.offer(1, np.ones(6))
