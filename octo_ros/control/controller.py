@@ -204,8 +204,9 @@ class ArmController:
     def step(self, t, G_T_tip, local_T, locked=None):
         """One control step.
 
-        :param t: reference time of the step, s: the time of the measurement in lock-step, or the time t_a the
-            command will act from when the poses are predicted for it (:class:`~octo_ros.control.latency.LatencyCompensator`).
+        :param t: reference time of the step, s: the time of the measurement in lock-step, or the time t_a
+            the command will act from when the poses are predicted for it
+            (:class:`~octo_ros.control.latency.LatencyCompensator`).
         :param G_T_tip: (4, 4) measured (or predicted) tip pose in the world.
         :param local_T: (N, 4, 4) local poses reported by the segments (or predicted for t).
         :param locked: (N,) bool, segments held still (e.g. lost: their legs do not move, their rates are

@@ -1,4 +1,4 @@
-"""Position actuators: each leg follows its newest set-point with the command's feed-forward rate.
+"""Position actuators: each leg follows its newest set-point, with the command's rates as feed-forward.
 
 A command names, for every leg of a segment, the length it aims at and the time that length is for
 (DESIGN.md section 7): a point (t*, L*, v) with the stamp t* (s), the set-point L* (N, 6) = IK of a pose,
@@ -6,48 +6,58 @@ so reachable, and the feed-forward rates v (N, 6) that reach L* at t* (v = (L* -
 resolution). A command may carry several points (a short horizon t*_1 < t*_2 < ..., as a
 trajectory_msgs/JointTrajectory does), so that a later point covers a lost command.
 
-Semantics over one step [t, t + dt) (decided here; the simulator node and :func:`octo_ros.sim.run`
-use the same model):
+Semantics over one step [t, t + dt) (decided here; :func:`octo_ros.sim.run` and the delayed-loop model use
+this model, the simulator node is meant to):
 
-- **Point of the step.** The newest command of a segment replaces the older one (an older stamp than the
-  one held is ignored, so a command applied twice changes nothing). Of its points, the step follows the
-  first whose stamp is after t (on time: t* = t + dt; early: t* > t + dt); if every stamp is at or before t
-  (a late command) it follows the last point.
-- **Feed-forward, never past the set-point.** While the age a = (t + dt) - t* of that point is at most
-  ``max_command_age``, each leg moves by its feed-forward displacement clip(v, -v_max, v_max) dt, clipped
-  into the interval between its length Q and its set-point L*: it stops at L* (never passes it by more
-  than the round-off :data:`SETPOINT_TOL`), and a leg whose feed-forward points away from L* stays where it
-  is. On time and within v_max that is Q + v dt, which is L* to round-off: lock-step is bit for bit the
-  bare-rate integration.
-- **Stale: go to the set-point and hold it.** Past ``max_command_age`` the leg moves straight to L*
-  within v_max, and once there holds it (a ros2_control position interface). The segment is reported
-  ``stale``.
+- **Point of the step.** The newest command of a segment replaces the older one (one stamped before the
+  one held is ignored; the same command twice changes nothing). Of its points, the step follows the first
+  whose stamp is after t (on time: t* = t + dt; early: t* > t + dt); if every stamp is at or before t (a
+  late command) it follows the last point.
+- **Toward the set-point, never past it** (``mode="servo"``, the default). The leg's target at t + dt is
+  L* for a point on time or late, and L* - v (t* - t - dt) for an early one (where the feed-forward puts
+  the leg on its way to L*), kept between the leg's length Q and L*. On time with the leg where the command
+  expected it, that is Q + v dt: it is taken as it is when within :data:`SETPOINT_TOL` of L*, so lock-step
+  is bit for bit the bare-rate integration. A leg that is behind (a lost or clamped step) catches up in one
+  step: the arm is back on the set-points, which are reachable.
+- **Feed-forward within max_command_age** (``mode="feedforward"``). While the age (t + dt) - t* of the
+  point is at most ``max_command_age`` the leg moves by v dt, stopping at L* (and staying if v points away
+  from L*); it catches up with L* only once the point is stale. A leg that is behind stays behind, and its
+  six legs then mix lengths of two poses; measured in the delayed loop (README, ``scripts/rt_model.py``)
+  that leaves the reachable set near the fold after lost commands, so it is not the default.
+- **Stale.** Past ``max_command_age`` a segment is reported ``stale``; it goes to its set-point and holds it
+  (a ros2_control position interface) in either mode: the feed-forward is never extrapolated past L*.
+- **Within v_max, along the chord.** A segment whose step would move a leg faster than v_max moves all six
+  legs by the same fraction of their step (each leg on the straight line from Q to its target, the
+  slowest-to-fastest ratio kept), so that its legs stay between two reachable leg sets instead of mixing
+  them leg by leg.
 - **No command ever:** the segment holds its legs (reported ``held``); so does a segment given in ``hold``.
 - **Leg length limits** are obeyed as by :meth:`~octo_ros.sim.ArmSimulator.step`: a leg moving past l_min
   or l_max stops at the limit, a leg already beyond it stays where it is (:func:`clamp_lengths`).
 
 Every leg therefore ends each step between where it was and a set-point that is the inverse kinematics
-of a pose: late, early, repeated or lost commands never drive a near-fold segment into leg lengths that
-no pose has (bare rates applied for the wrong interval do, DESIGN.md section 7).
+of a pose: late, early, repeated or lost commands never drive a leg past its set-point (bare rates applied
+for the wrong interval drive near-fold segments to lengths no pose has, DESIGN.md section 7).
 """
 from typing import NamedTuple
 
 import numpy as np
 
-
-#: m, round-off allowance: a feed-forward step that passes its set-point by at most this is taken as it is
+#: m, round-off allowance: a feed-forward step Q + v dt within this of its set-point is taken as it is
 SETPOINT_TOL = 1e-12
+
+#: actuator modes (module docstring)
+MODES = ("servo", "feedforward")
 
 
 class ActuatorReport(NamedTuple):
     """What the actuators did over one step (the fields of :class:`~octo_ros.sim.StepReport` first)."""
 
-    speed_clamped: np.ndarray   #: (N, 6) bool, feed-forward or catch-up rates clamped to v_max
+    speed_clamped: np.ndarray   #: (N, 6) bool, legs whose step was slowed to v_max (with their segment)
     length_clamped: np.ndarray  #: (N, 6) bool, legs stopped at l_min / l_max
     held: np.ndarray            #: (N,) bool, segments held still (no command ever, or asked to hold)
     stale: np.ndarray           #: (N,) bool, segments whose point is older than max_command_age (going to
                                 #: or holding their set-point)
-    at_setpoint: np.ndarray     #: (N, 6) bool, legs stopped at their set-point this step
+    at_setpoint: np.ndarray     #: (N, 6) bool, legs whose feed-forward would have passed the set-point
     age: np.ndarray             #: (N,) age (t + dt) - t* of the point each segment followed, s (inf: none)
 
 
@@ -75,10 +85,14 @@ class PositionActuators:
     :param N: number of segments.
     :param dt: step, s.
     :param limits: :class:`~octo_ros.control.LegLimits` (v_max, l_min, l_max) or None (unlimited).
-    :param max_command_age: s, how long after its stamp a point's feed-forward is used (default 2 dt).
+    :param max_command_age: s, age after which a segment's point is stale (default 2 dt).
+    :param mode: "servo" | "feedforward" (module docstring).
     """
 
-    def __init__(self, N, dt, limits=None, max_command_age=None):
+    def __init__(self, N, dt, limits=None, max_command_age=None, mode="servo"):
+        if mode not in MODES:
+            raise ValueError(f"actuator mode {mode!r} unknown; valid: {', '.join(MODES)}")
+        self.mode = mode
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"actuator dt must be a finite number > 0 s, got {dt!r}")
         self.N = int(N)
@@ -159,23 +173,29 @@ class PositionActuators:
         if hold is not None:
             held |= np.asarray(hold, dtype=bool)
         stale = ~held & (age > self.max_command_age + eps)
-        u = np.where(stale[:, None], (L - legs) / dt, v)                # catch up when stale
+        ff = legs + v * dt                                              # the feed-forward step
+        ahead = L - legs
+        passed = (ff - L) * np.sign(ahead) > SETPOINT_TOL             # would pass L*
+        away = ((ff - legs) * ahead < 0) | (ahead == 0)                 # points away from L* (or at it)
+        if self.mode == "servo":
+            lead = np.where(self.commanded, t_star - t - dt, 0.0)      # how early the point is, s
+            early = (lead > eps)[:, None]
+            on_track = np.abs(ff - L) <= SETPOINT_TOL
+            goal = np.where(early, L - v * lead[:, None], np.where(on_track, ff, L))
+            goal = np.where(early & (away | passed), np.where(passed, L, legs), goal)
+            goal = np.where(early & ((goal - legs) * ahead < 0), legs, goal)   # between Q and L*
+        else:
+            goal = np.where(passed, L, np.where(away, legs, ff))
+        goal = np.where(stale[:, None], L, goal)
+        goal = np.where(held[:, None], legs, goal)
+        step = goal - legs
         speed = np.zeros((N, 6), dtype=bool)
         if self.limits is not None:
-            vmax = self.limits.v_max
-            speed = np.abs(u) > vmax
-            if np.any(speed):
-                u = np.clip(u, -vmax, vmax)
-        u[held] = 0.0
-        speed[held] = False
-        step = legs + u * dt
-        # between Q and L*: a leg that would pass L* (by more than the round-off of (L* - Q) / dt * dt, so that
-        # on time the step is exactly Q + v dt, lock-step bit for bit as with bare rates) stops at L*; one
-        # whose feed-forward points away from L* (or that is at L*) stays
-        ahead = L - legs
-        passed = ~held[:, None] & ((step - L) * np.sign(ahead) > SETPOINT_TOL)
-        away = ~held[:, None] & (((step - legs) * ahead < 0) | (ahead == 0))
-        nxt = np.where(passed | (stale[:, None] & ~speed), L, np.where(away | held[:, None], legs, step))
-        at_set = passed
-        nxt, length = clamp_lengths(legs, nxt, self.limits)
-        return nxt, ActuatorReport(speed, length, held, stale, at_set, age)
+            reach = self.limits.v_max * dt
+            peak = np.max(np.abs(step), axis=1)
+            slow = peak > reach * (1.0 + 1e-12)
+            if np.any(slow):
+                speed = slow[:, None] & (np.abs(step) > 0)
+                goal = np.where(slow[:, None], legs + step * (reach / np.where(slow, peak, 1.0))[:, None], goal)
+        nxt, length = clamp_lengths(legs, goal, self.limits)
+        return nxt, ActuatorReport(speed, length, held, stale, passed & ~held[:, None], age)

@@ -107,16 +107,17 @@ class ArmSimulator:
         simulator never goes past them: it clamps and reports.
     :param max_command_age: s, how long the actuators follow a set-point's feed-forward after its stamp
         (default 2 dt; see :class:`~octo_ros.sim.actuator.PositionActuators`).
+    :param actuator_mode: "servo" (default) | "feedforward", how the actuators follow a set-point.
     :ivar actuators: the :class:`~octo_ros.sim.actuator.PositionActuators` that :meth:`step_command` uses.
     """
 
-    def __init__(self, arm, dt, legs=None, limits=None, max_command_age=None):
+    def __init__(self, arm, dt, legs=None, limits=None, max_command_age=None, actuator_mode="servo"):
         if not np.isfinite(dt) or dt <= 0:
             raise ValueError(f"simulator dt must be a finite number > 0 s, got {dt!r}")
         self.arm = arm
         self.dt = float(dt)
         self.limits = limits
-        self.actuators = PositionActuators(arm.N, self.dt, limits, max_command_age)
+        self.actuators = PositionActuators(arm.N, self.dt, limits, max_command_age, actuator_mode)
         self.reset(legs)
 
     def reset(self, legs=None):

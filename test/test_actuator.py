@@ -1,0 +1,199 @@
+"""The position actuator model (octo_ros.sim.actuator), ROS-free.
+
+Commands are built as the controller builds them: set-points L* = IK(pose (+) xi dt) and feed-forward
+v = (L* - Q) / dt, on the ``paper`` preset, where segment 6 sits on the fold and segment 7 is commanded down
+to just above it, so that a leg moved past its set-point leaves the reachable set.
+"""
+import numpy as np
+import pytest
+
+from octo_ros.control import ArmController, ControllerConfig, LegLimits, apply_twists
+from octo_ros.kinematics import ArmModel, UnreachableLegsError
+from octo_ros.sim import ArmSimulator, run
+from octo_ros.sim.actuator import PositionActuators, clamp_lengths
+from octo_ros.trajectories import get_trajectory
+
+DT = 0.01
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel.from_preset("paper", segments=10)
+
+
+def _fold_command(arm, local_T, seed=0):
+    """Twists near the fold: segment 7 down to 2 mm above the fold height, segment 6 (on the fold) up and
+    down a little, small random twists elsewhere. Returns (set-points (N, 6), rates (N, 6), poses)."""
+    rng = np.random.default_rng(seed)
+    xi = rng.normal(0.0, 0.02, (arm.N, 6))
+    h, hstar = arm.heights(local_T), arm.fold_height()
+    xi[6] = 0.0
+    xi[6, 2] = -(h[6] - hstar[6] - 0.002) / DT
+    xi[5, :3] = (0.0, 0.0, 0.05)
+    poses = apply_twists(local_T, xi, DT)
+    L = arm.leg_lengths(poses)
+    return L, (L - arm.leg_lengths(local_T)) / DT, poses
+
+
+def _check_between(before, after, L, tol=1e-12):
+    """Every leg ended between where it was and its set-point."""
+    lo, hi = np.minimum(before, L) - tol, np.maximum(before, L) + tol
+    assert np.all((after >= lo) & (after <= hi))
+
+
+def test_bare_rates_applied_twice_leave_the_reachable_set(arm):
+    """The problem the actuator model solves: a rate re-applied for a second interval drives segment 7
+    below the fold's leg length."""
+    sim = ArmSimulator(arm, DT)
+    L, v, _ = _fold_command(arm, sim.local_T)
+    sim.step(v)
+    with pytest.raises(UnreachableLegsError) as exc:
+        sim.step(v)
+    assert 7 in exc.value.segments
+
+
+@pytest.mark.parametrize("mode", ["servo", "feedforward"])
+@pytest.mark.parametrize("case", ["on_time_twice", "repeated", "late", "early", "never"])
+def test_a_command_never_moves_a_leg_past_its_setpoint(arm, mode, case):
+    sim = ArmSimulator(arm, DT, actuator_mode=mode)
+    home = sim.legs.copy()
+    L, v, _ = _fold_command(arm, sim.local_T)
+    if case == "on_time_twice":
+        sim.command(DT, L, v)
+    elif case == "repeated":
+        sim.command(DT, L, v)
+        sim.command(DT, L, v)
+    elif case == "early":
+        sim.command(3 * DT, L, v)
+    if case == "late":
+        sim.step_command()          # nothing yet: held
+        assert np.array_equal(sim.legs, home)
+        sim.command(DT, L, v)       # for t = dt, applied over [dt, 2 dt)
+    for _ in range(6):
+        before = sim.legs.copy()
+        rep = sim.step_command()    # raises if the legs left the reachable set
+        if case == "never":
+            assert rep.held.all() and np.array_equal(sim.legs, home)
+        else:
+            _check_between(before, sim.legs, L)
+            assert not rep.held.any()
+    if case != "never":
+        assert np.allclose(sim.legs, L, atol=1e-12, rtol=0)   # on the set-point, held there
+        assert np.allclose(arm.leg_lengths(sim.local_T), L, atol=1e-9, rtol=0)   # a pose has these legs
+
+
+def test_early_setpoint_is_approached_along_the_feed_forward(arm):
+    """A point for t + 3 dt with the feed-forward that reaches it then: one third of the way per step."""
+    act = PositionActuators(arm.N, DT)
+    Q = arm.home_legs()
+    L = Q + 0.003
+    act.command(3 * DT, L, (L - Q) / (3 * DT))
+    legs = Q
+    for k in range(3):
+        legs, rep = act.advance(k * DT, legs)
+        assert np.allclose(legs, Q + 0.001 * (k + 1), atol=1e-12, rtol=0)
+        assert not rep.stale.any()
+    legs, _ = act.advance(3 * DT, legs)
+    assert np.allclose(legs, L, atol=1e-12, rtol=0)
+
+
+def test_v_max_bounds_every_leg_and_keeps_the_segment_on_its_chord(arm):
+    limits = LegLimits(v_max=0.05)
+    act = PositionActuators(arm.N, DT, limits)
+    Q = arm.home_legs()
+    L = Q + np.linspace(0.0, 0.004, 6)[None, :] * np.arange(1, arm.N + 1)[:, None] / arm.N
+    act.command(DT, L, (L - Q) / DT)
+    legs = Q
+    for k in range(12):
+        nxt, rep = act.advance(k * DT, legs)
+        assert np.all(np.abs(nxt - legs) <= limits.v_max * DT * (1 + 1e-9))
+        moved = nxt - legs
+        # each slowed segment moves by one fraction of its remaining step: on the chord to L*
+        frac = moved[:, -1] / np.where(L[:, -1] - legs[:, -1] != 0, L[:, -1] - legs[:, -1], 1.0)
+        ok = np.abs(L[:, -1] - legs[:, -1]) > 0
+        assert np.allclose(moved[ok], frac[ok, None] * (L - legs)[ok], atol=1e-15)
+        if k == 0:
+            assert rep.speed_clamped[-1].any() and not rep.speed_clamped[0].any()
+        legs = nxt
+    assert np.allclose(legs, L, atol=1e-12, rtol=0)
+
+
+def test_stale_command_goes_to_its_setpoint_and_holds_it(arm):
+    """Feed-forward mode: a leg behind its set-point with no feed-forward left waits while the point is
+    fresh, then, past max_command_age, goes to it within v_max and holds it (reported stale)."""
+    act = PositionActuators(arm.N, DT, LegLimits(), max_command_age=0.02, mode="feedforward")
+    Q = arm.home_legs()
+    L = Q + 0.001
+    act.command(DT, L, np.zeros_like(L))
+    legs = Q
+    stale = []
+    for k in range(5):
+        legs, rep = act.advance(k * DT, legs)
+        stale.append(bool(rep.stale.all()))
+        if k < 3:
+            assert np.array_equal(legs, Q)
+    assert stale == [False, False, False, True, True]
+    assert np.array_equal(legs, L)
+    # servo mode: a fresh on-time point is reached at once
+    act = PositionActuators(arm.N, DT, LegLimits(), max_command_age=0.02)
+    act.command(DT, L, np.zeros_like(L))
+    legs, rep = act.advance(0.0, Q)
+    assert np.array_equal(legs, L) and not rep.stale.any()
+
+
+def test_older_command_is_ignored_and_hold_holds(arm):
+    act = PositionActuators(arm.N, DT)
+    Q = arm.home_legs()
+    act.command(2 * DT, Q + 0.002, np.full_like(Q, 0.1))
+    taken = act.command(DT, Q - 0.002, np.full_like(Q, -0.2))
+    assert not taken.any()
+    hold = np.zeros(arm.N, bool)
+    hold[3] = True
+    legs, rep = act.advance(0.0, Q, hold=hold)
+    assert np.array_equal(legs[3], Q[3]) and rep.held[3] and not rep.held[2]
+    assert np.allclose(legs[2], Q[2] + 0.001, atol=1e-12)
+
+
+def test_horizon_covers_a_lost_command(arm):
+    """A command of three points: the actuators follow them one per step, then hold the last."""
+    act = PositionActuators(arm.N, DT)
+    Q = arm.home_legs()
+    pts = np.stack([Q + 0.001 * (h + 1) for h in range(3)])
+    act.command(DT * np.arange(1, 4), pts, np.full((3,) + Q.shape, 0.1))
+    legs = Q
+    for k in range(5):
+        legs, _ = act.advance(k * DT, legs)
+        assert np.allclose(legs, pts[min(k, 2)], atol=1e-12)
+    # a shorter command later replaces it (the store keeps its size)
+    act.command(6 * DT, Q, np.zeros_like(Q))
+    legs, _ = act.advance(5 * DT, legs)
+    assert np.allclose(legs, Q, atol=1e-12)
+
+
+def test_length_limits(arm):
+    limits = LegLimits(l_min=0.2, l_max=0.3)
+    legs = np.array([[0.19, 0.21, 0.25, 0.29, 0.31, 0.25]])
+    nxt, clamped = clamp_lengths(legs, legs + np.array([[-0.01, -0.02, 0.0, 0.02, 0.01, 0.0]]), limits)
+    assert np.allclose(nxt, [[0.19, 0.2, 0.25, 0.3, 0.31, 0.25]])
+    assert clamped.tolist() == [[True, True, False, True, True, False]]
+
+
+@pytest.mark.parametrize("mode", ["tracking", "switching"])
+def test_lock_step_through_the_actuators_equals_bare_rates(arm, mode):
+    """octo_ros.sim.run commands set-points through the actuators; the old loop integrated the rates."""
+    def controller():
+        return ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode=mode, dt=0.005))
+
+    res = run(arm, controller(), time_limit=1.0)
+    ctrl = controller()
+    sim = ArmSimulator(arm, 0.005, limits=ctrl.config.limits)
+    tips = []
+    while True:
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        tips.append(sim.G_T[-1, :3, 3].copy())
+        if out.done or out.stopped or sim.t >= 1.0 - 1e-12:
+            break
+        assert np.allclose(out.leg_setpoints, arm.leg_lengths(sim.local_T) + out.leg_rates * 0.005, atol=1e-13)
+        sim.step(out.leg_rates)
+    assert len(tips) == len(res.tip)
+    assert np.max(np.linalg.norm(np.asarray(tips) - res.tip, axis=1)) <= 1e-9
