@@ -1,0 +1,355 @@
+"""Latency compensation: predict the arm at the time a command will act (a Smith predictor).
+
+In real time the command computed from the state at t_k reaches the actuators d ticks later and acts over
+[t_a, t_a + dt), t_a = t_k + d dt. The controller therefore steps on the arm *predicted* at t_a, with t_a as
+its reference time, so the command is for the interval it will actually act over.
+
+Prediction (:class:`StatePredictor`). Every command names the pose it drives each segment to, pose (+) xi dt
+(:attr:`~octo_ros.control.ControlOutput.local_T_next`, whose inverse kinematics are the set-points), from the
+pose it was computed from, keyed by the tick it acts up to. The actuators execute the commands in flight, so
+the arm at t_a is the arm measured at t_k moved by the moves of the commands acting in (t_k, t_a]:
+p_a = p_k + sum (p_to - p_from), R_a = prod (R_to R_from^T) R_k per segment (the Smith predictor: the
+measurement plus the model's response to what is in flight). Taking instead the pose predicted for t_a
+corrected by the error at t_k against the pose predicted for t_k counts an error twice: with d = 1 the
+prediction error then obeys e_{k+2} = e_{k+1} - e_k, on the unit circle, and near the fold it grew
+1.6x per tick in this package's loop. The prediction never runs forward kinematics: its poses are the
+commanded twists applied to the pose, so a segment at the fold stays on the branch it is heading for; a
+forward kinematics of predicted legs from the current pose can land on the other branch (DESIGN.md
+section 7: 4.2 mm rms and 47 mm max instead of 0.135 mm). The tip is predicted from the predicted local
+poses and the base frame recovered from the measured tip (Eq. 15), G_T_0 = G_T_tip,k (chain(local_T_k))^-1.
+
+Stability of the loop with delay (:func:`delay_gain_bound`). The discrete tip error with gain K, step dt
+and a command acting d ticks late obeys e_{k+1} = e_k - K dt e_{k-d}, characteristic polynomial
+z^(d+1) - z^d + K dt = 0. All roots lie inside the unit circle iff
+
+    K dt < 2 sin(pi / (2 (2 d + 1)))        (d = 0: 2;  1: 1;  2: 0.618;  3: 0.445;  4: 0.347)
+
+(the root leaves the circle at z = exp(i pi/(2d+1))). With the prediction on (and right) the controller
+sees no delay and the bound is the undelayed K dt < 2 (ControllerConfig asks K dt < 1, where the loop does
+not overshoot). The package runs K = 20 1/s at dt = 10 ms, K dt = 0.2: with the prediction on it is 10x
+inside the bound; without it the loop stays stable up to d = 7 ticks (70 ms, :func:`max_stable_delay`),
+but a stable delayed loop still lags the reference by d ticks of its motion, which prediction removes.
+
+Latency itself is measured in ticks from stamps (:class:`LatencyEstimator`): the tick a command was computed
+for and the tick the actuators first applied it.
+"""
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from octo_ros.control.resolution import apply_twists
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.se3 import inv_T, make_T
+
+# --------------------------------------------------------------------------- stability bound
+
+def delay_gain_bound(d):
+    """Largest stable K dt of the delayed loop e_{k+1} = e_k - K dt e_{k-d}: 2 sin(pi / (2 (2 d + 1))).
+
+    :param d: delay, whole ticks >= 0.
+    :return: the bound on K dt (dimensionless); the loop is stable for 0 < K dt < bound.
+    """
+    d = int(d)
+    if d < 0:
+        raise ValueError(f"delay must be >= 0 ticks, got {d}")
+    return 2.0 * math.sin(math.pi / (2.0 * (2 * d + 1)))
+
+
+def delay_loop_roots(gain_dt, d):
+    """Roots of the characteristic polynomial z^(d+1) - z^d + K dt of the delayed loop.
+
+    :param gain_dt: K dt.  :param d: delay, ticks.
+    :return: (d + 1,) complex roots; the loop is stable iff all have modulus < 1.
+    """
+    c = np.zeros(int(d) + 2)
+    c[0] += 1.0
+    c[1] -= 1.0
+    c[-1] += gain_dt
+    return np.roots(c)
+
+
+def max_stable_delay(gain_dt, d_max=1000):
+    """Largest delay d (ticks) for which the loop with gain K dt stays stable (-1 if none).
+
+    :param gain_dt: K dt > 0.  :param d_max: search limit, ticks.
+    :return: int d.
+    """
+    d = -1
+    while d + 1 <= d_max and gain_dt < delay_gain_bound(d + 1):
+        d += 1
+    return d
+
+
+# --------------------------------------------------------------------------- latency estimate
+
+class LatencyEstimator:
+    """Command latency in whole ticks, from stamps: a running quantile over the last ``window`` samples.
+
+    :param dt: tick, s.
+    :param window: number of samples kept.
+    :param quantile: in [0, 1]; 0.5 (median) ignores a minority of late or early outliers, higher values
+        follow the slow tail.
+    :param initial: estimate (ticks) before any sample.
+    :param max_ticks: largest estimate (ticks); larger samples count as this.
+    """
+
+    def __init__(self, dt, window=50, quantile=0.5, initial=0, max_ticks=50):
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a finite number > 0 s, got {dt!r}")
+        if not 0.0 <= quantile <= 1.0:
+            raise ValueError(f"quantile must be in [0, 1], got {quantile!r}")
+        self.dt = float(dt)
+        self.window = int(window)
+        self.quantile = float(quantile)
+        self.initial = int(initial)
+        self.max_ticks = int(max_ticks)
+        self.samples = []
+
+    def add(self, t_computed, t_applied):
+        """One sample: the command computed for (stamped with) the state at ``t_computed`` was first applied by
+        the actuators over the step starting at ``t_applied``.
+
+        :param t_computed: s.  :param t_applied: s.
+        :return: the sample, ticks (rounded; negative samples are refused with ValueError).
+        """
+        d = int(round((float(t_applied) - float(t_computed)) / self.dt))
+        if d < 0:
+            raise ValueError(f"a command cannot act before its state: t_applied {t_applied} < t_computed {t_computed}")
+        self.samples.append(min(d, self.max_ticks))
+        del self.samples[:-self.window]
+        return d
+
+    @property
+    def ticks(self):
+        """The latency estimate d, whole ticks (``initial`` before any sample)."""
+        if not self.samples:
+            return self.initial
+        return int(np.ceil(np.quantile(np.asarray(self.samples, dtype=float), self.quantile) - 1e-9))
+
+    @property
+    def seconds(self):
+        """The estimate in seconds, d dt."""
+        return self.ticks * self.dt
+
+
+# --------------------------------------------------------------------------- prediction
+
+def apply_displacements(local_T, moves):
+    """Local poses moved by a sequence of per-segment displacements, each the motion from one pose to another.
+
+    A move (T_from, T_to) moves segment i by p += p_to - p_from, R <- R_to R_from^T R (the motion of
+    :func:`~octo_ros.control.apply_twists`: a twist xi dt is the move (T, T (+) xi dt)).
+
+    :param local_T: (N, 4, 4) poses.  :param moves: iterable of ((N, 4, 4) T_from, (N, 4, 4) T_to).
+    :return: (N, 4, 4) moved poses.
+    """
+    p = local_T[:, :3, 3].copy()
+    R = local_T[:, :3, :3].copy()
+    for T_from, T_to in moves:
+        p += T_to[:, :3, 3] - T_from[:, :3, 3]
+        R = T_to[:, :3, :3] @ (np.swapaxes(T_from[:, :3, :3], 1, 2) @ R)
+    # back onto SO(3): one Newton step of the polar decomposition, X (3 I - X^T X) / 2. Without it the
+    # round-off of R_to R_from^T compounds through the predictions the next commands are computed from
+    # (it doubled every tick on a squat segment, and forward kinematics keeps a guess's skew)
+    R = 1.5 * R - 0.5 * (R @ (np.swapaxes(R, 1, 2) @ R))
+    return make_T(R, p)
+
+
+class Prediction(NamedTuple):
+    """The arm predicted at the time a command acts."""
+
+    local_T: np.ndarray   #: (N, 4, 4) predicted local poses at t_a
+    G_T_tip: np.ndarray   #: (4, 4) predicted tip pose at t_a
+    tick: int             #: t_a / dt
+    in_flight: int        #: number of ticks in (t_k, t_a] that a command in flight drives
+
+
+class StatePredictor:
+    """The Smith predictor's model of the arm: the measured state moved by its own commands in flight.
+
+    Each command sent is remembered, keyed by the tick it acts up to, as its set-points and feed-forward and as
+    the move it makes: from the pose it was computed from to the pose it drives the segment to (pose (+) xi dt,
+    whose inverse kinematics are its set-points). The arm at t_a is predicted tick by tick from the arm
+    measured at t_k: the legs as the actuators move them (``actuators``: "setpoints", the position actuators
+    of :mod:`octo_ros.sim.actuator` reach an on-time set-point; "rates", legs += rates dt within v_max; or
+    any model given as ``legs_after``), and each pose by
+    forward kinematics warm-started from the previous pose moved by the command's move
+    (:func:`apply_displacements`), as a segment finds its pose from its warm start. Where those legs have no
+    pose the move itself is the prediction.
+
+    Anchoring every prediction on the measurement carries an error measured at t_k (a lost or clamped
+    command) once. Taking instead the pose predicted for t_a corrected by the error at t_k against the pose
+    predicted for t_k counts it twice: with d = 1 the prediction error then obeys e_{k+2} = e_{k+1} - e_k, on
+    the unit circle, and grew 1.6x per tick in the package's loop. Predicting by the moves alone (no forward
+    kinematics) leaves the legs the actuators integrate; forward kinematics from the moved pose finds the
+    pose those legs have, on the branch the segment is heading for.
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
+    :param dt: tick, s.
+    :param limits: :class:`~octo_ros.control.LegLimits` the actuators obey, or None.
+    :param actuators: "setpoints" | "rates", how the legs follow a command.
+    :param legs_after: callable(tick, legs, setpoints, rates) -> legs at ``tick`` from ``legs`` at tick - 1
+        under a command delivered on time (replaces ``actuators``; e.g. a
+        :class:`~octo_ros.sim.actuator.PositionActuators` emulation, which lives a layer above).
+    """
+
+    def __init__(self, arm, dt, limits=None, actuators="setpoints", legs_after=None):
+        if actuators not in ("setpoints", "rates"):
+            raise ValueError(f"actuators must be 'setpoints' or 'rates', got {actuators!r}")
+        self.arm = arm
+        self.dt = float(dt)
+        self.limits = limits
+        self.actuators = actuators
+        self.legs_after = legs_after
+        self.reset()
+
+    def reset(self):
+        """Forget every command."""
+        self.sent = {}   # tick -> (from (N, 4, 4), to (N, 4, 4), setpoints (N, 6), rates (N, 6))
+
+    def tick_of(self, t):
+        """The tick number of a time, round(t / dt)."""
+        return int(round(float(t) / self.dt))
+
+    def remember(self, tick, local_T_from, local_T_to, setpoints, rates):
+        """A command was sent that acts over the tick ending at ``tick`` (replacing an older one for it).
+
+        :param tick: int.  :param local_T_from: (N, 4, 4) pose it was computed from (at tick - 1).
+        :param local_T_to: (N, 4, 4) pose it drives the arm to.  :param setpoints: (N, 6) its set-points, m.
+        :param rates: (N, 6) its feed-forward, m/s.
+        """
+        self.sent[int(tick)] = tuple(np.array(x, dtype=float) for x in (local_T_from, local_T_to, setpoints, rates))
+
+    def _legs_after(self, tick, legs, setpoints, rates):
+        """Legs at ``tick`` from ``legs`` at tick - 1 under a command delivered on time."""
+        if self.legs_after is not None:
+            return self.legs_after(tick, legs, setpoints, rates)
+        if self.actuators == "setpoints":
+            return setpoints      # the position actuators reach an on-time set-point within v_max
+        lim = self.limits
+        nxt = legs + (rates if lim is None else np.clip(rates, -lim.v_max, lim.v_max)) * self.dt
+        if lim is not None:       # a leg moving past a length limit stops there (ArmSimulator.step)
+            nxt = np.where((nxt < lim.l_min) & (nxt < legs), np.maximum(np.minimum(lim.l_min, legs), nxt), nxt)
+            nxt = np.where((nxt > lim.l_max) & (nxt > legs), np.minimum(np.maximum(lim.l_max, legs), nxt), nxt)
+        return nxt
+
+    def predict(self, t_k, local_T_k, G_T_tip_k, t_a):
+        """The arm at t_a >= t_k from the state measured at t_k and the commands in flight.
+
+        :param t_k: time of the measurement, s.  :param local_T_k: (N, 4, 4) measured local poses.
+        :param G_T_tip_k: (4, 4) measured tip pose.  :param t_a: time the next command will act from, s.
+        :return: a :class:`Prediction` (the measurement itself when no command in flight acts before t_a).
+        """
+        k, a = self.tick_of(t_k), self.tick_of(t_a)
+        if a < k:
+            raise ValueError(f"t_a = {t_a} precedes the measurement t_k = {t_k}")
+        for j in [j for j in self.sent if j <= k]:
+            del self.sent[j]      # already in the measurement
+        local_T_k = np.asarray(local_T_k, dtype=float)
+        G_T_tip_k = np.asarray(G_T_tip_k, dtype=float)
+        ticks = sorted(j for j in self.sent if j <= a)
+        if not ticks:
+            return Prediction(local_T_k.copy(), G_T_tip_k.copy(), a, 0)
+        arm = self.arm
+        T = local_T_k
+        legs = arm.leg_lengths(T)
+        for j in ticks:
+            T_from, T_to, setpoints, rates = self.sent[j]
+            guess = apply_displacements(T, ((T_from, T_to),))
+            legs = self._legs_after(j, legs, setpoints, rates)
+            try:
+                T = arm.forward_local(legs, guess=guess)
+            except UnreachableLegsError:
+                T, legs = guess, arm.leg_lengths(guess)
+        G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])      # base frame recovered by Eq. 15
+        return Prediction(T, G_T_0 @ arm.chain(T)[-1], a, len(ticks))
+
+
+class Command(NamedTuple):
+    """A latency-compensated command: H set-points (t*_h, Q*_h, v_h), h = 1..H, and what it was computed from."""
+
+    output: object          #: the :class:`~octo_ros.control.ControlOutput` of the step (reference time t_a)
+    t_act: float            #: t_a, the time the command acts from, s
+    stamps: np.ndarray      #: (H,) t_a + h dt, the times the set-points are for, s
+    setpoints: np.ndarray   #: (H, N, 6) leg set-points Q*_h = IK(pose_h), m
+    rates: np.ndarray       #: (H, N, 6) feed-forward rates v_h, m/s (v_1 = the output's leg rates)
+    poses: np.ndarray       #: (H, N, 4, 4) poses the set-points are the inverse kinematics of
+    prediction: Prediction  #: the arm predicted at t_a the output was computed from
+
+
+class LatencyCompensator:
+    """An :class:`~octo_ros.control.ArmController` stepped on the arm predicted at the time its command acts.
+
+    Each :meth:`step` predicts the arm at t_a = t_k + latency from the measurement at t_k and the commands in
+    flight (:class:`StatePredictor`), steps the controller at the reference time t_a on that prediction, and
+    returns the set-points for t_a + dt (and, with ``horizon`` H > 1, for t_a + 2 dt ... t_a + H dt: the
+    step's twists applied again, so that a later set-point covers a lost command). With latency 0 it is the
+    controller itself (lock-step).
+
+    :param controller: the :class:`~octo_ros.control.ArmController` (its config.dt is the tick).
+    :param latency: ticks d between the state and the start of the interval its command acts over (or a
+        :class:`LatencyEstimator`, read at every step).
+    :param horizon: H, set-points per command (>= 1).
+    :param actuators: "setpoints" | "rates", how the actuators follow a command (:class:`StatePredictor`).
+    :param legs_after: the actuators' model for the predictor (:class:`StatePredictor`), or None.
+    """
+
+    def __init__(self, controller, latency=0, horizon=1, actuators="setpoints", legs_after=None):
+        self.controller = controller
+        self.dt = float(controller.config.dt)
+        self.latency = latency
+        self.horizon = int(horizon)
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1 set-point, got {horizon!r}")
+        self.predictor = StatePredictor(controller.arm, self.dt, controller.config.limits, actuators, legs_after)
+
+    def reset(self):
+        """Forget the commands in flight (the controller's own progress is reset by controller.reset())."""
+        self.predictor.reset()
+
+    @property
+    def delay(self):
+        """Current latency estimate, ticks."""
+        lat = self.latency
+        return int(lat.ticks) if isinstance(lat, LatencyEstimator) else int(lat)
+
+    def step(self, t, G_T_tip, local_T, locked=None, t_act=None):
+        """One control step on the arm predicted at t_a.
+
+        :param t: time of the measurement t_k, s.  :param G_T_tip: (4, 4) measured tip pose.
+        :param local_T: (N, 4, 4) measured local poses.
+        :param locked: (N,) bool, segments held still, or None.
+        :param t_act: t_a, s (default t_k + delay dt).
+        :return: a :class:`Command`; set-points of a stopped or done output hold the predicted poses.
+        """
+        dt = self.dt
+        t_a = t + self.delay * dt if t_act is None else float(t_act)
+        local_T = np.asarray(local_T, dtype=float)
+        if local_T.shape != (self.controller.arm.N, 4, 4) or not np.all(np.isfinite(local_T)) \
+                or not np.all(np.isfinite(G_T_tip)):
+            out = self.controller.step(t_a, G_T_tip, local_T, locked=locked)   # stops with its reason
+            pred = Prediction(local_T, np.asarray(G_T_tip, dtype=float), self.predictor.tick_of(t_a), 0)
+        else:
+            pred = self.predictor.predict(t, local_T, G_T_tip, t_a)
+            out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)
+        return self._plan(out, t_a, pred)
+
+    def _plan(self, out, t_a, pred):
+        dt, H, arm = self.dt, self.horizon, self.controller.arm
+        a = self.predictor.tick_of(t_a)
+        stamps = (a + np.arange(1, H + 1)) * dt
+        if out.leg_setpoints is None:
+            nan = np.full((H, arm.N, 6), np.nan)
+            return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
+        poses = [out.local_T_next]
+        setpoints = [out.leg_setpoints]
+        rates = [out.leg_rates]
+        for _ in range(1, H):
+            poses.append(apply_twists(poses[-1], out.twists, dt))
+            setpoints.append(arm.leg_lengths(poses[-1]))
+            rates.append((setpoints[-1] - setpoints[-2]) / dt)
+        froms = [pred.local_T] + poses[:-1]
+        for h in range(H):
+            self.predictor.remember(a + h + 1, froms[h], poses[h], setpoints[h], rates[h])
+        return Command(out, t_a, stamps, np.stack(setpoints), np.stack(rates), np.stack(poses), pred)

@@ -1,0 +1,140 @@
+"""Latency compensation (octo_ros.control.latency), ROS-free: the stability bound of the delayed loop, the
+latency estimator and the Smith predictor."""
+import numpy as np
+import pytest
+
+from octo_ros.control import ArmController, ControllerConfig
+from octo_ros.control.latency import (
+    LatencyCompensator,
+    LatencyEstimator,
+    StatePredictor,
+    delay_gain_bound,
+    delay_loop_roots,
+    max_stable_delay,
+)
+from octo_ros.kinematics import ArmModel
+from octo_ros.sim import ArmSimulator
+from octo_ros.trajectories import get_trajectory
+
+DT = 0.01
+
+
+# --------------------------------------------------------------------------- stability bound
+
+@pytest.mark.parametrize("d", range(5))
+def test_delay_bound_is_where_a_root_crosses_the_unit_circle(d):
+    """z^(d+1) - z^d + K dt = 0 has every root inside the unit circle iff K dt < 2 sin(pi / (2 (2d + 1)))."""
+    bound = delay_gain_bound(d)
+    assert bound == pytest.approx(2 * np.sin(np.pi / (2 * (2 * d + 1))))
+    assert np.max(np.abs(delay_loop_roots(0.999 * bound, d))) < 1.0
+    assert np.max(np.abs(delay_loop_roots(1.001 * bound, d))) > 1.0
+    # a brute-force scan of K dt agrees with the closed form
+    g = np.linspace(0.001, 2.2, 2200)
+    stable = [np.max(np.abs(delay_loop_roots(x, d))) < 1.0 for x in g]
+    assert g[np.argmin(stable)] == pytest.approx(bound, abs=2e-3)
+    # and the recurrence itself decays inside the bound, grows outside
+    for gain_dt, grows in ((0.95 * bound, False), (1.05 * bound, True)):
+        e = [1.0] * (d + 1)
+        for _ in range(4000):
+            e.append(e[-1] - gain_dt * e[-1 - d])
+        assert (abs(e[-1]) > 1.0) == grows
+
+
+def test_delay_bound_values_and_the_package_gain():
+    assert delay_gain_bound(0) == pytest.approx(2.0)
+    assert delay_gain_bound(1) == pytest.approx(1.0)
+    assert [round(delay_gain_bound(d), 3) for d in (2, 3, 4)] == [0.618, 0.445, 0.347]
+    # K = 20 1/s, dt = 10 ms: K dt = 0.2, stable without prediction up to 7 ticks of delay
+    assert max_stable_delay(20.0 * 0.01) == 7
+    assert max_stable_delay(1.5) == 0 and max_stable_delay(2.5) == -1
+
+
+# --------------------------------------------------------------------------- latency estimate
+
+def test_latency_estimator_measures_ticks_from_stamps():
+    est = LatencyEstimator(DT, window=20, initial=1)
+    assert est.ticks == 1
+    for k in range(30):
+        est.add(k * DT, (k + 2) * DT + 1e-4)          # jitter well below a tick
+    assert est.ticks == 2 and est.seconds == pytest.approx(0.02)
+    for k in range(5):                                 # a minority of late samples: the median ignores them
+        est.add(k * DT, (k + 9) * DT)
+    assert est.ticks == 2
+    for k in range(20):                                # the window forgets
+        est.add(k * DT, (k + 3) * DT)
+    assert est.ticks == 3
+    assert LatencyEstimator(DT, quantile=1.0, max_ticks=4).add(0.0, 1.0) == 100
+    with pytest.raises(ValueError):
+        est.add(0.05, 0.04)
+
+
+# --------------------------------------------------------------------------- prediction
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel.from_preset("paper", segments=20)
+
+
+def _controller(arm, mode="tracking"):
+    return ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode=mode, dt=DT))
+
+
+def test_latency_zero_is_the_controller_itself(arm):
+    a, b = _controller(arm), _controller(arm)
+    comp = LatencyCompensator(b, latency=0)
+    sim = ArmSimulator(arm, DT)
+    for _ in range(5):
+        out = a.step(sim.t, sim.G_T[-1], sim.local_T)
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        assert np.array_equal(out.leg_rates, cmd.output.leg_rates)
+        assert np.array_equal(cmd.setpoints[0], out.leg_setpoints) and cmd.stamps[0] == pytest.approx(sim.t + DT)
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+
+
+@pytest.mark.parametrize("delay", [1, 3])
+def test_prediction_is_the_arm_at_the_time_the_command_acts(arm, delay):
+    """Commands in flight for d ticks, through the actuators: the arm predicted at t_k + d dt is the arm the
+    simulator reaches then, through the first 0.6 s of the ellipse from the paper home, while segments move
+    across the fold (segment 6 starts on it)."""
+    ctrl = _controller(arm)
+    comp = LatencyCompensator(ctrl, latency=delay, horizon=2)
+    sim = ArmSimulator(arm, DT, limits=ctrl.config.limits)
+    preds, arriving, crossed = {}, {}, 0
+    branch = arm.branch(sim.local_T)
+    for k in range(60):
+        if k in preds:
+            assert np.abs(preds.pop(k) - sim.local_T).max() < 1e-8
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        assert cmd.t_act == pytest.approx(sim.t + delay * DT)
+        assert cmd.prediction.in_flight == (min(k, delay) if k else 0)
+        for poses, setpoints in zip(cmd.poses, cmd.setpoints):
+            assert np.allclose(arm.leg_lengths(poses), setpoints, atol=1e-12)
+        preds[k + delay] = cmd.prediction.local_T
+        arriving[k + delay] = cmd
+        c = arriving.pop(k, None)
+        if c is not None:
+            sim.command(c.stamps, c.setpoints, c.rates)
+        sim.step_command()
+        b = arm.branch(sim.local_T)
+        crossed += int(np.count_nonzero(b != branch))
+        branch = b
+    assert crossed >= 1
+
+
+def test_prediction_carries_a_measured_error_once(arm):
+    """A command lost in flight: the arm lags; the next prediction starts from the measurement, so the
+    lag is in it (not counted twice) and the set-points bring the arm back."""
+    pred = StatePredictor(arm, DT)
+    T0 = arm.home_local_T()
+    T1 = T0.copy()
+    T1[:, 2, 3] += 1e-4
+    L1 = arm.leg_lengths(T1)
+    pred.remember(1, T0, T1, L1, (L1 - arm.leg_lengths(T0)) / DT)
+    tip0 = arm.chain(T0)[-1]
+    p = pred.predict(0.0, T0, tip0, DT)
+    assert np.abs(p.local_T - T1).max() < 1e-10 and p.in_flight == 1
+    assert np.allclose(p.G_T_tip, arm.chain(T1)[-1], atol=1e-10)
+    # the command for tick 1 was lost: measured at tick 1, the arm is still at T0; nothing is in flight
+    p = pred.predict(DT, T0, tip0, DT)
+    assert np.array_equal(p.local_T, T0) and p.in_flight == 0
