@@ -1,0 +1,69 @@
+"""The ROS-free model of the real-time loop (octo_ros.sim.delayed): dt = 10 ms, the ellipse, tracking,
+N = 20, the paper preset, the command computed from state k acting over [t_{k+d}, t_{k+d+1})."""
+import numpy as np
+import pytest
+
+from octo_ros.control import ArmController, ControllerConfig
+from octo_ros.kinematics import ArmModel
+from octo_ros.sim import run
+from octo_ros.sim.delayed import run_delayed
+from octo_ros.trajectories import get_trajectory
+
+DT = 0.01
+_CACHE = {}
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel.from_preset("paper", segments=20)
+
+
+def _controller(arm):
+    return ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode="tracking", dt=DT))
+
+
+def _lock_step(arm):
+    if "lock" not in _CACHE:
+        _CACHE["lock"] = run(arm, _controller(arm), time_limit=30.0)
+    return _CACHE["lock"]
+
+
+def _finite(res):
+    assert np.all(np.isfinite(res.tip)) and res.summary["nonfinite_steps"] == 0
+
+
+def test_no_delay_is_lock_step(arm):
+    lock = _lock_step(arm)
+    res = run_delayed(arm, _controller(arm), delay=0, time_limit=30.0)
+    assert len(res.tip) == len(lock.tip)
+    assert np.max(np.linalg.norm(res.tip - lock.tip, axis=1)) <= 1e-9
+    assert res.summary["rmse_time_m"] == pytest.approx(lock.summary["rmse_time_m"], rel=1e-6)
+
+
+@pytest.mark.parametrize("semantics", ["setpoints", "rates"])
+def test_one_tick_late_with_prediction_tracks_as_lock_step(arm, semantics):
+    lock = _lock_step(arm).summary["rmse_time_m"]
+    res = run_delayed(arm, _controller(arm), delay=1, semantics=semantics, predict=True, time_limit=30.0)
+    s = res.summary
+    assert res.converged, res.stop_reason
+    assert s["rmse_time_m"] <= 2.0 * lock
+    assert s["unreachable_steps"] == 0
+    _finite(res)
+
+
+def test_lost_commands_with_setpoints_keep_legs_reachable(arm):
+    lock = _lock_step(arm).summary["rmse_time_m"]
+    res = run_delayed(arm, _controller(arm), delay=1, semantics="setpoints", predict=True, loss=0.05, seed=1,
+                      horizon=2, time_limit=30.0)
+    s = res.summary
+    assert res.converged and s["lost_commands"] > 10
+    assert s["unreachable_steps"] == 0
+    assert s["rmse_time_m"] <= 3.0 * lock
+    _finite(res)
+
+
+def test_one_tick_late_bare_rates_without_prediction_reach_unreachable_legs(arm):
+    """The failure the set-points and the prediction remove (DESIGN.md section 7)."""
+    res = run_delayed(arm, _controller(arm), delay=1, semantics="rates", predict=False, time_limit=30.0)
+    assert res.summary["unreachable_steps"] > 0
+    assert res.summary["rmse_time_m"] > 10 * _lock_step(arm).summary["rmse_time_m"]
