@@ -458,12 +458,20 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     """A segment lost during the run travels in the chain as an all-NaN pose (bridged by its neighbour):
     the replay keeps its last pose, as the live collector does, instead of failing on the NaN."""
     import numpy as np
-    from geometry_msgs.msg import PoseArray
+    from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion
     from rclpy.serialization import serialize_message
+    from std_msgs.msg import Header
 
     from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.kinematics.quaternion import matrix_pq
     from octo_ros.recording.replay import RunRebuilder
-    from octo_ros.ros.conversions import matrices_to_pose_array
+    from octo_ros.ros.conversions import ns_to_time
+
+    def pose_array(Ts, stamp_ns, frame_id):
+        rows = [matrix_pq(T).tolist() for T in Ts]
+        return PoseArray(header=Header(stamp=ns_to_time(stamp_ns), frame_id=frame_id),
+                         poses=[Pose(position=Point(x=r[0], y=r[1], z=r[2]),
+                                     orientation=Quaternion(x=r[3], y=r[4], z=r[5], w=r[6])) for r in rows])
 
     s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
     rb = RunRebuilder(s)
@@ -471,9 +479,9 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     home = s.arm.home_local_T()
     ctrl = {"status": "tracking", "waypoint": 0, "step": 0}
     tip, target = np.zeros(3), np.zeros(3)
-    first = serialize_message(matrices_to_pose_array(home, 0, "base"))
+    first = serialize_message(pose_array(home, 0, "base"))
     rb._record(0, {"chain": first, "ctrl": ctrl, "tip": tip, "target": target})
-    gap = matrices_to_pose_array(home, 10_000_000, "base")
+    gap = pose_array(home, 10_000_000, "base")
     p = gap.poses[2]
     p.position.x = p.position.y = p.position.z = float("nan")
     p.orientation.x = p.orientation.y = p.orientation.z = p.orientation.w = float("nan")

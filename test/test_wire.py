@@ -18,7 +18,6 @@ from octo_ros.kinematics.quaternion import (  # noqa: E402
     pq_matrix,
 )
 from octo_ros.ros import diagnostics as diag  # noqa: E402
-from octo_ros.ros.conversions import check_pose_stamped  # noqa: E402
 from octo_ros.ros.guard import GAP_ROW, chain_rows_problem  # noqa: E402
 from octo_ros.ros.wire import (  # noqa: E402
     Status,
@@ -85,15 +84,19 @@ def test_transform_layout_reads_only_the_expected_frames():
     assert layout.read(data[:-8]) is None and layout.read(b"") is None
 
 
-def test_pose_checks_word_their_reasons_as_the_message_checks():
+def test_pose_checks_word_their_reasons():
     good = (0.1, 0.2, 0.3, 0.0, 0.0, math.sin(0.2), math.cos(0.2))
     assert pose_row_problem(good, DEFAULT_UNIT_TOL) is None
-    cases = [((np.inf, 0, 0, 0, 0, 0, 1), "position"), ((0, 0, 0, np.nan, 0, 0, 1), "quaternion"),
-             ((0, 0, 0, 0.1, 0, 0, 1), "non-unit")]
-    for pq, word in cases:
-        reason = pose_row_problem(pq, DEFAULT_UNIT_TOL)
-        m = deserialize_message(encode_pose_stamped(0, "world", pq), PoseStamped)
-        assert reason == check_pose_stamped(m, "world") and word in reason
+    cases = [((np.inf, 0, 0, 0, 0, 0, 1), "position (inf, 0.0, 0.0) holds NaN or inf"),
+             ((0, 0, 0, np.nan, 0, 0, 1), "quaternion (nan, 0.0, 0.0, 1.0) holds NaN or inf"),
+             ((0, 0, 0, 0.1, 0, 0, 1), "non-unit quaternion, |q| = 1.00498756 (tolerance 1e-06)")]
+    for pq, expected in cases:
+        assert pose_row_problem(pq, DEFAULT_UNIT_TOL) == expected
+        frame, got = decode_pose_stamped(encode_pose_stamped(0, "world", pq))[1:]
+        assert pose_stamped_problem(frame, got, "world", DEFAULT_UNIT_TOL) == expected   # through the wire
+    near = (0, 0, 0, 0, 0, 0, 1.0 + 5e-7)
+    assert pose_row_problem(near, DEFAULT_UNIT_TOL) is None
+    assert pose_row_problem(near, 1e-8) == "non-unit quaternion, |q| = 1.0000005 (tolerance 1e-08)"
     assert pose_stamped_problem("map", good, "world", DEFAULT_UNIT_TOL) == "frame_id 'map', expected 'world'"
     assert pose_stamped_problem("world", good, "world", DEFAULT_UNIT_TOL) is None
 
