@@ -23,7 +23,7 @@ setup(
         # rosbags writes rosbag2 bags (metadata.yaml, Jazzy message definitions); mcap writes and
         # stream-reads the MCAP file under it (octo_ros.recording)
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "rosbags>=0.11,<0.12", "mcap>=1.6,<2"],
-        "test": ["pytest>=7"],
+        "test": ["pytest>=7", "ruff>=0.5"],
     },
     zip_safe=True,
     maintainer="octo_ros developers",

@@ -5,6 +5,8 @@
 # values (K = 20, gamma = 0.05, m = 21) with the tracking duration T = 5 s and dt = 1 ms.
 /**:
   ros__parameters:
+    dt: 0.001                  # the step: control period of the controller and step of the simulator, one value
+                               # for both (the simulator node reads it too), s, [1e-06, 1] [read-only]
     controller:
       ## Reference and redundancy resolution
       mode: switching          # switching (Eq. 21: waypoint to waypoint) | tracking (p_d(t) over duration, with
@@ -17,7 +19,6 @@
       gamma: 0.05              # switching radius of Eq. 21, m, [1e-06, 10]
       waypoints: 21            # m, number of waypoints of Eq. 20 (start and end included), [2, 100000]
       duration: 5.0            # T, duration of the tracking phase (mode tracking), s, [0.001, 3600]
-      dt: 0.001                # control period and simulation step, s, [1e-06, 1]
       start_tolerance: 1.0e-05 # tracking starts (regulate ends) this close to the point, m, [1e-09, 1]
       regulate_timeout: 10.0   # give up regulating to the start point after this long, s, [0.001, 3600]
 

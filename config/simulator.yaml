@@ -1,15 +1,15 @@
 # The simulator node (octo_ros/nodes/simulator.py), in ROS 2 parameter-file format:
 #   python -m octo_ros.nodes.simulator --ros-args --params-file config/arm.yaml --params-file config/limits.yaml \
 #       --params-file config/simulator.yaml
-# Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml; these are its own parameters,
-# with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator dt`).
+# Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml, its dt (shared with the controller)
+# from config/controller.yaml; these are its own parameters,
+# with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator realtime`).
 # scripts/launch_arm.py reads this file too; its --dt, --time-limit, --trajectory and --realtime win.
 # The section is /** (every node), as in arm.yaml: a node-specific section (/**/simulator) would not be
 # overridden by a later `-p name:=value` in rcl once a /** file came first. The controller declares
 # trajectory, diagnostics_period and qos_depth too and shares these values; no other node declares the rest.
 /**:
   ros__parameters:
-    dt: 0.001  # Simulation step, s. ([1e-06, 1]) [read-only]
     realtime: false  # Step on a timer at 1/dt instead of lock-step. [read-only]
     trajectory: "ellipse"  # Reference curve published on simulator/reference: a builtin name (line, ellipse, sinusoid, reach, fetch) or a CSV path. [read-only]
     reference_points: 400  # Points of the published reference Path. ([2, 100000])

@@ -202,10 +202,10 @@ def test_controller_reports_a_simulator_step_other_than_its_dt(ros_context, sim_
         if sim_dt_factor == 1:
             assert ctrl.dt_problem == "" and all(r[3]["dt_problem"] == "" for r in ctrl_reports)
         else:
-            assert ctrl.dt_problem.startswith("the states answered are at least 0.01 s apart but controller.dt = "
+            assert ctrl.dt_problem.startswith("the states answered are at least 0.01 s apart but the controller's dt = "
                                               "0.005 s")
             late = [r for r in ctrl_reports if r[3]["dt_problem"]]
-            assert late and late[-1][1] in (b"\x01", 1) and "controller.dt = 0.005 s" in late[-1][2]
+            assert late and late[-1][1] in (b"\x01", 1) and "the controller's dt = 0.005 s" in late[-1][2]
     finally:
         for n in [collector, io] + nodes:
             n.destroy_node()

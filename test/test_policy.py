@@ -6,7 +6,7 @@ import pytest
 from octo_ros.kinematics import ArmModel, exp_so3, make_T
 from octo_ros.kinematics.chain import chain, recover_local
 from octo_ros.kinematics.quaternion import matrix_pq, pq_to_matrices
-from octo_ros.policy import LimitWatch, LockStepBarrier, SegmentLossPolicy, StampPairing, StepCheck
+from octo_ros.policy import Condition, LimitWatch, LockStepBarrier, SegmentLossPolicy, StampPairing, StepCheck
 
 RNG = np.random.default_rng(5)
 
@@ -157,3 +157,25 @@ def test_barrier_steps_when_every_segment_answered_or_is_lost():
     assert b.rejoin(1) and not b.rejoin(1)
     assert not b.offer(0, np.ones(6))              # waits for segment 2 again, not for 3 (still lost)
     assert b.offer(1, np.ones(6))
+
+
+# --------------------------------------------------------------------------- conditions
+
+def test_condition_speaks_when_it_starts_and_when_it_ends_with_a_count():
+    c = Condition()
+    said = [c.update(present, t * 0.01, "segment_03") for t, present in
+            enumerate([False, True, True, True, False, False, True, False])]
+    kinds = [(e.kind, e.steps) for e in said if e is not None]
+    assert kinds == [("started", 1), ("ended", 3), ("started", 1), ("ended", 1)]
+    ended = [e for e in said if e is not None and e.kind == "ended"][0]
+    assert ended.episodes == 1 and abs(ended.duration - 0.02) < 1e-12
+    assert "ended after 3 step(s)" in ended.text("holding") and "segment_03" in ended.text("holding")
+    assert c.total_steps == 4 and c.episodes == 2
+
+
+def test_condition_hysteresis_merges_flickers():
+    c = Condition(hysteresis=2)
+    seq = [True, False, True, False, False, True, False, False, False]
+    events = [c.update(p, float(t)) for t, p in enumerate(seq)]
+    assert [e.kind for e in events if e is not None] == ["started", "ended"]
+    assert c.episodes == 1 and c.total_steps == 3

@@ -477,7 +477,9 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     rb = RunRebuilder(s)
     rb._now = 0.0
     home = s.arm.home_local_T()
-    ctrl = {"status": "tracking", "waypoint": 0, "step": 0}
+    from octo_ros.ros.report import ControllerReport
+
+    ctrl = ControllerReport(status="tracking", waypoint=0, step=0)
     tip, target = np.zeros(3), np.zeros(3)
     first = serialize_message(pose_array(home, 0, "base"))
     rb._record(0, {"chain": first, "ctrl": ctrl, "tip": tip, "target": target})
@@ -486,7 +488,7 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     p.position.x = p.position.y = p.position.z = float("nan")
     p.orientation.x = p.orientation.y = p.orientation.z = p.orientation.w = float("nan")
     assert isinstance(gap, PoseArray)
-    rb._record(10_000_000, {"chain": serialize_message(gap), "ctrl": {**ctrl, "step": 1}, "tip": tip,
-                            "target": target})
+    ctrl1 = ControllerReport(status="tracking", waypoint=0, step=1)
+    rb._record(10_000_000, {"chain": serialize_message(gap), "ctrl": ctrl1, "tip": tip, "target": target})
     assert len(rb.log.t) == 2 and rb.log.vol_drift <= 1e-15 and rb.log.fold_crossings == 0
     assert np.array_equal(rb.last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])

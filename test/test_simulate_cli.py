@@ -68,7 +68,7 @@ def test_tracking_run_writes_its_outputs(tmp_path):
     assert s["rmse_time_pct_L0"] == pytest.approx(100 * s["rmse_time_m"] / 5.0)
     assert s["volume_drift_max"] <= 1e-9
     assert s["waypoints_reached"] is None
-    assert s["parameters"]["arm.segments"] == 10 and s["parameters"]["controller.dt"] == 0.002
+    assert s["parameters"]["arm.segments"] == 10 and s["parameters"]["dt"] == 0.002
     assert 5.0 < s["sim_time_s"] < 7.0
 
     with open(out / "tip.csv") as f:
@@ -306,16 +306,16 @@ def test_config_files_hold_the_spec_defaults(file, group):
 def test_paper_values_are_the_defaults():
     v = settings.defaults()
     assert (v["arm.segments"], v["controller.gain"], v["controller.gamma"], v["controller.waypoints"],
-            v["controller.duration"], v["controller.dt"]) == (20, 20.0, 0.05, 21, 5.0, 1e-3)
+            v["controller.duration"], v["dt"]) == (20, 20.0, 0.05, 21, 5.0, 1e-3)
     assert settings.default_config_paths() == [REPO / "config" / f for f in settings.CONFIG_FILES]
     arm = settings.arm_from(v)
     limits = settings.leg_limits_from(v)
     cfg = settings.controller_config_from(v, limits)
     assert (arm.N, arm.preset, arm.alpha) == (20, "paper", 0.95)
     assert cfg.limits == limits and cfg.mode == "switching" and cfg.resolution == "twist"
-    # every spec documents a unit or its choices, and names stay under the three groups
+    # every spec documents a unit or its choices, and names stay under the three groups (and the one step, dt)
     for spec in settings.ALL_SPECS:
-        assert spec.name.split(".")[0] in ("arm", "controller", "limits")
+        assert spec.name == "dt" or spec.name.split(".")[0] in ("arm", "controller", "limits")
         assert spec.description.endswith(".")
         assert spec.choices or spec.kind == "bool" or spec.min is not None
 

@@ -50,7 +50,7 @@ OPTION_PARAMS = {
     "--preset": ("preset", "arm.preset"),
     "--controller": ("controller", "controller.mode"),
     "--resolution": ("resolution", "controller.resolution"),
-    "--dt": ("dt", "controller.dt"),
+    "--dt": ("dt", "dt"),
     "--gain": ("gain", "controller.gain"),
     "--gamma": ("gamma", "controller.gamma"),
     "--waypoints": ("waypoints", "controller.waypoints"),
@@ -101,7 +101,7 @@ def build_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--resolution", choices=RESOLUTIONS,
                    help="redundancy resolution (controller.resolution" + dflt("controller.resolution") + ")")
     p.add_argument("--dt", type=float, metavar="S",
-                   help="control period and simulation step, s (controller.dt" + dflt("controller.dt") + ")")
+                   help="control period and simulation step, s (dt" + dflt("dt") + ")")
     p.add_argument("--gain", type=float, metavar="K",
                    help="controller gain K, 1/s (controller.gain" + dflt("controller.gain") + ")")
     p.add_argument("--gamma", type=float, metavar="G",

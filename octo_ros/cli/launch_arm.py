@@ -20,6 +20,8 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from octo_ros.cli.common import UserError, build_parser, finish_run, progress_printer, run_main, settings_from_args
+from octo_ros.ros.names import DEFAULT_NAMESPACE, EXECUTORS
+from octo_ros.spec.settings import config_dir
 
 PROG = "launch_arm"
 DESCRIPTION = ("Run the octopus arm's node graph (simulator, one node per segment, tip camera, controller; "
@@ -30,9 +32,6 @@ _NAMESPACE = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 def _parser():
-    from octo_ros.ros.executor import EXECUTORS
-    from octo_ros.ros.names import DEFAULT_NAMESPACE
-
     p = build_parser(PROG, DESCRIPTION)
     p.add_argument("--processes", action="store_true",
                    help="one OS process per node (python -m octo_ros.nodes.X) over DDS; this process hosts the "
@@ -54,8 +53,6 @@ def _node_config_files(args, s):
     """Parameter files read for the nodes: --config as given, else the package's config/*.yaml."""
     if getattr(args, "config", None):
         return list(args.config)
-    from octo_ros.spec.settings import config_dir
-
     d = config_dir()
     files = list(s.info.get("config_files", []))
     if d is not None:
@@ -69,8 +66,8 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         raise UserError(f"argument --namespace: {args.namespace!r} is not a ROS namespace (letters, digits and "
                         "underscores, segments separated by '/', not starting with a digit)")
     s = settings_from_args(args)
-    try:
-        from octo_ros.launch.graph import GraphError, GraphOptions, run_graph
+    try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
+        from octo_ros.launch import GraphError, GraphOptions, run_graph
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
                         "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None

@@ -14,6 +14,8 @@ import sys
 from typing import Optional, Sequence
 
 from octo_ros.cli.common import build_parser, finish_run, progress_printer, run_main, settings_from_args
+from octo_ros.control import ArmController
+from octo_ros.sim import run
 
 PROG = "simulate"
 DESCRIPTION = ("Run the octopus arm's tip controller on a reference trajectory in the ROS-free simulation "
@@ -21,9 +23,6 @@ DESCRIPTION = ("Run the octopus arm's tip controller on a reference trajectory i
 
 
 def _simulate(argv: Optional[Sequence[str]]) -> int:
-    from octo_ros.control import ArmController
-    from octo_ros.sim import run
-
     parser = build_parser(PROG, DESCRIPTION)
     args = parser.parse_args(None if argv is None else list(argv))
     s = settings_from_args(args)

@@ -136,7 +136,7 @@ def pq_to_matrices(pq: np.ndarray) -> np.ndarray:
     R = (w^2 - v.v) I + 2 v v^T + 2 w [v] for the normalised q = (v, w): the formula of
     :func:`quaternion_to_rotation` in a third of the numpy calls.
 
-    :raises ValueError: (one line) naming the first bad row.
+    :raises ValueError: (one line) naming a bad row: the first with NaN or inf, else the least unit quaternion.
     """
     pq = np.asarray(pq, dtype=float).reshape(-1, 7)
     if not np.isfinite(pq).all():

@@ -53,7 +53,10 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     params = node_parameters(settings, options)
     context = rclpy.Context()
     stop = StopFlag().__enter__()
-    rclpy.init(args=["launch_arm"], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    # quiet: every logger of this process (nodes, collector, recorder) from its first line on, as
+    # `--ros-args --log-level warn` does for a node run alone; the children get the same argument
+    args = ["launch_arm"] + (["--ros-args", "--log-level", "warn"] if options.quiet else [])
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes, procs, executor = [], [], None
     interrupted = False
     bag = None
@@ -74,8 +77,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             for n in made:
                 nodes.append(n)
                 executor.add_node(n)
-                if options.quiet:
-                    n.get_logger().set_level(LoggingSeverity.WARN)
+                if options.quiet:   # logging is configured once per process: a process that had a context
+                    n.get_logger().set_level(LoggingSeverity.WARN)   # before (a test) ignores --log-level
         spin_until(executor, collector, lambda: bool(dead_child(procs)) or not collector.missing_endpoints(),
                    options.discovery_timeout, "the node graph", stop)
         if dead_child(procs):

@@ -33,7 +33,8 @@ def node_parameters(settings, options: GraphOptions) -> dict:
                       "trajectory": source, "time_limit": float(settings.time_limit), "autostart": False,
                       "diagnostics_period": 0.0},
         "tip_vision": {},
-        "controller": {**arm, **ctrl, **limits, "trajectory": source, "diagnostics_period": 0.0},
+        "controller": {**arm, **ctrl, **limits, "dt": float(settings.dt), "trajectory": source,
+                       "diagnostics_period": 0.0},
     }
     for i in range(1, N + 1):
         own[segment_name(i)] = {**arm, "index": i}

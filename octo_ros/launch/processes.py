@@ -53,6 +53,8 @@ def spawn(params, options, names=None):
                    "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
             if module == "segment":
                 cmd += ["-p", f"index:={params[name]['index']}"]
+            if options.quiet:
+                cmd += ["--log-level", "warn"]
             log_path = log_dir / f"{name}.log"
             with open(log_path, "a") as log:
                 p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,

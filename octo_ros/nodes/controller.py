@@ -90,7 +90,7 @@ from octo_ros.ros.names import (
     segment_topic,
     step_seconds,
 )
-from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec, declare
 from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import record_qos, state_qos
 from octo_ros.ros.report import ControllerReport
@@ -104,6 +104,7 @@ from octo_ros.spec.settings import (
     ARM_SPECS,
     CONTROLLER_SPECS,
     LIMIT_SPECS,
+    TIMING_SPECS,
     arm_from,
     check_home_within_limits,
     controller_config_from,
@@ -132,8 +133,7 @@ CONTROLLER_NODE_SPECS = [
               min=0.01),
     ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
               "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
-    ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
-              "from the future, sim s.", min=0.0),
+    STAMP_TOLERANCE_SPEC,
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
@@ -146,7 +146,8 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("controller", **kwargs)
-        values = declare(self, list(ARM_SPECS) + list(CONTROLLER_SPECS) + list(LIMIT_SPECS) + CONTROLLER_NODE_SPECS)
+        values = declare(self, list(ARM_SPECS) + list(TIMING_SPECS) + list(CONTROLLER_SPECS) + list(LIMIT_SPECS)
+                         + CONTROLLER_NODE_SPECS)
         default_use_sim_time(self)
         self.values = values
         self.arm = arm_from(values)

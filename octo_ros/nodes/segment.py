@@ -50,7 +50,7 @@ from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
 from octo_ros.ros.guard import GAP_ROW, NEW, RESTART, SAME, InputGuard, StampGate, check_chain_payload, leg_values
 from octo_ros.ros.names import BASE_FRAME, DIAGNOSTICS, segment_frame, segment_name, segment_topic
-from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec, declare
 from octo_ros.ros.qos import record_qos, state_qos
 from octo_ros.ros.wire import (
     TransformLayout,
@@ -79,8 +79,7 @@ SEGMENT_SPECS = [
     ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported only after this long since our "
               "first state (start-up discovery; it is never bridged), wall s.", min=0.0),
     ParamSpec("watch_period", 0.05, "Period of the neighbour watch, wall s.", min=0.01),
-    ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock is rejected as "
-              "from the future (keep it above the simulator's clock_period), sim s.", min=0.0),
+    STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
 

@@ -78,14 +78,20 @@ from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
 from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob
 from octo_ros.sim import ArmSimulator, plate_radii
-from octo_ros.spec.settings import ARM_SPECS, LIMIT_SPECS, arm_from, check_home_within_limits, leg_limits_from
+from octo_ros.spec.settings import (
+    ARM_SPECS,
+    LIMIT_SPECS,
+    TIMING_SPECS,
+    arm_from,
+    check_home_within_limits,
+    leg_limits_from,
+)
 from octo_ros.trajectories import get_trajectory
 
 __all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
 
 #: Parameters of the simulator besides ``arm.*`` and ``limits.*`` (octo_ros.spec.settings).
 SIMULATOR_SPECS = [
-    ParamSpec("dt", 1e-3, "Simulation step, s.", min=1e-6, max=1.0, read_only=True),
     ParamSpec("realtime", False, "Step on a timer at 1/dt instead of lock-step.", read_only=True),
     ParamSpec("trajectory", "ellipse", "Reference curve published on simulator/reference: a builtin name "
               "(line, ellipse, sinusoid, reach, fetch) or a CSV path.", read_only=True),
@@ -159,7 +165,7 @@ class SimulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("simulator", **kwargs)
-        values = declare(self, list(ARM_SPECS) + list(LIMIT_SPECS) + SIMULATOR_SPECS)
+        values = declare(self, list(ARM_SPECS) + list(TIMING_SPECS) + list(LIMIT_SPECS) + SIMULATOR_SPECS)
         self.values = values
         self.arm = arm_from(values)
         self.limits = leg_limits_from(values)

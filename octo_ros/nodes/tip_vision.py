@@ -30,7 +30,7 @@ from octo_ros.kinematics.quaternion import matrix_pq, pq_matrix
 from octo_ros.ros.executor import default_use_sim_time, node_main
 from octo_ros.ros.guard import NEW, RESTART, SAME, InputGuard, StampGate, pose_stamped_values
 from octo_ros.ros.names import DIAGNOSTICS, SIMULATOR_TIP, VISION_TIP, WORLD_FRAME
-from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec, declare
 from octo_ros.ros.qos import record_qos, state_qos
 from octo_ros.ros.wire import encode_pose_stamped
 
@@ -44,8 +44,7 @@ TIP_VISION_SPECS = [
     ParamSpec("rate", 0.0, "Measurements per simulated second, Hz (0: one per ground-truth pose).", min=0.0),
     ParamSpec("latency", 0.0, "Delay between taking and publishing a measurement, sim s.", min=0.0),
     ParamSpec("dropout", 0.0, "Probability that a measurement is lost.", min=0.0, max=1.0),
-    ParamSpec("stamp_tolerance", 0.5, "A ground-truth pose stamped more than this ahead of the ROS clock is "
-              "rejected as from the future, sim s.", min=0.0),
+    STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
 

@@ -77,9 +77,9 @@ class StepCheck:
             return None
         gap = min(self._gaps) * 1e-9
         if abs(gap - self.dt) > 1e-6:
-            self.problem = (f"the states answered are at least {gap:g} s apart but controller.dt = {self.dt:g} s: "
-                            "set the simulator's dt and controller.dt equal (or the controller does not keep up "
-                            "with the simulator)")
+            self.problem = (f"the states answered are at least {gap:g} s apart but the controller's dt = "
+                            f"{self.dt:g} s: give the simulator and the controller the same dt (or the controller "
+                            "does not keep up with the simulator)")
             return self.problem
         return None
 

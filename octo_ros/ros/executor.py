@@ -13,10 +13,10 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from octo_ros.ros.names import EXECUTORS
+
 __all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "StopFlag", "node_main"]
 
-#: Executors the launcher and the standalone nodes can spin on.
-EXECUTORS = ("events", "single")
 
 
 def make_executor(kind: str = "events", context=None):

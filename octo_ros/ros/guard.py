@@ -25,7 +25,14 @@ from rclpy.clock import Clock, ClockType
 
 from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL
 from octo_ros.ros import diagnostics as diag
-from octo_ros.ros.wire import decode_joint_state, decode_leg_values, decode_pose_stamped, pose_stamped_problem
+from octo_ros.ros.names import BASE_FRAME
+from octo_ros.ros.wire import (
+    decode_joint_state,
+    decode_leg_values,
+    decode_pose_array,
+    decode_pose_stamped,
+    pose_stamped_problem,
+)
 
 __all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "pose_stamped_values",
            "chain_rows_problem", "GAP_ROW"]
@@ -228,9 +235,6 @@ def check_chain_payload(data, count, stamps, key):
     :return: (ns, verdict, pq (count, 7) float array, read-only: a view of ``data``, reason): ``reason`` is
         None for an accepted chain, else the one-line reason to reject it with.
     """
-    from octo_ros.ros.names import BASE_FRAME
-    from octo_ros.ros.wire import decode_pose_array
-
     pq = None
     try:
         ns, frame, pq = decode_pose_array(data)

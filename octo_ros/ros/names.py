@@ -6,11 +6,14 @@ Every topic name is relative to the graph's namespace (``/octo`` by default) exc
 from __future__ import annotations
 
 __all__ = [
-    "DEFAULT_NAMESPACE", "WORLD_FRAME", "BASE_FRAME", "SIMULATOR_TIP", "SIMULATOR_REFERENCE", "MARKERS", "VISION_TIP",
+    "DEFAULT_NAMESPACE", "EXECUTORS", "WORLD_FRAME", "BASE_FRAME", "SIMULATOR_TIP", "SIMULATOR_REFERENCE", "MARKERS",
+    "VISION_TIP",
     "CONTROLLER_TARGET", "CONTROLLER_ERROR", "CONTROLLER_PATH", "DIAGNOSTICS", "CLOCK", "segment_name",
     "segment_topic", "segment_frame", "step_seconds",
 ]
 
+#: Executors the launcher and the standalone nodes can spin on (octo_ros.ros.executor).
+EXECUTORS = ("events", "single")
 #: Namespace of the graph when none is given.
 DEFAULT_NAMESPACE = "/octo"
 #: Frame of the world (ground truth, tip measurement, targets, markers).

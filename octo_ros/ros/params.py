@@ -53,6 +53,11 @@ __all__ = [
 
 
 #: ``qos_depth``, declared by every node of the graph.
+#: Every node that checks stamps: how far ahead of its ROS clock a message may be stamped.
+STAMP_TOLERANCE_SPEC = ParamSpec("stamp_tolerance", 0.5, "A message stamped more than this ahead of the ROS clock "
+                                 "is rejected as from the future (keep it above the simulator's clock_period), "
+                                 "sim s.", min=0.0)
+
 QOS_DEPTH_SPEC = ParamSpec("qos_depth", 100, "Depth of every reliable keep-last stream.", min=2, max=100000,
                            read_only=True)
 

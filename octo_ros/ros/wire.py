@@ -368,8 +368,8 @@ def pose_row_problem(pq, tol: float) -> str | None:
 
 
 def pose_stamped_problem(frame: str, pq, frame_id: str, tol: float) -> str | None:
-    """None if a decoded PoseStamped (frame, pq) is a pose in ``frame_id``, else a one-line reason (worded as
-    :func:`octo_ros.ros.conversions.check_pose_stamped`)."""
+    """None if a decoded PoseStamped (frame, pq) is a pose in ``frame_id``, else a one-line reason (the frame,
+    or the pose's reason as :func:`pose_row_problem` words it)."""
     if frame != frame_id:
         return f"frame_id {frame!r}, expected {frame_id!r}"
     return pose_row_problem(pq, tol)

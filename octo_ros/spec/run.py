@@ -111,11 +111,11 @@ def build_run_settings(trajectory_source: str, values: dict, sources: dict, path
     :param quiet: no progress and no summary table.
     :raises UserError: one line naming the option, or the file and the parameter, and what would be valid.
     """
-    gain, dt = float(values["controller.gain"]), float(values["controller.dt"])
+    gain, dt = float(values["controller.gain"]), float(values["dt"])
     if gain * dt >= 1.0:
         raise UserError(
             f"gain * dt = {gain:g} * {dt:g} = {gain * dt:g} must be < 1 for the discrete loop to be stable "
-            f"({_where('controller.gain', sources)}, {_where('controller.dt', sources)}); lower --gain or --dt")
+            f"({_where('controller.gain', sources)}, {_where('dt', sources)}); lower --gain or --dt")
 
     try:
         limits = settings.leg_limits_from(values)

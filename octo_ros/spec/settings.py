@@ -1,8 +1,8 @@
 """Every configurable value of the arm, the controller and the leg limits, listed once.
 
-The three lists of :class:`~octo_ros.ros.params.ParamSpec` below are the single source of the
-parameter names, defaults, units and ranges. The ROS 2 nodes declare the same specs (so ``ros2 param
-describe`` shows the same text), ``config/arm.yaml``, ``config/controller.yaml`` and
+The lists of :class:`~octo_ros.spec.params.ParamSpec` below (arm, the step ``dt``, controller, limits) are the
+single source of the parameter names, defaults, units and ranges. The ROS 2 nodes declare the same specs
+(so ``ros2 param describe`` shows the same text), ``config/arm.yaml``, ``config/controller.yaml`` and
 ``config/limits.yaml`` hold the same defaults in ROS 2 parameter-file format, and the command-line
 tools read those files with :func:`load_config` and build the objects with the builders:
 
@@ -11,13 +11,15 @@ tools read those files with :func:`load_config` and build the objects with the b
 >>> limits = leg_limits_from(values)
 >>> config = controller_config_from(values, limits)
 
-Names are stable: ``controller.*``, ``limits.*``, ``arm.*`` (nested YAML keys ``controller: {gain: ...}``).
+Names are stable: ``controller.*``, ``limits.*``, ``arm.*`` (nested YAML keys ``controller: {gain: ...}``), and
+``dt``, the one step of the loop (the controller's control period and the simulator's step).
 
 Leg-limit defaults: measured over the 20 acceptance runs (five trajectories x two presets x two
 modes, N = 20, K = 20, dt = 1 ms, no limits): legs spanned 0.140-1.133 m and moved at most
 132.9 m/s (the first 40 ms of ``reach`` from ``paper``: the tip starts 4.5 m from the first
-waypoint, so K |E| = 90 m/s). l_min = 0.08 m, l_max = 1.5 m, v_max = 200 m/s and margin 0.02 m
-leave every run untouched by the limits (see README).
+waypoint, so K |E| = 90 m/s; every other run stays below 3.7 m/s). l_min = 0.08 m, l_max = 1.5 m and margin
+0.02 m leave every run untouched; v_max = 10 m/s slows only that first approach of ``reach`` (the controller
+scales the step and reports it; see README, "Limits").
 """
 
 from __future__ import annotations
@@ -75,7 +77,6 @@ CONTROLLER_SPECS: list[ParamSpec] = [
               min=2, max=100000),
     ParamSpec("controller.duration", _C.duration, "Duration T of the tracking phase (tracking mode), s.",
               min=1e-3, max=3600.0),
-    ParamSpec("controller.dt", _C.dt, "Control period (and simulation step), s.", min=1e-6, max=1.0),
     ParamSpec("controller.start_tolerance", _C.start_tolerance,
               "Tracking starts once the tip is this close to p_d(0); regulate ends this close to "
               "the target, m.", min=1e-9, max=1.0),
@@ -96,6 +97,12 @@ CONTROLLER_SPECS: list[ParamSpec] = [
               min=0.0, max=1.0),
     ParamSpec("controller.error_limit", _C.error_limit,
               "Tip error beyond which the controller stops as diverging, m.", min=1e-6, max=1e6),
+]
+
+#: The step, one value for the whole loop: the controller's control period and the simulator's step.
+TIMING_SPECS: list[ParamSpec] = [
+    ParamSpec("dt", _C.dt, "Control period of the controller and step of the simulator (one value for both), s.",
+              min=1e-6, max=1.0, read_only=True),
 ]
 
 LIMIT_SPECS: list[ParamSpec] = [
@@ -121,9 +128,9 @@ ARM_SPECS: list[ParamSpec] = [
               read_only=True),
 ]
 
-ALL_SPECS: list[ParamSpec] = ARM_SPECS + CONTROLLER_SPECS + LIMIT_SPECS
+ALL_SPECS: list[ParamSpec] = ARM_SPECS + TIMING_SPECS + CONTROLLER_SPECS + LIMIT_SPECS
 SPECS_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in ALL_SPECS}
-_PREFIXES = tuple(sorted({s.name.split(".")[0] + "." for s in ALL_SPECS}))
+_PREFIXES = tuple(sorted({s.name.split(".")[0] + "." for s in ALL_SPECS if "." in s.name}))
 
 #: The package's parameter files, in the order they are read.
 CONFIG_FILES = ("arm.yaml", "controller.yaml", "limits.yaml")
@@ -300,7 +307,7 @@ def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits
         gamma=float(_get(values, "controller.gamma")),
         waypoints=int(_get(values, "controller.waypoints")),
         duration=float(_get(values, "controller.duration")),
-        dt=float(_get(values, "controller.dt")),
+        dt=float(_get(values, "dt")),
         start_tolerance=float(_get(values, "controller.start_tolerance")),
         regulate_timeout=float(_get(values, "controller.regulate_timeout")),
         limits=limits,
