@@ -62,10 +62,14 @@ class StampGate:
         """Reference time, ns, or None when the clock cannot judge (wall clock, or /clock not started)."""
         if self._now is not None:
             return self._now()
-        clock = self.node.get_clock()
-        if not clock.ros_time_is_active:
-            return None
-        ns = clock.now().nanoseconds
+        # the node's clock read through its rcl handle: what Clock.ros_time_is_active and Clock.now() give,
+        # without building a Time object and taking the lock twice (~1 us instead of ~5 us; a node checks
+        # about 100 stamps per lock-step cycle at N = 20)
+        handle = self.node.get_clock().handle
+        with handle:
+            if not handle.get_ros_time_override_is_enabled():
+                return None
+            ns = handle.get_now().nanoseconds
         return ns if ns > 0 else None
 
     def check(self, key, ns: int):
