@@ -95,7 +95,9 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         while not collector.future.done():
             if stop.flag or not context.ok():
                 raise KeyboardInterrupt
-            executor.spin_once(timeout_sec=0.1)
+            # many callbacks per call: spin_once returns after every callback, and this loop's own checks
+            # (the context, the future, the children) then cost ~5 % of a lock-step cycle
+            executor.spin_until_future_complete(collector.future, timeout_sec=0.1)
             gone = dead_child(procs)
             if gone:
                 collector.fail(f"node process {gone} exited")
