@@ -7,9 +7,11 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from builtin_interfaces.msg import Duration  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TransformStamped, Vector3Stamped  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from octo_ros.kinematics import exp_so3, make_T  # noqa: E402
 from octo_ros.kinematics.quaternion import (  # noqa: E402
@@ -18,17 +20,23 @@ from octo_ros.kinematics.quaternion import (  # noqa: E402
     pq_matrix,
 )
 from octo_ros.ros import diagnostics as diag  # noqa: E402
-from octo_ros.ros.guard import GAP_ROW, chain_rows_problem  # noqa: E402
+from octo_ros.ros import wire  # noqa: E402
+from octo_ros.ros.guard import GAP_ROW, chain_rows_problem, leg_values, trajectory_values  # noqa: E402
 from octo_ros.ros.wire import (  # noqa: E402
     Status,
     TransformLayout,
     decode_diagnostic_array,
+    decode_joint_trajectory,
     decode_pose_stamped,
+    decode_trajectory_values,
     decode_vector3_stamped,
     encode_diagnostic_array,
+    encode_joint_state,
+    encode_joint_trajectory,
     encode_pose_stamped,
     encode_transform_stamped,
     encode_vector3_stamped,
+    joint_names_blob,
     pose_row_problem,
     pose_stamped_problem,
 )
@@ -149,3 +157,166 @@ def test_pq_to_matrices_equals_the_quaternion_formula_and_checks_its_rows():
     bad[7, 3:] *= 1.1
     with pytest.raises(ValueError, match="pose 7: non-unit quaternion"):
         pq_to_matrices(bad)
+
+
+# --------------------------------------------------------------------------- leg command trajectories
+
+NAMES = [f"seg02_leg{i}" for i in range(1, 7)]
+BLOB = joint_names_blob(NAMES)
+STEP = 50_000_000
+
+
+def _trajectory_msg(stamp_ns, names, positions, velocities, times_ns):
+    m = JointTrajectory(joint_names=list(names))
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    for i, t in enumerate(times_ns):
+        sec, nanosec = divmod(int(t), 1_000_000_000)
+        m.points.append(JointTrajectoryPoint(
+            positions=[float(x) for x in positions[i]],
+            velocities=[] if velocities is None else [float(x) for x in velocities[i]],
+            time_from_start=Duration(sec=sec, nanosec=nanosec)))
+    return m
+
+
+def _same_but_padding(ours: bytes, ref: bytes, msg_type):
+    """rclpy's bytes start with ours, but for the alignment padding, which fastcdr leaves uninitialised:
+    every differing byte of ours can be changed without rclpy reading a different message. (rclpy's
+    buffer is its size estimate, longer than the message by a few junk bytes per point.)"""
+    assert len(ours) <= len(ref)
+    m = deserialize_message(ours, msg_type)
+    for i in (i for i in range(len(ours)) if ours[i] != ref[i]):
+        flipped = bytearray(ours)
+        flipped[i] ^= 0xFF
+        try:
+            same = deserialize_message(bytes(flipped), msg_type) == m
+        except Exception:  # noqa: BLE001 - a count or length byte: not padding
+            same = False
+        assert same, f"byte {i} differs and is not padding"
+
+
+@pytest.mark.parametrize("h", [1, 3])
+@pytest.mark.parametrize("with_vel", [True, False])
+def test_joint_trajectory_matches_rclpy(h, with_vel):
+    pos = RNG.normal(size=(h, 6))
+    vel = RNG.normal(size=(h, 6)) if with_vel else None
+    stamp = 7 * 10**9 + 450_000_001
+    times = np.arange(1, h + 1, dtype=np.int64) * STEP
+    ours = encode_joint_trajectory(stamp, BLOB, pos, vel, STEP)
+    ref_msg = _trajectory_msg(stamp, NAMES, pos, vel, times)
+    ref = serialize_message(ref_msg)
+    _same_but_padding(ours, ref, JointTrajectory)
+    # rclpy reads ours
+    m = deserialize_message(ours, JointTrajectory)
+    assert m == ref_msg and m.header.frame_id == "" and list(m.joint_names) == NAMES
+    assert all(len(p.accelerations) == 0 and len(p.effort) == 0 for p in m.points)
+    # ours reads both
+    for data in (ours, ref):
+        ns, names, t, p, v = decode_joint_trajectory(data)
+        assert ns == stamp and names == NAMES and t.dtype == np.int64 and np.array_equal(t, times)
+        assert np.array_equal(np.array(p), pos)
+        assert np.array_equal(np.array(v), vel) if with_vel else all(len(x) == 0 for x in v)
+        ns, t, p, v = decode_trajectory_values(data, BLOB, NAMES)
+        assert ns == stamp and np.array_equal(t, times) and p.shape == (h, 6) and np.array_equal(p, pos)
+        assert np.array_equal(v, vel) if with_vel else v.shape == (h, 0)
+        ns, t, p, v, why = trajectory_values(data, BLOB, NAMES)
+        assert why is None and ns == stamp and np.array_equal(t, stamp + times) and np.array_equal(p, pos)
+        assert np.array_equal(v, vel if with_vel else np.zeros((h, 6)))
+
+
+def test_trajectory_fast_path_does_not_use_rclpy(monkeypatch):
+    def no_rclpy(*_):
+        raise AssertionError("rclpy deserializer called")
+
+    monkeypatch.setattr(wire, "_deserialize", no_rclpy)
+    pos, vel = RNG.normal(size=(3, 6)), RNG.normal(size=(3, 6))
+    data = encode_joint_trajectory(10**9, BLOB, pos, vel, STEP)
+    ns, t, p, v = decode_trajectory_values(data, BLOB, NAMES)
+    assert ns == 10**9 and np.array_equal(p, pos) and np.array_equal(v, vel)
+    assert trajectory_values(data, BLOB, NAMES)[4] is None
+    calls = []
+    monkeypatch.setattr(wire, "decode_joint_trajectory", lambda d: calls.append(d))
+    monkeypatch.setattr(wire, "_read_points", lambda d, o: calls.append(d))
+    for d in (data, encode_joint_trajectory(10**9, BLOB, pos[:1], None, STEP),
+              serialize_message(_trajectory_msg(10**9, NAMES, pos, vel, [1, 2, 3]))):   # rclpy's: other padding
+        ns, t, p, v = decode_trajectory_values(d, BLOB, NAMES)
+        assert ns == 10**9 and np.array_equal(p, pos[:len(p)])
+    assert calls == []                                       # one struct unpack, not decoded in full
+
+
+def test_trajectory_of_other_names_or_encoding_is_decoded_in_full(monkeypatch):
+    pos = RNG.normal(size=(2, 6))
+    other = [f"seg03_leg{i}" for i in range(1, 7)]
+    data = encode_joint_trajectory(0, joint_names_blob(other), pos, None, STEP)
+    assert decode_trajectory_values(data, BLOB, NAMES) is None
+    assert decode_joint_trajectory(data)[1] == other
+    # a payload that is not plain little-endian CDR (another writer) goes through rclpy's deserializer
+    m = _trajectory_msg(5, NAMES, pos, pos, [STEP, 2 * STEP])
+    plain = decode_joint_trajectory(serialize_message(m))
+    with monkeypatch.context() as mp:
+        mp.setattr(wire, "_plain_cdr", lambda _: False)
+        full = decode_joint_trajectory(serialize_message(m))
+        assert decode_trajectory_values(serialize_message(m), BLOB, NAMES)[0] == 5
+        assert decode_trajectory_values(data, BLOB, NAMES) is None
+    assert full[:2] == plain[:2] and np.array_equal(full[2], plain[2]) and full[2].dtype == np.int64
+    assert all(np.array_equal(a, b) for a, b in zip(full[3] + full[4], plain[3] + plain[4]))
+    # accelerations or effort: not the usual layout, read field by field
+    m.points[0].accelerations = [1.0] * 6
+    m.points[1].effort = [2.0] * 3
+    ns, t, p, v = decode_trajectory_values(serialize_message(m), BLOB, NAMES)
+    assert ns == 5 and np.array_equal(t, [STEP, 2 * STEP]) and np.array_equal(p, pos) and np.array_equal(v, pos)
+    # ragged points: a list of arrays, not an (H, k) array
+    m.points[1].positions = [1.0] * 5
+    ns, t, p, v = decode_trajectory_values(serialize_message(m), BLOB, NAMES)
+    assert isinstance(p, list) and [len(x) for x in p] == [6, 5] and v.shape == (2, 6)
+
+
+def _traj(pos, vel=None, times=None, names=NAMES, stamp=3 * 10**9):
+    pos = np.asarray(pos, dtype=float)
+    times = np.arange(1, len(pos) + 1) * STEP if times is None else times
+    return serialize_message(_trajectory_msg(stamp, names, pos, vel, times))
+
+
+def test_trajectory_values_word_their_reasons():
+    good = np.full((3, 6), 0.5)
+    bad_pos = [list(r) for r in good]
+    bad_pos[2] = [0.5] * 5
+    nan_pos = good.copy()
+    nan_pos[0, 3] = np.nan
+    inf_vel = good.copy()
+    inf_vel[1, 0] = np.inf
+    odd_vel = [[0.0] * 6, [0.0] * 3, [0.0] * 6]
+    cases = [
+        (b"\x00\x01\x00\x00garbage", "undecodable JointTrajectory payload"),
+        (encode_joint_trajectory(0, BLOB, good, good, STEP)[:-8], "undecodable JointTrajectory payload"),
+        (encode_joint_trajectory(0, BLOB, good, None, STEP)[:12 + len(BLOB)] + b"\xff\xff\xff\x7f",
+         "undecodable JointTrajectory payload"),
+        (_traj(good, names=NAMES[:5]), "5 joint names [seg02_leg1, seg02_leg2, seg02_leg3, seg02_leg4, "
+                                       "seg02_leg5], expected seg02_leg1..seg02_leg6"),
+        (_traj(good, names=[f"seg03_leg{i}" for i in range(1, 7)]),
+         "joint names [seg03_leg1, seg03_leg2, seg03_leg3, seg03_leg4, seg03_leg5, seg03_leg6], "
+         "expected seg02_leg1..seg02_leg6"),
+        (_traj(np.empty((0, 6))), "no points"),
+        (_traj(np.zeros((11, 6))), "11 points, more than 10"),
+        (serialize_message(_trajectory_msg(0, NAMES, bad_pos, None, [1, 2, 3])),
+         "point 2: 5 positions, expected 6 (seg02_leg1..seg02_leg6)"),
+        (_traj(nan_pos), "point 0: positions hold NaN or inf"),
+        (_traj(good, inf_vel), "point 1: velocities hold NaN or inf"),
+        (serialize_message(_trajectory_msg(0, NAMES, good, odd_vel, [1, 2, 3])),
+         "point 1: 3 velocities, expected 0 or 6 (seg02_leg1..seg02_leg6)"),
+        (_traj(good, times=[0, STEP, 2 * STEP]), "time_from_start must increase from > 0: 0, 0.05, 0.1 s"),
+        (_traj(good, times=[STEP, STEP, 2 * STEP]), "time_from_start must increase from > 0: 0.05, 0.05, 0.1 s"),
+        (_traj(good, times=[2 * STEP, STEP, 3 * STEP]), "time_from_start must increase from > 0: 0.1, 0.05, 0.15 s"),
+    ]
+    for data, reason in cases:
+        got = trajectory_values(data, BLOB, NAMES)
+        assert got[:4] == (None, None, None, None) and got[4] == reason
+        assert "\n" not in reason
+    assert trajectory_values(_traj(np.zeros((11, 6))), BLOB, NAMES, max_points=11)[4] is None
+    # the JointState check words wrong names the same way
+    js = encode_joint_state(0, joint_names_blob(NAMES[:5]), np.zeros(5))
+    assert leg_values(js, BLOB, NAMES, "position")[2] == trajectory_values(_traj(good, names=NAMES[:5]), BLOB, NAMES)[4]
+    # mixed empty / full velocities: the empty ones are zeros (a set-point-only point)
+    mixed = [[0.1] * 6, [], [0.3] * 6]
+    ns, t, p, v, why = trajectory_values(serialize_message(_trajectory_msg(10, NAMES, good, mixed, [1, 2, 3])),
+                                         BLOB, NAMES)
+    assert why is None and np.array_equal(t, [11, 12, 13]) and np.array_equal(v[1], np.zeros(6)) and v[2, 0] == 0.3

@@ -28,14 +28,16 @@ from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.names import BASE_FRAME
 from octo_ros.ros.wire import (
     decode_joint_state,
+    decode_joint_trajectory,
     decode_leg_values,
     decode_pose_array,
     decode_pose_stamped,
+    decode_trajectory_values,
     pose_stamped_problem,
 )
 
-__all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "pose_stamped_values",
-           "chain_rows_problem", "GAP_ROW"]
+__all__ = ["NEW", "SAME", "RESTART", "StampGate", "InputGuard", "leg_values", "trajectory_values",
+           "pose_stamped_values", "chain_rows_problem", "GAP_ROW"]
 
 NEW, SAME, RESTART = "new", "same", "restart"
 
@@ -180,10 +182,7 @@ def leg_values(data: bytes, blob: bytes, names, field: str):
     try:
         got = decode_leg_values(data, blob, names)
         if got is None:
-            other = decode_joint_state(data)[1]
-            shown = ", ".join(other[:7]) + (" ..." if len(other) > 7 else "")
-            what = f"{len(other)} joint names" if len(other) != len(names) else "joint names"
-            return None, None, f"{what} [{shown}], expected {names[0]}..{names[-1]}"
+            return None, None, _names_reason(decode_joint_state(data)[1], names)
         ns, pos, vel = got
     except Exception:  # noqa: BLE001 - any undecodable payload is a rejected message, never a crash
         return None, None, "undecodable JointState payload"
@@ -193,6 +192,63 @@ def leg_values(data: bytes, blob: bytes, names, field: str):
     if not np.all(np.isfinite(values)):
         return None, None, f"{field} holds NaN or inf"
     return ns, values, None
+
+
+def _names_reason(other, names) -> str:
+    """The one-line reason for a message whose joint names ``other`` are not ``names``."""
+    shown = ", ".join(other[:7]) + (" ..." if len(other) > 7 else "")
+    what = f"{len(other)} joint names" if len(other) != len(names) else "joint names"
+    return f"{what} [{shown}], expected {names[0]}..{names[-1]}"
+
+
+def trajectory_values(data: bytes, blob: bytes, names, max_points: int = 10):
+    """The leg command of one segment's serialized JointTrajectory, checked.
+
+    Point h holds the six leg set-points (m) for the absolute time stamp + time_from_start and, optionally,
+    their feed-forward rates (m/s). A point with empty velocities is a set-point-only command: its rates are
+    returned as zeros. Accelerations and effort are not read.
+
+    :param data: serialized trajectory_msgs/JointTrajectory.  :param blob: :func:`~octo_ros.ros.wire.joint_names_blob`
+        of ``names``.  :param names: the six joint names ``segNN_leg1..6``.
+    :param max_points: most points accepted (the horizon H, 1 <= H <= max_points).
+    :return: (stamp ns, times_ns (H,) int64 absolute = stamp + time_from_start, positions (H, 6) m,
+        velocities (H, 6) m/s, None), or (None, None, None, None, one-line reason).
+    """
+    k = len(names)
+    try:
+        got = decode_trajectory_values(data, blob, names)
+        if got is None:
+            return None, None, None, None, _names_reason(decode_joint_trajectory(data)[1], names)
+        ns, rel, pos, vel = got
+    except Exception:  # noqa: BLE001 - any undecodable payload is a rejected message, never a crash
+        return None, None, None, None, "undecodable JointTrajectory payload"
+    h = len(rel)
+    if h == 0:
+        return None, None, None, None, "no points"
+    if h > max_points:
+        return None, None, None, None, f"{h} points, more than {max_points}"
+    if rel[0] <= 0 or (rel[1:] <= rel[:-1]).any():
+        shown = ", ".join(f"{t * 1e-9:.9g}" for t in rel)
+        return None, None, None, None, f"time_from_start must increase from > 0: {shown} s"
+    if (isinstance(pos, np.ndarray) and pos.shape == (h, k) and isinstance(vel, np.ndarray)
+            and vel.shape in ((h, k), (h, 0)) and np.isfinite(pos).all() and np.isfinite(vel).all()):
+        # the usual command, accepted in a few vector operations
+        return ns, rel + ns, pos, (vel if vel.shape == (h, k) else np.zeros((h, k))), None
+    span = f"({names[0]}..{names[-1]})"
+    for i in range(h):
+        p, v = pos[i], vel[i]
+        if len(p) != k:
+            return None, None, None, None, f"point {i}: {len(p)} positions, expected {k} {span}"
+        if not np.all(np.isfinite(p)):
+            return None, None, None, None, f"point {i}: positions hold NaN or inf"
+        if len(v) not in (0, k):
+            return None, None, None, None, f"point {i}: {len(v)} velocities, expected 0 or {k} {span}"
+        if not np.all(np.isfinite(v)):
+            return None, None, None, None, f"point {i}: velocities hold NaN or inf"
+    pos = np.asarray(pos, dtype=float).reshape(h, k)          # fresh arrays, not views of ``data``
+    if not (isinstance(vel, np.ndarray) and vel.shape == (h, k)):
+        vel = np.array([v if len(v) else np.zeros(k) for v in vel], dtype=float).reshape(h, k)
+    return ns, rel + ns, pos, vel, None
 
 
 def pose_stamped_values(data: bytes, frame_id: str, tol: float = DEFAULT_UNIT_TOL):

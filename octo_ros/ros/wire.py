@@ -6,10 +6,10 @@ parsing rclpy message objects costs tens of microseconds each (a DiagnosticArray
 about 250 us to parse), the chain relay O(N^2) Pose objects per cycle. These streams are therefore written
 and read as serialized CDR (``publish(bytes)`` / ``create_subscription(..., raw=True)``) by the functions
 ``encode_*`` / ``decode_*`` / :func:`chain_append` here. The types on the wire stay the standard ones
-(sensor_msgs/JointState, geometry_msgs/TransformStamped, PoseArray, PoseStamped, Vector3Stamped,
-diagnostic_msgs/DiagnosticArray), so every other subscriber (``ros2 topic echo``, RViz, rosbag2) sees
-ordinary messages, and any standard publisher can talk to the nodes: a payload that is not little-endian
-plain CDR is parsed by rclpy's deserializer instead.
+(sensor_msgs/JointState, trajectory_msgs/JointTrajectory, geometry_msgs/TransformStamped, PoseArray,
+PoseStamped, Vector3Stamped, diagnostic_msgs/DiagnosticArray), so every other subscriber (``ros2 topic echo``,
+RViz, rosbag2) sees ordinary messages, and any standard publisher can talk to the nodes: a payload that is
+not little-endian plain CDR is parsed by rclpy's deserializer instead.
 
 Poses travel as rows (px, py, pz, qx, qy, qz, qw) in m, quaternions (x, y, z, w); stamps as int ns.
 """
@@ -24,6 +24,7 @@ import numpy as np
 __all__ = [
     "pose_row_problem", "pose_stamped_problem",
     "joint_names_blob", "encode_joint_state", "decode_joint_state", "decode_leg_values",
+    "encode_joint_trajectory", "decode_joint_trajectory", "decode_trajectory_values",
     "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
     "encode_pose_array", "decode_pose_array", "chain_append", "chain_header",
     "encode_pose_stamped", "decode_pose_stamped", "encode_vector3_stamped", "decode_vector3_stamped",
@@ -174,6 +175,217 @@ def decode_leg_values(data: bytes, names_blob: bytes, names):
         return _stamp_ns(data), pos, r.doubles()
     ns, got, pos, vel = decode_joint_state(data)
     return (ns, pos, vel) if got == list(names) else None
+
+
+# --------------------------------------------------------------------------- leg command trajectories
+#
+# trajectory_msgs/JointTrajectory: std_msgs/Header, string[] joint_names (the same bytes as a JointState's
+# header + name, so :func:`joint_names_blob` serves both), JointTrajectoryPoint[] points; a point is
+# float64[] positions, velocities, accelerations, effort and a builtin_interfaces/Duration time_from_start
+# (int32 sec, uint32 nanosec; the ns count is sec * 1e9 + nanosec, nanosec < 1e9 when written here).
+
+_POINT_MIN = 24                                         # four empty sequences + a Duration
+_LAYOUTS = {}
+
+
+def _points_layout(o: int, count: int, kp: int, kv: int) -> struct.Struct:
+    """The struct of a points sequence whose count (u32) is at data offset ``o`` (4-aligned, counted as
+    :class:`_In` does) and whose ``count`` points all hold ``kp`` positions, ``kv`` velocities and no
+    accelerations or effort: fields count, then per point kp, positions, kv, velocities, 0, 0, sec, nanosec;
+    alignment padding as bytes (cached: the usual message has one layout)."""
+    key = (o % 8, count, kp, kv)
+    st = _LAYOUTS.get(key)
+    if st is not None:
+        return st
+    fmt = ["<I"]
+    at = o + 4
+    for _ in range(count):
+        for n in (kp, kv, 0, 0):
+            fmt.append("I")
+            at += 4
+            if n:
+                pad = (4 - at) % 8
+                fmt.append(f"{pad}x{n}d" if pad else f"{n}d")
+                at += pad + 8 * n
+        fmt.append("iI")
+        at += 8
+    st = struct.Struct("".join(fmt))
+    if count <= 32 and len(_LAYOUTS) < 256:
+        _LAYOUTS[key] = st
+    return st
+
+
+def encode_joint_trajectory(stamp_ns: int, names_blob: bytes, positions, velocities, step_ns: int) -> bytes:
+    """trajectory_msgs/JointTrajectory as CDR: header.stamp ``stamp_ns``, empty frame_id, the pre-encoded joint
+    names (:func:`joint_names_blob`) and H points, point i (0-based) with positions[i] (m), velocities[i] (m/s;
+    ``velocities`` None: every point's empty), no accelerations or effort and time_from_start (i + 1) * step_ns.
+
+    :param positions: (H, k) set-points.  :param velocities: (H, k) feed-forward rates, or None.
+    """
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim != 2:
+        raise ValueError(f"positions must be (H, k), not of shape {pos.shape}")
+    count, kp = pos.shape
+    vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(count, -1)
+    kv = 0 if vel is None else vel.shape[1]
+    head = _CDR_LE + _stamp_bytes(stamp_ns) + names_blob
+    o = len(head)
+    head += b"\0" * ((4 - o) % 4)
+    st = _points_layout(len(head), count, kp, kv)
+    values = [count]
+    pl = pos.tolist()
+    vl = None if vel is None else vel.tolist()
+    step = int(step_ns)
+    for i in range(count):
+        sec, nanosec = divmod((i + 1) * step, 1_000_000_000)
+        values.append(kp)
+        values += pl[i]
+        values.append(kv)
+        if vl is not None:
+            values += vl[i]
+        values += (0, 0, sec, nanosec)
+    return head + st.pack(*values)
+
+
+_DOUBLES = {}
+
+
+def _doubles_struct(n: int) -> struct.Struct:
+    s = _DOUBLES.get(n)
+    if s is None:
+        s = struct.Struct(f"<{n}d")
+        if len(_DOUBLES) < 64:
+            _DOUBLES[n] = s
+    return s
+
+
+def _read_points(data: bytes, o: int):
+    """(times ns list, positions, velocities: lists of float tuples) of the points sequence of a plain-CDR
+    JointTrajectory whose count is at offset ``o`` (4-aligned, counted as :class:`_In` does).
+
+    :raises ValueError, struct.error: on a truncated or inconsistent payload.
+    """
+    (count,) = _U32.unpack_from(data, o)
+    o += 4
+    if count * _POINT_MIN > len(data) - o:
+        raise ValueError(f"{count} points do not fit in {len(data)} bytes")
+    times, pos, vel = [], [], []
+    size = len(data)
+    for _ in range(count):
+        seqs = []
+        for _ in range(4):                              # positions, velocities, accelerations, effort
+            o += (4 - o) % 4
+            (n,) = _U32.unpack_from(data, o)
+            o += 4
+            if n:
+                o += (4 - o) % 8
+                if o + 8 * n > size:
+                    raise ValueError("sequence runs past the payload")
+                seqs.append(_doubles_struct(n).unpack_from(data, o))
+                o += 8 * n
+            else:
+                seqs.append(())
+        o += (4 - o) % 4
+        sec, nanosec = _I32U32.unpack_from(data, o)
+        o += 8
+        times.append(sec * 1_000_000_000 + nanosec)
+        pos.append(seqs[0])
+        vel.append(seqs[1])
+    return times, pos, vel
+
+
+def _read_uniform_points(data: bytes, o: int):
+    """(times_ns (H,) int64, positions (H, kp), velocities (H, kv)) of a points sequence at offset ``o`` whose
+    points all have the first point's numbers of positions and velocities and no accelerations or effort
+    (one struct unpack of the cached layout), or None for any other (or a truncated) payload."""
+    size = len(data)
+    if o + 12 > size:
+        return None
+    count, kp = struct.unpack_from("<II", data, o)
+    at = o + 8
+    if kp:
+        at += (4 - at) % 8 + 8 * kp
+    if count == 0 or count > 1024 or count * _POINT_MIN > size - o or at + 4 > size:
+        return None
+    (kv,) = _U32.unpack_from(data, at)
+    if 8 * (kp + kv) > size:
+        return None
+    st = _points_layout(o, count, kp, kv)
+    if o + st.size > size:
+        return None
+    t = st.unpack_from(data, o)
+    w = kp + kv + 6                                     # fields per point
+    if (t[1::w] != (kp,) * count or t[kp + 2::w] != (kv,) * count or any(t[kp + kv + 3::w])
+            or any(t[kp + kv + 4::w])):
+        return None
+    times = np.array([s * 1_000_000_000 + n for s, n in zip(t[w - 1::w], t[w::w])], dtype=np.int64)
+    a = np.array(t[1:], dtype=float).reshape(count, w)
+    return times, a[:, 1:kp + 1], a[:, kp + 2:kp + kv + 2]
+
+
+def decode_joint_trajectory(data: bytes):
+    """CDR JointTrajectory -> (stamp ns, joint names list, times_ns (H,) int64 time_from_start, positions: list
+    of H (k_i,) arrays, velocities: list of H (k_i,) arrays); accelerations and effort are not read.
+
+    :raises Exception: on an undecodable payload.
+    """
+    if not _plain_cdr(data):
+        from trajectory_msgs.msg import JointTrajectory
+
+        m = _deserialize(data, JointTrajectory)
+        return (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, list(m.joint_names),
+                np.array([p.time_from_start.sec * 1_000_000_000 + p.time_from_start.nanosec for p in m.points],
+                         dtype=np.int64),
+                [np.asarray(p.positions, dtype=float) for p in m.points],
+                [np.asarray(p.velocities, dtype=float) for p in m.points])
+    r = _In(data)
+    r.string()
+    names = [r.string() for _ in range(r.u32())]
+    r.align(4)
+    times, pos, vel = _read_points(data, r.o)
+    return (_stamp_ns(data), names, np.array(times, dtype=np.int64),
+            [np.array(p, dtype=float) for p in pos], [np.array(v, dtype=float) for v in vel])
+
+
+def _rows(seqs):
+    """An (H, k) float array of H equally long sequences, else the list of H 1-D arrays (ragged)."""
+    if len({len(s) for s in seqs}) <= 1:
+        return np.array(seqs, dtype=float).reshape(len(seqs), len(seqs[0]) if seqs else 0)
+    return [np.asarray(s, dtype=float) for s in seqs]
+
+
+def decode_trajectory_values(data: bytes, names_blob: bytes, names):
+    """(stamp ns, times_ns (H,) int64 time_from_start, positions, velocities) of a serialized JointTrajectory
+    whose joint names are ``names`` (the blob of :func:`joint_names_blob`), or None if they are not.
+
+    ``positions`` / ``velocities`` are (H, k) float arrays when every point has the same number k of them
+    (velocities all empty: (H, 0)), else (ragged) a list of H 1-D arrays; never views of ``data``. The usual
+    message (from :func:`encode_joint_trajectory`) is recognised by its bytes and read with one struct
+    unpack; any other plain-CDR payload (rclpy's own leaves its alignment padding uninitialised, so its bytes
+    differ) has its names read and compared first; any other encoding is decoded by rclpy.
+
+    :raises Exception: on an undecodable payload.
+    """
+    n = len(names_blob)
+    if _plain_cdr(data):
+        if data[12:12 + n] == names_blob:
+            o = 12 + n
+        else:
+            r = _In(data)
+            r.string()
+            if [r.string() for _ in range(r.u32())] != list(names):
+                return None
+            o = r.o
+        o += (4 - o) % 4
+        got = _read_uniform_points(data, o)
+        if got is not None:
+            return (_stamp_ns(data),) + got
+        times, pos, vel = _read_points(data, o)
+        return _stamp_ns(data), np.array(times, dtype=np.int64), _rows(pos), _rows(vel)
+    ns, got, times, pos, vel = decode_joint_trajectory(data)
+    if got != list(names):
+        return None
+    return ns, times, _rows(pos), _rows(vel)
 
 
 def encode_transform_stamped(stamp_ns: int, frame_id: str, child_frame_id: str, pq) -> bytes:
