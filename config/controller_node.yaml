@@ -3,13 +3,15 @@
 #       --params-file config/limits.yaml --params-file config/controller_node.yaml
 # Its arm.*, controller.* and limits.* come from config/arm.yaml, controller.yaml and limits.yaml. What it does
 # when a segment is lost, tip_vision falls silent or a target is out of reach within the leg limits (README,
-# "Faults and limits"). scripts/launch_arm.py reads this file too. The section is /** (every node; only the
-# controller declares these names, stamp_tolerance is shared with the segments and tip_vision). tip_max_age is
-# not listed: the launcher sets it for a late, slow or lossy camera unless it is given.
+# "Faults and limits"), and how it meets latency in real time (README, "Real time"). scripts/launch_arm.py reads
+# this file too. The section is /** (every node; only the controller declares these names; stamp_tolerance, which
+# the controller shares with the segments, tip_vision and the simulator, is in config/segment.yaml). tip_max_age
+# is not listed: the launcher sets it for a late, slow or lossy camera unless it is given.
 /**:
   ros__parameters:
     on_segment_loss: "hold"  # What to do while a segment is lost (a gap in the chain): hold (the whole arm still) or continue (track with the segments still heard, the lost one held). (one of: hold, continue)
     tip_timeout: 1.0  # Hold the arm when a state's tip pose has not come this long after its chain (tip_vision silent), wall s. (>= 0.01)
     chain_timeout: 1.0  # Listen to segment N-1's chain when segment N's has not come this long while tip poses keep coming; use it (gap at N) once it has been ahead this long, wall s. (>= 0.01)
     stuck_time: 0.5  # Report a target as unreachable within the leg limits when the steps have been scaled by the limits this long without the tip error falling by 1 %, sim s. (>= 0)
-    stamp_tolerance: 0.5  # A message stamped more than this ahead of the ROS clock is rejected as from the future, sim s. (>= 0)
+    command_horizon: 3  # Set-points per leg command (trajectory_msgs/JointTrajectory points, one tick apart): the first for the tick the command acts over, the others the step's twists applied again, so that a later set-point covers a lost or late command. ([1, 10])
+    latency_compensation: true  # Step the controller on the arm predicted at the tick its command will act (the measured latency and the commands in flight: a Smith predictor, octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step has no latency, so this changes nothing there.

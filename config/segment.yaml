@@ -2,8 +2,9 @@
 #   python -m octo_ros.nodes.segment --ros-args --params-file config/arm.yaml --params-file config/segment.yaml \
 #       -p index:=5
 # The index (1..N) is given per node (-p index:=NN); arm.* comes from config/arm.yaml. The section applies
-# to every node (/**): only segments declare these names (stamp_tolerance: tip_vision and the controller
-# too, with the same default). scripts/launch_arm.py reads this file too.
+# to every node (/**): only segments declare these names but stamp_tolerance, which every node that checks
+# stamps shares (tip_vision, the controller, the simulator in real time; declared once, octo_ros/ros/params.py)
+# and reads from here. scripts/launch_arm.py reads this file too.
 /**:
   ros__parameters:
     neighbour_timeout: 0.05  # A neighbour whose newest pose is this far behind our own state is reported as lagging, sim s. (>= 0)

@@ -1,22 +1,21 @@
 # The simulator node (octo_ros/nodes/simulator.py), in ROS 2 parameter-file format:
 #   python -m octo_ros.nodes.simulator --ros-args --params-file config/arm.yaml --params-file config/limits.yaml \
 #       --params-file config/simulator.yaml
-# Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml, its dt (shared with the controller)
-# from config/controller.yaml; these are its own parameters,
-# with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator realtime`).
+# Its arm.* and limits.* come from config/arm.yaml and config/limits.yaml, its dt and realtime (shared with the
+# controller) from config/controller.yaml; these are its own parameters,
+# with their defaults (units and ranges as declared by the node: `ros2 param describe /octo/simulator max_command_age`).
 # scripts/launch_arm.py reads this file too; its --dt, --time-limit, --trajectory and --realtime win.
 # The section is /** (every node), as in arm.yaml: a node-specific section (/**/simulator) would not be
 # overridden by a later `-p name:=value` in rcl once a /** file came first. The controller declares
 # trajectory, diagnostics_period and qos_depth too and shares these values; no other node declares the rest.
 /**:
   ros__parameters:
-    realtime: false  # Step on a timer at 1/dt instead of lock-step. [read-only]
     trajectory: "ellipse"  # Reference curve published on simulator/reference: a builtin name (line, ellipse, sinusoid, reach, fetch) or a CSV path. [read-only]
     reference_points: 400  # Points of the published reference Path. ([2, 100000])
     time_limit: 0.0  # Stop stepping at this simulated time, s (0: never). (>= 0)
-    max_command_age: 0.02  # Real-time: a command older than this is stale and its segment held, sim s. (>= 0)
+    max_command_age: 0.02  # A command's set-point older than this is stale: its segment goes to the set-point and holds it (a position interface without a new command), sim s. (>= 0)
     resend_period: 1.0  # Lock-step: publish the current state again when not all commands arrived within this long, wall s. (>= 0.01)
-    command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever), wall s. (>= 0)
+    command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever), wall s. Real time: the start-up grace, sim s, before a segment never commanded is reported as held. (>= 0)
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)

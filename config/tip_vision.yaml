@@ -2,7 +2,8 @@
 #   python -m octo_ros.nodes.tip_vision --ros-args --params-file config/tip_vision.yaml
 # Every effect is off by default: the measurement is the simulator's ground truth. scripts/launch_arm.py
 # reads this file too (e.g. noise_position: 0.001 for 1 mm of camera noise per axis). The section is /**
-# (every node; only tip_vision declares these names, qos_depth is shared by every node of the graph).
+# (every node; only tip_vision declares these names, qos_depth is shared by every node of the graph;
+# stamp_tolerance is in config/segment.yaml).
 /**:
   ros__parameters:
     noise_position: 0.0  # Standard deviation of the position noise per axis, m. (>= 0)
@@ -11,5 +12,4 @@
     rate: 0.0  # Measurements per simulated second, Hz (0: one per ground-truth pose). (>= 0)
     latency: 0.0  # Delay between taking and publishing a measurement, sim s. (>= 0)
     dropout: 0.0  # Probability that a measurement is lost. ([0, 1])
-    stamp_tolerance: 0.5  # A ground-truth pose stamped more than this ahead of the ROS clock is rejected as from the future, sim s. (>= 0)
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

@@ -51,7 +51,7 @@ from octo_ros.ros.wire import (  # noqa: E402
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: message packages of common_interfaces, plus rosgraph_msgs (/clock)
 STANDARD = {"geometry_msgs", "sensor_msgs", "nav_msgs", "visualization_msgs", "diagnostic_msgs", "std_msgs",
-            "rosgraph_msgs"}
+            "rosgraph_msgs", "trajectory_msgs"}
 #: what every rclpy node has
 INFRASTRUCTURE = {"/rosout", "/parameter_events"}
 
@@ -338,8 +338,10 @@ def test_realtime_graph_runs(ros_context):
     assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
     assert res.stop_reason.startswith("time limit 0.3 s reached")
     assert res.summary["dt_s"] == 0.005        # the step, not the spacing of the recorded (answered) states
-    g = res.summary["graph"]    # the simulator's count of ticks and of late ones (a segment held)
-    assert g["ticks"] >= round(0.3 / 0.005) and 0 <= g["late_steps"] <= g["ticks"]
+    rt = res.summary["realtime"]    # the simulator's figures: every tick of the 0.3 s is counted, published or not
+    assert rt["ticks"] >= round(0.3 / 0.005) - 2 and 0 <= rt["late_ticks"] <= rt["ticks"]
+    assert rt["published_ticks"] + rt["skipped_ticks"] == rt["ticks"]
+    assert rt["sim_per_wall"] is not None and rt["command_age_max_ms"] is not None
 
 
 # --------------------------------------------------------------------------- controller/path

@@ -148,12 +148,12 @@ def test_barrier_steps_when_every_segment_answered_or_is_lost():
     assert list(b.missing()) == [1]
     assert b.offer(1, 3 * np.ones(6))
     cmd, hold = b.take()
-    assert hold is None and b.armed and np.array_equal(cmd[:, 0], [1, 3, 2])
+    assert hold is None and b.armed and [c[0] for c in cmd] == [1, 3, 2]
     b.offer(0, np.ones(6))
     newly = b.mark_missing_lost()
     assert list(np.flatnonzero(newly)) == [1, 2] and b.ready()
     cmd, hold = b.take()
-    assert list(hold) == [False, True, True] and np.all(cmd[1:] == 0.0)
+    assert list(hold) == [False, True, True] and cmd[1] is None and cmd[2] is None and cmd[0][0] == 1
     assert b.rejoin(1) and not b.rejoin(1)
     assert not b.offer(0, np.ones(6))              # waits for segment 2 again, not for 3 (still lost)
     assert b.offer(1, np.ones(6))

@@ -313,9 +313,9 @@ def test_paper_values_are_the_defaults():
     cfg = settings.controller_config_from(v, limits)
     assert (arm.N, arm.preset, arm.alpha) == (20, "paper", 0.95)
     assert cfg.limits == limits and cfg.mode == "switching" and cfg.resolution == "twist"
-    # every spec documents a unit or its choices, and names stay under the three groups (and the one step, dt)
+    # every spec documents a unit or its choices, and names stay under the three groups (and the loop's dt, realtime)
     for spec in settings.ALL_SPECS:
-        assert spec.name == "dt" or spec.name.split(".")[0] in ("arm", "controller", "limits")
+        assert spec.name in ("dt", "realtime") or spec.name.split(".")[0] in ("arm", "controller", "limits")
         assert spec.description.endswith(".")
         assert spec.choices or spec.kind == "bool" or spec.min is not None
 

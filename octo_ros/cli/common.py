@@ -215,6 +215,21 @@ def print_summary(summary: dict, stream: TextIO = sys.stdout) -> None:
                  f"fold crossings: {summary.get('fold_crossings', 0)}; L0 = {L0:g} m")
     lines.append(f"  leg limits: {summary.get('limited_steps', 0)} control steps scaled, "
                  f"{summary.get('clamped_leg_steps', 0)} leg-steps clamped by the simulator")
+    rt = summary.get("realtime")
+    if rt:
+        def ms(key):
+            x = rt.get(key)
+            return "-" if x is None else f"{x:.3g}"
+
+        spw = rt.get("sim_per_wall")
+        lines.append(f"  real time: {rt.get('ticks', 0)} ticks, {rt.get('late_ticks', 0)} late "
+                     f"({100.0 * float(rt.get('late_share') or 0.0):.2g} %), {rt.get('skipped_ticks', 0)} skipped; "
+                     f"command age p50 / p99 / max {ms('command_age_p50_ms')} / {ms('command_age_p99_ms')} / "
+                     f"{ms('command_age_max_ms')} ms; latency {rt.get('latency_ticks_p50', '-')} tick(s)")
+        lines.append(f"             {rt.get('stale_segment_steps', 0)} stale and {rt.get('held_segment_steps', 0)} "
+                     f"held segment-steps, {rt.get('unreachable_steps', 0)} steps with unreachable legs; "
+                     f"simulated / wall time "
+                     f"{'-' if spw is None else format(spw, '.3f')}")
     stream.write("\n".join(lines) + "\n")
     stream.flush()
 

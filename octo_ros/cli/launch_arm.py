@@ -77,9 +77,10 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         if rec.exists() and not (rec.is_dir() and not any(rec.iterdir())):
             raise UserError(f"argument --record: '{rec}' exists already; give a new directory for the bag")
     progress = None if s.quiet else progress_printer(sys.stderr)
-    options = GraphOptions(processes=args.processes, realtime=args.realtime, executor=args.executor,
-                           namespace=namespace, progress=progress, config_files=_node_config_files(args, s),
-                           quiet=s.quiet, record=args.record)
+    realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
+    options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
+                           progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
+                           record=args.record)
     try:
         try:
             result = run_graph(s, options)

@@ -46,6 +46,8 @@ class ControllerConfig:
     :ivar frozen_radii: leg_pinv with the paper's frozen-radius Jacobian.
     :ivar epsilon, lambda_max: damped least squares (see :mod:`octo_ros.control.dls`).
     :ivar error_limit: tip error beyond which the controller stops as diverging, m.
+    :ivar error_bound: a run converges when it completes the trajectory with an rms tip error within this, m
+        (to the curve when switching, to p_d(t) when tracking; :func:`octo_ros.sim.run.summarize`).
     :ivar target: fixed point of the ``regulate`` mode (default: the trajectory's end point), m.
     """
 
@@ -65,6 +67,7 @@ class ControllerConfig:
     epsilon: float = 1e-3
     lambda_max: float = 0.05
     error_limit: float = 100.0
+    error_bound: float = 0.05
     target: Optional[tuple] = None
 
     def __post_init__(self):
@@ -72,7 +75,8 @@ class ControllerConfig:
             raise ValueError(f"controller mode {self.mode!r} unknown; valid: {', '.join(MODES)}")
         if self.resolution not in RESOLUTIONS:
             raise ValueError(f"resolution {self.resolution!r} unknown; valid: {', '.join(RESOLUTIONS)}")
-        for name in ("gain", "gamma", "duration", "dt", "start_tolerance", "regulate_timeout", "error_limit"):
+        for name in ("gain", "gamma", "duration", "dt", "start_tolerance", "regulate_timeout", "error_limit",
+                     "error_bound"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"controller {name} must be a finite number > 0, got {v!r}")

@@ -104,10 +104,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if bag is not None:
             bag.drain(executor)
         res = collector.result
-        if sim is not None and options.realtime:
-            graph_info["ticks"] = int(sim.ticks)
-            graph_info["late_steps"] = int(sim.late_ticks)
-        res.summary["graph"] = graph_info
+        res.summary["graph"] = graph_info      # real time: the figures are in res.summary["realtime"]
         return res
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True

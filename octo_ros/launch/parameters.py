@@ -9,7 +9,10 @@ from octo_ros.launch.options import GraphOptions
 from octo_ros.ros.names import segment_name
 from octo_ros.spec.params import load_params_file
 
-__all__ = ["node_parameters", "params_file"]
+__all__ = ["REALTIME_QOS_DEPTH", "node_parameters", "params_file"]
+
+#: Depth of every stream of a real-time graph (lock-step: the nodes' qos_depth, 100 by default).
+REALTIME_QOS_DEPTH = 2
 
 
 def node_parameters(settings, options: GraphOptions) -> dict:
@@ -33,11 +36,17 @@ def node_parameters(settings, options: GraphOptions) -> dict:
                       "trajectory": source, "time_limit": float(settings.time_limit), "autostart": False,
                       "diagnostics_period": 0.0},
         "tip_vision": {},
-        "controller": {**arm, **ctrl, **limits, "dt": float(settings.dt), "trajectory": source,
+        "controller": {**arm, **ctrl, **limits, "dt": float(settings.dt), "realtime": bool(options.realtime),
+                       "trajectory": source,
                        "diagnostics_period": 0.0},
     }
     for i in range(1, N + 1):
         own[segment_name(i)] = {**arm, "index": i}
+    if options.realtime:
+        # real time: a node that falls behind takes the newest states, never a backlog of old ones (keep-last
+        # REALTIME_QOS_DEPTH on every stream; a later state supersedes an earlier one everywhere in the graph)
+        for vals in own.values():
+            vals["qos_depth"] = REALTIME_QOS_DEPTH
     out = {}
     for name, vals in own.items():
         merged = {}

@@ -61,9 +61,11 @@ from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from rosgraph_msgs.msg import Clock as ClockMsg
+from trajectory_msgs.msg import JointTrajectory
 
 from octo_ros.control import ArmController
+from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
 from octo_ros.policy import LimitWatch, SegmentLossPolicy, StampPairing, StepCheck
 from octo_ros.ros import diagnostics as diag
@@ -80,6 +82,7 @@ from octo_ros.ros.guard import (
     pose_stamped_values,
 )
 from octo_ros.ros.names import (
+    CLOCK,
     CONTROLLER_ERROR,
     CONTROLLER_PATH,
     CONTROLLER_TARGET,
@@ -95,7 +98,8 @@ from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import record_qos, state_qos
 from octo_ros.ros.report import ControllerReport
 from octo_ros.ros.wire import (
-    encode_joint_state,
+    decode_clock,
+    encode_joint_trajectory,
     encode_pose_stamped,
     encode_vector3_stamped,
     joint_names_blob,
@@ -134,6 +138,13 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
               "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
     STAMP_TOLERANCE_SPEC,
+    ParamSpec("command_horizon", 3, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one tick "
+              "apart): the first for the tick the command acts over, the others the step's twists applied again, so "
+              "that a later set-point covers a lost or late command.", min=1, max=10),
+    ParamSpec("latency_compensation", True, "Step the controller on the arm predicted at the tick its command will "
+              "act (the measured latency and the commands in flight: a Smith predictor, "
+              "octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step "
+              "has no latency, so this changes nothing there."),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
@@ -163,9 +174,14 @@ class ControllerNode(Node):
         self.controller = ArmController(self.arm, trajectory, self.config)
         N = self.arm.N
         self.dt = self.config.dt
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.realtime = bool(values["realtime"])
+        self.latency = LatencyEstimator(self.dt, window=50, quantile=0.5)   # measured ticks, for the report
+        self._clock_seen = None                  # real time: (newest /clock ns, steady ns it arrived)
+        self.compensator = LatencyCompensator(self.controller, latency=0, horizon=int(values["command_horizon"]))
         self.max_age_ns = int(round(float(values["tip_max_age"]) * 1e9))
         qos = state_qos(int(values["qos_depth"]))
-        self._pub_cmd = [self.create_publisher(JointState, segment_topic(i, "leg_velocity_cmd"), qos)
+        self._pub_cmd = [self.create_publisher(JointTrajectory, segment_topic(i, "leg_velocity_cmd"), qos)
                          for i in range(1, N + 1)]
         record = record_qos(int(values["qos_depth"]))
         self._pub_target = self.create_publisher(PoseStamped, CONTROLLER_TARGET, record)
@@ -176,6 +192,8 @@ class ControllerNode(Node):
         self._blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, N + 1)]
         self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos, raw=True)
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
+        if self.realtime:   # the simulator's time now, for the tick a command will act at (_act_ns)
+            self._sub_clock = self.create_subscription(ClockMsg, CLOCK, self._on_clock, state_qos(2), raw=True)
         self._qos = qos
         self.guard = InputGuard(self, self._pub_diag, lambda: max(self._answered_ns, 0))
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
@@ -308,26 +326,75 @@ class ControllerNode(Node):
         if got.kind == "control":
             self.control(ns, got.chain, got.tip)
         elif got.kind == "silent":
-            self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)")
+            self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)",
+                      self._chain_poses(got.chain))
         elif got.kind == "stale":
-            self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s")
+            self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s",
+                      self._chain_poses(got.chain))
 
-    def _publish_cmds(self, ns, rates):
-        """Publish the commands of state ``ns`` to every segment heard (the lost ones get none: the simulator
-        holds them); return [(publisher, message)] for resends."""
+    def _publish_cmds(self, start_ns, setpoints, rates):
+        """Publish one leg command per segment heard (the lost ones get none: the simulator holds them):
+        trajectory_msgs/JointTrajectory stamped ``start_ns`` (the tick it acts from), point h the set-points
+        (H, N, 6) m and feed-forward rates (H, N, 6) m/s for start + (h + 1) dt. Returns [(publisher, message)]
+        for resends."""
         blobs = self._blobs
-        pairs = [(self._pub_cmd[i], encode_joint_state(ns, blobs[i], None, rates[i]))
+        pairs = [(self._pub_cmd[i], encode_joint_trajectory(start_ns, blobs[i], setpoints[:, i], rates[:, i],
+                                                            self.dt_ns))
                  for i in range(self.arm.N) if not self.lost[i]]
         for pub, msg in pairs:
             pub.publish(msg)
         return pairs
 
+    def _on_clock(self, data):
+        """Real time: the simulator's /clock (its newest state's time) and when it arrived (steady clock)."""
+        self._clock_seen = (decode_clock(data), self._steady.now().nanoseconds)
+
+    def _act_ns(self, ns):
+        """The tick the command answering the state ``ns`` will act from, t_a = t_k + d dt.
+
+        Lock-step: ``ns`` itself (the simulator waits for the command). Real time: the simulator's time now,
+        extrapolated on the wall clock from its newest /clock (or tip pose) and when that arrived, plus a tenth
+        of a tick for the command's way to the simulator, rounded down to a tick: the state the simulator
+        will have published when the command gets there. The latency d is recorded
+        (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
+        if not (self.realtime and bool(self.values["latency_compensation"])):
+            return ns
+        now = self._newest_tip_ns
+        if self._clock_seen is not None:
+            stamp, wall = self._clock_seen
+            now = max(now, stamp + (self._steady.now().nanoseconds - wall))
+        d = max(0, (now + self.dt_ns // 10 - ns) // self.dt_ns)
+        self.latency.add(ns * 1e-9, (ns + d * self.dt_ns) * 1e-9)
+        return ns + d * self.dt_ns
+
+    @staticmethod
+    def _chain_poses(chain):
+        """The poses of a stored chain (pq (N, 7), gaps (N,)) with NaN rows at the gaps."""
+        pq, gaps = chain
+        return np.where(gaps[:, None], np.nan, pq)
+
+    def _hold_setpoints(self, pq):
+        """(H, N, 6) set-points holding every segment heard at its measured legs (zeros for the others, which
+        get no command)."""
+        H, N = int(self.values["command_horizon"]), self.arm.N
+        legs = np.zeros((N, 6))
+        if pq is not None:
+            known = np.all(np.isfinite(pq), axis=1)
+            if known.any():
+                T = self.arm.home_local_T()
+                T[known] = pq_to_matrices(pq[known])
+                legs[known] = self.arm.leg_lengths(T)[known]
+        return np.repeat(legs[None], H, axis=0)
+
     def _lost_names(self):
         return self.loss.lost_names()
 
-    def hold(self, ns, why):
-        """Answer the state ``ns`` with zero rates (the arm held still) without a control step; reported."""
-        pairs = self._publish_cmds(ns, np.zeros((self.arm.N, 6)))
+    def hold(self, ns, why, pq=None):
+        """Answer the state ``ns`` by holding the arm (set-points at the legs of the chain ``pq`` (N, 7), zero
+        feed-forward) without a control step; reported."""
+        self.compensator.reset()            # no command of ours is in flight any more: predict from the measurement
+        setpoints = self._hold_setpoints(pq)
+        pairs = self._publish_cmds(self._act_ns(ns), setpoints, np.zeros_like(setpoints))
         last = self.last_output
         tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
         target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
@@ -460,23 +527,32 @@ class ControllerNode(Node):
         t = step_seconds(ns, self.dt)
         pq, gaps = chain
         G_T_tip = pq_matrix(tip)
+        held_pq = np.where(gaps[:, None], np.nan, pq)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
         if pq is None:
-            self.hold(ns, why)
+            self.hold(ns, why, held_pq)
             return
         local_T = pq_to_matrices(pq)
         self._check_dt(ns)
-        out = self.controller.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None)
+        # the command acts from t_a >= t_k: step on the arm predicted there (lock-step: t_a = t_k, the state itself)
+        act_ns = self._act_ns(ns)
+        t_a = step_seconds(act_ns, self.dt)
+        cmd = self.compensator.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None, t_act=t_a)
+        out = cmd.output
         self.last_output = out
-        self._watch_limits(t, out)
-        rates = out.leg_rates
-        pairs = self._publish_cmds(ns, rates)
+        self._watch_limits(t_a, out)
+        if np.all(np.isfinite(cmd.setpoints[:, ~self.lost])):
+            pairs = self._publish_cmds(act_ns, cmd.setpoints, cmd.rates)
+        else:                                # a stop on non-finite input: hold at the measured legs
+            setpoints = self._hold_setpoints(np.where(gaps[:, None], np.nan, chain[0]))
+            pairs = self._publish_cmds(act_ns, setpoints, np.zeros_like(setpoints))
+        # the step's reference, its error and the report are for t_a (the recorded tip of t_a pairs with them)
         tx, ty, tz = np.asarray(out.target, dtype=float).tolist()
-        target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
-        error = encode_vector3_stamped(ns, WORLD_FRAME, np.asarray(out.tip_error, dtype=float))
+        target = encode_pose_stamped(act_ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
+        error = encode_vector3_stamped(act_ns, WORLD_FRAME, np.asarray(out.tip_error, dtype=float))
         self._pub_target.publish(target)
         self._pub_error.publish(error)
-        report = self._report(ns, t, out, G_T_tip, local_T)
+        report = self._report(act_ns, t_a, out, cmd.prediction.G_T_tip, cmd.prediction.local_T)
         self._answered_ns = ns
         self._answer = (pairs, target, error, report)
         if out.stopped and self._last_status != "stopped":
@@ -544,7 +620,8 @@ class ControllerNode(Node):
             limited_by=out.limited_by, reason=out.reason, segment=int(out.segment), base_error_m=base_err,
             dwell_count=len(dwell), dwell_new=[dict(d) for d in new], lost=lost, on_segment_loss=self.policy,
             lost_residual_m=float(self.loss.residual), vision_silent=self.vision_silent,
-            unreachable=self.unreachable, dt_problem=self.dt_problem)
+            unreachable=self.unreachable, dt_problem=self.dt_problem,
+            latency_ticks=int(self.latency.ticks) if self.latency.samples else -1)
         st = diag.status("controller", "controller", level, message, rep.values())
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

@@ -84,6 +84,10 @@ SEGMENT_SPECS = [
 ]
 
 
+#: States whose pose a segment keeps, to extend a chain that arrives after the next state (real time).
+RECENT_STATES = 16
+
+
 class SegmentNode(Node):
     """Segment ``index`` of the arm (see the module docstring).
 
@@ -157,6 +161,7 @@ class SegmentNode(Node):
         self._pose_bytes = None          # local_pose published for the current stamp (serialized)
         self._chain_bytes = None         # chain published for the current stamp (serialized)
         self._pending = {}               # stamp ns -> chain of segment i-1 not used yet
+        self._recent = {}                # stamp ns -> our pose (7,) of the last RECENT_STATES states
 
     def _on_joint(self, data):
         """Own joint state (serialized JointState): FK of the six leg lengths, then local_pose and chain."""
@@ -204,6 +209,9 @@ class SegmentNode(Node):
         self.T = T
         self.stamp_ns = ns
         self.pq = matrix_pq(T[0])
+        self._recent[ns] = self.pq
+        if len(self._recent) > RECENT_STATES:
+            del self._recent[min(self._recent)]
         self._pose_bytes = encode_transform_stamped(ns, self._frame, self._child, self.pq)
         self._pub_pose.publish(self._pose_bytes)
         self._published = True
@@ -249,6 +257,11 @@ class SegmentNode(Node):
                 self._pub_chain.publish(self._chain_bytes)       # a resend travelling up the arm
         elif ns > self.stamp_ns:
             self._pending[ns] = data                             # our own joint state is still on its way
+        elif ns in self._recent:
+            # real time: the chain of a state we are past already (the next state's joint state overtook it on
+            # its way up the arm): extend it with our pose of that state all the same, so that it still reaches
+            # the controller, stamped with the state it describes
+            self._pub_chain.publish(chain_append(data, self._recent[ns]))
 
     def _publish_chain(self, below):
         """Append our pose to the chain from below (None for segment 1: start the chain) and publish it."""

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -54,15 +54,16 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from octo_ros.kinematics.forward import UnreachableLegsError
-from octo_ros.kinematics.quaternion import matrix_pq
-from octo_ros.policy import LockStepBarrier
+from octo_ros.kinematics.quaternion import matrix_pq, rotation_to_quaternion
+from octo_ros.policy import Condition, LockStepBarrier
 from octo_ros.ros import diagnostics as diag
-from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, matrix_to_pose, ns_to_time
+from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, ns_to_time
 from octo_ros.ros.executor import node_main
-from octo_ros.ros.guard import NEW, SAME, InputGuard, StampGate, leg_values
+from octo_ros.ros.guard import NEW, SAME, InputGuard, StampGate, trajectory_values
 from octo_ros.ros.names import (
     CLOCK,
     CONTROLLER_PATH,
@@ -72,12 +73,14 @@ from octo_ros.ros.names import (
     SIMULATOR_TIP,
     WORLD_FRAME,
     segment_topic,
+    step_seconds,
 )
-from octo_ros.ros.params import QOS_DEPTH_SPEC, ParamSpec, declare
+from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec, declare
 from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
 from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob
 from octo_ros.sim import ArmSimulator, plate_radii
+from octo_ros.sim.realtime import RealTimeStats, TickSchedule
 from octo_ros.spec.settings import (
     ARM_SPECS,
     LIMIT_SPECS,
@@ -92,17 +95,17 @@ __all__ = ["SimulatorNode", "SIMULATOR_SPECS", "arm_markers", "main"]
 
 #: Parameters of the simulator besides ``arm.*`` and ``limits.*`` (octo_ros.spec.settings).
 SIMULATOR_SPECS = [
-    ParamSpec("realtime", False, "Step on a timer at 1/dt instead of lock-step.", read_only=True),
     ParamSpec("trajectory", "ellipse", "Reference curve published on simulator/reference: a builtin name "
               "(line, ellipse, sinusoid, reach, fetch) or a CSV path.", read_only=True),
     ParamSpec("reference_points", 400, "Points of the published reference Path.", min=2, max=100000),
     ParamSpec("time_limit", 0.0, "Stop stepping at this simulated time, s (0: never).", min=0.0),
-    ParamSpec("max_command_age", 0.02, "Real-time: a command older than this is stale and its segment held, "
-              "sim s.", min=0.0),
+    ParamSpec("max_command_age", 0.02, "A command's set-point older than this is stale: its segment goes to the "
+              "set-point and holds it (a position interface without a new command), sim s.", min=0.0),
     ParamSpec("resend_period", 1.0, "Lock-step: publish the current state again when not all commands "
               "arrived within this long, wall s.", min=0.01),
     ParamSpec("command_timeout", 1.5, "Lock-step: a segment whose command has not come this long after the "
-              "state was published is held still and stepped without (0: wait for ever), wall s.", min=0.0),
+              "state was published is held still and stepped without (0: wait for ever), wall s. Real time: the "
+              "start-up grace, sim s, before a segment never commanded is reported as held.", min=0.0),
     ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
@@ -110,6 +113,7 @@ SIMULATOR_SPECS = [
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
+    STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
 
@@ -130,8 +134,13 @@ def arm_markers(arm, G_T, local_T, stamp_ns, frame=WORLD_FRAME):
     stamp = ns_to_time(stamp_ns)
     radii = plate_radii(arm, local_T)
     markers = []
+    # every plate's pose in one batched quaternion call (a Pose per plate through matrix_to_pose costs ~50 us each)
+    q = rotation_to_quaternion(G_T[:, :3, :3]).tolist()
+    p = G_T[:, :3, 3].tolist()
+    poses = [Pose(position=Point(x=pi[0], y=pi[1], z=pi[2]), orientation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3]))
+             for pi, qi in zip(p, q)]
     for i in range(arm.N + 1):
-        m = Marker(ns="plates", id=i, type=Marker.CYLINDER, action=Marker.ADD, pose=matrix_to_pose(G_T[i]),
+        m = Marker(ns="plates", id=i, type=Marker.CYLINDER, action=Marker.ADD, pose=poses[i],
                    color=_color(0.85, 0.45, 0.2, 0.8))
         m.header.stamp, m.header.frame_id = stamp, frame
         m.scale.x = m.scale.y = float(2.0 * radii[i])
@@ -147,9 +156,9 @@ def arm_markers(arm, G_T, local_T, stamp_ns, frame=WORLD_FRAME):
     legs.header.stamp, legs.header.frame_id = stamp, frame
     legs.pose.orientation.w = 1.0
     legs.scale.x = 0.006
-    legs.points = [type(legs.pose.position)(x=x, y=y, z=z) for x, y, z in pts.tolist()]
+    legs.points = [Point(x=x, y=y, z=z) for x, y, z in pts.tolist()]
     markers.append(legs)
-    tip = Marker(ns="tip", id=0, type=Marker.SPHERE, action=Marker.ADD, pose=matrix_to_pose(G_T[-1]),
+    tip = Marker(ns="tip", id=0, type=Marker.SPHERE, action=Marker.ADD, pose=poses[-1],
                  color=_color(0.1, 0.8, 0.2))
     tip.header.stamp, tip.header.frame_id = stamp, frame
     tip.scale.x = tip.scale.y = tip.scale.z = 0.05
@@ -176,7 +185,8 @@ class SimulatorNode(Node):
         self.dt = float(values["dt"])
         self.dt_ns = int(round(self.dt * 1e9))
         self.realtime = bool(values["realtime"])
-        self.sim = ArmSimulator(self.arm, self.dt, limits=self.limits)
+        self.sim = ArmSimulator(self.arm, self.dt, limits=self.limits,
+                                max_command_age=float(values["max_command_age"]))
         self.trajectory = get_trajectory(values["trajectory"])
         N = self.arm.N
         depth = int(values["qos_depth"])
@@ -190,23 +200,26 @@ class SimulatorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._names = [leg_joint_names(i) for i in range(1, N + 1)]
         self._blobs = [joint_names_blob(n) for n in self._names]
-        self._subs = [self.create_subscription(JointState, segment_topic(i, "leg_velocity_cmd"),
+        self._subs = [self.create_subscription(JointTrajectory, segment_topic(i, "leg_velocity_cmd"),
                                                lambda data, i=i: self._on_command(i, data), qos, raw=True)
                       for i in range(1, N + 1)]
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
         self._srv = self.create_service(Trigger, "simulator/start", self._on_start)
-        # per segment: rates answering the current state (lock-step) / newest (stamp ns, rates) (real-time)
         self.barrier = LockStepBarrier(N)   # lock-step: the commands answering the current state, lost segments
-        self._latest_ns = np.full(N, -1, dtype=np.int64)
-        self._latest = np.zeros((N, 6))
+        self._pending = {}                  # real time: segment index -> newest command not yet given to the actuators
         self._rates = np.zeros((N, 6))      # rates that produced the current state (velocity of joint_states)
         self.clamped = 0
+        self.unreachable_steps = 0      # real time: steps at which some legs had no pose (those segments held)
+        self._last_report = None
         self.started = False
         self.failed = ""
         self._held_prev = ()
-        #: real time: timer ticks, and ticks at which some segment had no fresh command (a late step)
-        self.ticks = 0
-        self.late_ticks = 0
+        self.rt = RealTimeStats(N, self.dt)           # real time: ticks, late ticks, command ages
+        self._schedule = None                         # real time: the wall-clock tick schedule
+        self._rt_wall0 = None
+        self._held_cond = Condition()                 # real time: segments stale or never commanded
+        self._late_cond = Condition(hysteresis=10)    # real time: skipped ticks
+        self._rt_armed = False                        # real time: every segment commanded once
         self._next_markers = 0.0
         self._next_clock = 0.0
         self._next_diag = 0.0
@@ -217,7 +230,9 @@ class SimulatorNode(Node):
         self._limit_logged = False
         self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
         # commands: older than the newest of their segment = from the past, after the state = from the future
-        self._stamps = StampGate(self, 0.0, now_ns=lambda: self.state_ns)
+        # (real time: up to stamp_tolerance ahead, for a controller that predicts when its command acts)
+        self._stamps = StampGate(self, float(values["stamp_tolerance"]) if self.realtime else 0.0,
+                                 now_ns=lambda: self.state_ns)
         self._pace = None                      # lock-step, every segment lost: real-time pacing timer
         self._clamp_note = ""                  # clamping since the last report ("" if none)
         self._publish_reference(self.trajectory.dense(int(values["reference_points"])))
@@ -272,7 +287,10 @@ class SimulatorNode(Node):
         self.get_logger().info(f"starting at t = {self.sim.t:g} s")
         self.publish_state()
         if self.realtime:
-            self._timer = self.create_timer(self.dt, self._on_tick)
+            now = self._steady.now().nanoseconds      # tick 0 is the state just published
+            self._schedule = TickSchedule(self.dt, now)
+            self._rt_wall0 = now
+            self._timer = self.create_timer(self.dt, self._on_tick, clock=self._steady)
         return True
 
     # ------------------------------------------------------------------ state
@@ -320,12 +338,22 @@ class SimulatorNode(Node):
         self._clamp_note = ""
         values = {"step": self.sim.k, "sim_time_s": float(t), "mode": "realtime" if self.realtime else "lockstep",
                   "clamped_leg_steps": int(self.clamped), "held": list(self._held_prev)}
+        if self.realtime and self._rt_wall0 is not None:
+            wall = (self._steady.now().nanoseconds - self._rt_wall0) * 1e-9
+            values.update({f"rt_{k}": v for k, v in self.rt.summary(self.sim.t, wall).items()})
+            values["rt_unreachable_steps"] = int(self.unreachable_steps)
         values.update(extra or {})
         st = diag.status("simulator", "simulator", level, message or f"step {self.sim.k}", values)
         self._pub_diag.publish(diag.array(ns, st))
 
-    def _advance(self, rates, hold=None):
-        """sim.step + bookkeeping; returns False (and reports) when the legs are unreachable."""
+    def _advance(self, hold=None):
+        """One step of the arm through its position actuators (:meth:`~octo_ros.sim.ArmSimulator.step_command`)
+        and the bookkeeping; returns False (and reports) when it cannot step.
+
+        Legs no pose can reach (a set-point from a publisher other than the controller, or a leg past the fold
+        after a clamp) stop the simulator in lock-step, where the run must equal the ROS-free one; in real time
+        those segments are held still this step, reported, and the arm goes on.
+        """
         if self.failed:
             return False
         limit = float(self.values["time_limit"])
@@ -336,17 +364,24 @@ class SimulatorNode(Node):
             return False
         legs_before = self.sim.legs
         try:
-            rep = self.sim.step(rates, hold=hold)
+            try:
+                rep = self.sim.step_command(hold=hold)
+            except UnreachableLegsError:
+                if not self.realtime:
+                    raise
+                # real time: a segment that caught up with its set-point after late commands jumped; its
+                # pose is nearer where it was than where the motion was heading
+                rep = self.sim.step_command(hold=hold, extrapolate_guess=False)
         except UnreachableLegsError as exc:
-            if self.realtime:
-                # hold the offending segments still and go on
-                mask = np.zeros(self.arm.N, dtype=bool)
-                mask[np.asarray(exc.segments) - 1] = True
-                self.get_logger().warning(f"step {self.sim.k}: {exc}; holding those segments")
+            mask = np.zeros(self.arm.N, dtype=bool)
+            mask[np.asarray(exc.segments) - 1] = True
+            if self.realtime and not (hold is not None and np.all(np.asarray(hold)[mask])):
+                self.unreachable_steps += 1
+                self.get_logger().warning(f"step {self.sim.k}: {exc}; holding those segments",
+                                          throttle_duration_sec=1.0)
                 self._report(self.sim.t, self.state_ns, diag.WARN, f"step {self.sim.k}: simulator: {exc}",
                              {"stop_segment": int(exc.segments[0])})
-                return self._advance(np.where(mask[:, None], 0.0, rates),
-                                     mask if hold is None else (np.asarray(hold) | mask))
+                return self._advance(mask if hold is None else (np.asarray(hold) | mask))
             self.failed = f"simulator: {exc}"
             self.get_logger().error(f"step {self.sim.k}: {exc}; the simulator stops")
             self._report(self.sim.t, self.state_ns, diag.ERROR, self.failed,
@@ -356,6 +391,9 @@ class SimulatorNode(Node):
         if n:
             self.clamped += n
             self._clamp_note = self._clamp_text(rep, n)
+        if self.realtime:
+            self.rt.add_step(rep.age, rep.stale, rep.held)
+            self._last_report = rep
         self._rates = (self.sim.legs - legs_before) / self.dt     # what the legs really did, m/s
         return True
 
@@ -373,9 +411,9 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ lock-step
     def _on_command(self, i, data):
-        """A leg_velocity_cmd of segment i (serialized JointState): rates (6,) m/s stamped with the state
-        they answer."""
-        ns, rates, reason = leg_values(data, self._blobs[i - 1], self._names[i - 1], "velocity")
+        """A leg command of segment i (serialized trajectory_msgs/JointTrajectory): H set-points with their
+        feed-forward rates, point h for header.stamp + time_from_start_h (m, m/s)."""
+        ns, times_ns, pos, vel, reason = trajectory_values(data, self._blobs[i - 1], self._names[i - 1])
         if reason is None:
             verdict = self._stamps.check(i, ns)
             if verdict not in (NEW, SAME):
@@ -385,9 +423,9 @@ class SimulatorNode(Node):
             return
         if verdict == SAME:
             return                      # a repeat answer (resend)
+        command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
-            self._latest_ns[i - 1] = ns
-            self._latest[i - 1] = rates
+            self._pending[i - 1] = command
             return
         if not self.started:
             return
@@ -395,13 +433,32 @@ class SimulatorNode(Node):
             self._rejoin(i)
         if ns != self.state_ns:
             return                      # an answer to an earlier state
-        if self.barrier.offer(i - 1, rates):
+        if self.barrier.offer(i - 1, command):
             self._step_lockstep()
+
+    def _give(self, commands):
+        """Hand commands to the actuators, one call per distinct set of point times (usually one for all).
+
+        :param commands: {segment index (0-based): (times (H,) s, set-points (H, 6) m, rates (H, 6) m/s)}.
+        """
+        groups = {}
+        for i, (times, pos, vel) in commands.items():
+            groups.setdefault(tuple(times), []).append((i, pos, vel))
+        N = self.arm.N
+        for times, rows in groups.items():
+            H = len(times)
+            L = np.zeros((H, N, 6))
+            V = np.zeros((H, N, 6))
+            idx = [r[0] for r in rows]
+            L[:, idx] = np.stack([r[1] for r in rows], axis=1)
+            V[:, idx] = np.stack([r[2] for r in rows], axis=1)
+            self.sim.command(np.asarray(times), L, V, segments=idx)
 
     def _step_lockstep(self):
         """Lock-step: every segment not lost holds its command for the current state: advance."""
-        cmd, hold = self.barrier.take()
-        if self._advance(cmd, hold=hold):
+        commands, hold = self.barrier.take()
+        self._give({i: c for i, c in enumerate(commands) if c is not None})
+        if self._advance(hold=hold):
             self.publish_state()
 
     def _held_names(self):
@@ -441,7 +498,7 @@ class SimulatorNode(Node):
             self._pace = None
             return
         self.barrier.skip()
-        if self._advance(np.zeros((self.arm.N, 6)), hold=self.barrier.lost.copy()):
+        if self._advance(hold=self.barrier.lost.copy()):
             self.publish_state()
 
     def _check_resend(self):
@@ -469,25 +526,56 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------ real-time
     def _on_tick(self):
-        ns = self.state_ns
-        max_age = int(round(float(self.values["max_command_age"]) * 1e9))
-        fresh = (self._latest_ns >= 0) & (self._latest_ns <= ns) & (ns - self._latest_ns <= max_age)
-        held = tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(~fresh))
-        self.ticks += 1
-        self.late_ticks += bool(held)
-        if held != self._held_prev:
-            self._held_prev = held
-            if held:
-                self.get_logger().warning(f"t = {self.sim.t:g} s: holding {len(held)} segment(s) without a fresh "
-                                          f"command: {', '.join(held[:5])}{' ...' if len(held) > 5 else ''}",
-                                          throttle_duration_sec=1.0)
-                self._report(self.sim.t, ns, diag.WARN, f"holding {len(held)} segment(s): stale or missing "
-                             "command", {})
-        rates = np.where(fresh[:, None], self._latest, 0.0)
-        if self._advance(rates, hold=~fresh):
-            self.publish_state()
+        """Real time: step every tick due on the wall clock (:class:`~octo_ros.sim.realtime.TickSchedule`); the
+        ticks a late callback missed are simulated but not published (skipped, counted), so the loop never
+        accumulates lag. Commands received since the last tick go to the actuators first."""
+        steps, skipped, late = self._schedule.due(self._steady.now().nanoseconds)
+        if steps == 0 or self.failed:
+            return
+        if self._pending:
+            self._give(self._pending)
+            self._pending = {}
+        self.rt.add_slots(steps, skipped, late)
+        t0 = self.sim.t
+        for _ in range(steps):
+            if not self._advance():
+                break
+        rep = self._last_report
+        if rep is not None:
+            self._watch_realtime(t0, rep, skipped)
+        self.publish_state()
 
-    # ------------------------------------------------------------------ reference
+    def _watch_realtime(self, t, rep, skipped):
+        """Log the real-time conditions when they start and when they end (:class:`~octo_ros.policy.Condition`):
+        segments stale or never commanded (once every segment has been commanded), and skipped ticks."""
+        if not self._rt_armed:
+            # start-up: the first commands are on their way; segments never commanded count as held only once
+            # every segment had a command, or after command_timeout of simulated time
+            grace = float(self.values["command_timeout"])
+            self._rt_armed = bool(self.sim.actuators.commanded.all()) or (grace > 0 and t >= grace)
+            if not self._rt_armed:
+                return
+        off = rep.stale | rep.held
+        names = tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(off))
+        self._held_prev = names
+        what = f"{len(names)} segment(s) without a fresh command: {', '.join(names[:5])}" + (
+            " ..." if len(names) > 5 else "")
+        event = self._held_cond.update(bool(names), t, what)
+        if event is not None:
+            text = event.text("holding segments (stale or no command)")
+            if event.kind == "started":
+                self.get_logger().warning(text)
+                self._report(t, self.state_ns, diag.WARN, f"holding {len(names)} segment(s): stale or missing "
+                             "command", {})
+            else:
+                self.get_logger().info(text)
+        event = self._late_cond.update(skipped > 0, t, f"{self.rt.skipped} tick(s) skipped, {self.rt.late} late, of "
+                                       f"{self.rt.ticks} so far")
+        if event is not None and event.kind == "started":
+            self.get_logger().warning(event.text("skipped ticks (a cycle overran dt; the arm moved on unpublished)"))
+        elif event is not None:
+            self.get_logger().info(event.text("skipped ticks"))
+
     def _publish_reference(self, points):
         T = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
         T[:, :3, 3] = points

@@ -13,11 +13,11 @@ __all__ = ["LockStepBarrier"]
 
 
 class LockStepBarrier:
-    """:param N: number of segments.  :param width: values per command (6 legs)."""
+    """:param N: number of segments. A command is whatever the simulator steps with (kept as given)."""
 
-    def __init__(self, N: int, width: int = 6):
-        self.N, self.width = int(N), int(width)
-        self.cmd = np.full((self.N, self.width), np.nan)   # commands answering the current state
+    def __init__(self, N: int):
+        self.N = int(N)
+        self.cmd = [None] * self.N                           # commands answering the current state
         self.have = np.zeros(self.N, dtype=bool)
         self.lost = np.zeros(self.N, dtype=bool)
         self.armed = False
@@ -33,10 +33,11 @@ class LockStepBarrier:
         return bool(self.have.any() and (self.have | self.lost).all())
 
     def take(self):
-        """The commands to step with and the segments to hold: ((N, width) with zeros for the lost ones,
+        """The commands to step with and the segments to hold: ([command or None for a lost segment] * N,
         (N,) bool or None); the barrier waits for the next state."""
         lost = self.lost
-        cmd = np.where(lost[:, None], 0.0, self.cmd)
+        cmd = [None if lost[i] else c for i, c in enumerate(self.cmd)]
+        self.cmd = [None] * self.N
         self.have[:] = False
         if not lost.any():
             self.armed = True
@@ -61,3 +62,4 @@ class LockStepBarrier:
     def skip(self) -> None:
         """Forget the commands offered for the current state (it is stepped some other way)."""
         self.have[:] = False
+        self.cmd = [None] * self.N

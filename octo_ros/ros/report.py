@@ -30,6 +30,8 @@ class ControllerReport:
     :ivar lost_residual_m: |p| of Eq. 15's recovery of a lost segment - its last pose heard, m.
     :ivar vision_silent: tip_vision silent.  :ivar unreachable: a target out of reach within the leg limits.
     :ivar dt_problem: the states come at another step than ``dt``, or "".
+    :ivar latency_ticks: the command latency d the controller measured, ticks (median of the last 50 states;
+        its command acts from t_a = t_k + d dt, the time this report is stamped with); -1: not measured.
     """
 
     step: int = 0
@@ -52,6 +54,7 @@ class ControllerReport:
     vision_silent: bool = False
     unreachable: bool = False
     dt_problem: str = ""
+    latency_ticks: int = -1
 
     def values(self) -> dict:
         """The fields in order, as :func:`octo_ros.ros.diagnostics.status` takes them."""

@@ -45,6 +45,17 @@ from octo_ros.sim.run import RunLog, RunResult, summarize
 __all__ = ["RunRebuilder"]
 
 
+def _number(text: str):
+    """A diagnostics value string back as an int, a float, None ("None", "nan") or the string itself."""
+    for kind in (int, float):
+        try:
+            value = kind(text)
+        except (TypeError, ValueError):
+            continue
+        return None if isinstance(value, float) and value != value else value
+    return None if text == "None" else text
+
+
 class RunRebuilder:
     """The run record of a graph run from its serialized messages (ROS-free: bytes in, RunResult out).
 
@@ -81,6 +92,9 @@ class RunRebuilder:
         self.pending: dict = {}           # stamp ns -> {"tip", "chain", "target", "ctrl", "sim"}
         self.sim_fail: dict = {}          # stamp ns -> (reason, segment)
         self.sim_clamped: dict = {}       # stamp ns -> cumulative clamped leg-steps
+        self.sim_realtime: dict = {}      # the simulator's newest real-time figures (rt_* of its report)
+        self.sim_realtime_ns = -1
+        self.latency_p50 = None           # the controller's measured command latency, ticks (its reports)
         self.neighbour_reports: dict = {}  # segment name -> last (level, message)
         self.log = RunLog()
         self.last_pq = None               # the chain last recorded (for the gaps of a bridged segment)
@@ -135,11 +149,17 @@ class RunRebuilder:
         for st in statuses:
             if st.name == "controller":
                 if ns > self.last_ns:
-                    self._entry(ns)["ctrl"] = ControllerReport.parse(dict(st.values))
+                    rep = ControllerReport.parse(dict(st.values))
+                    self._entry(ns)["ctrl"] = rep
+                    if rep.latency_ticks >= 0:
+                        self.latency_p50 = rep.latency_ticks
             elif st.name == "simulator":
                 v = dict(st.values)
                 if "clamped_leg_steps" in v:
                     self.sim_clamped[ns] = int(v["clamped_leg_steps"])
+                if "rt_ticks" in v and ns >= self.sim_realtime_ns:
+                    self.sim_realtime_ns = ns
+                    self.sim_realtime = {k[3:]: _number(x) for k, x in v.items() if k.startswith("rt_")}
                 if level_name(st.level) == "ERROR":
                     self.sim_fail[ns] = (st.message, int(v.get("stop_segment", 0)))
                 elif ns > self.last_ns:
@@ -239,4 +259,11 @@ class RunRebuilder:
         ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
         res.summary = summarize(self.arm, ctrl, res, wall, log.vol_drift, log.fold_crossings, log,
                                 self.stop_segment, self.info, dt=self.dt)
+        if self.sim_realtime:
+            # the simulator's own figures (octo_ros.sim.realtime.RealTimeStats) as of its last report, and the
+            # controller's measured latency; simulated over wall time of the record itself
+            rt = dict(self.sim_realtime)
+            rt["sim_per_wall"] = res.summary["sim_time_s"] / wall if wall > 0 else None
+            rt["latency_ticks_p50"] = self.latency_p50
+            res.summary["realtime"] = rt
         return res

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    "pose_row_problem", "pose_stamped_problem",
+    "decode_clock", "pose_row_problem", "pose_stamped_problem",
     "joint_names_blob", "encode_joint_state", "decode_joint_state", "decode_leg_values",
     "encode_joint_trajectory", "decode_joint_trajectory", "decode_trajectory_values",
     "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
@@ -108,6 +108,16 @@ class _In:
         v = np.frombuffer(self.b, dtype="<f8", count=n, offset=self.o)
         self.o += 8 * n
         return v
+
+
+def decode_clock(data: bytes) -> int:
+    """Serialized rosgraph_msgs/Clock -> its time, integer ns."""
+    if not _plain_cdr(data):
+        from rosgraph_msgs.msg import Clock
+
+        m = _deserialize(data, Clock)
+        return int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec)
+    return _stamp_ns(data)
 
 
 def _plain_cdr(data: bytes) -> bool:

@@ -6,6 +6,7 @@ run of the graph reproduces this loop. Its command (set-points for t + dt, leg r
 the legs through the simulator's position actuators (:mod:`octo_ros.sim.actuator`); on time, that is
 legs + rates dt to round-off.
 """
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -161,6 +162,11 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
     - rmse_time_m: rms of ||p_tip(t) - p_d(t)|| over the tracking phase (tracking mode only).
     - max_error_m: largest of those distances (curve for switching, time for tracking).
     - paper_metric_m: mean over control steps of ||p_tip - p_d^(i)|| to the active waypoint / target.
+
+    ``converged`` means the trajectory was completed (the controller reached ``done``) with the rms tip error
+    above (rmse_time_m when tracking, rmse_curve_m when switching) within ``controller.error_bound``; a run that
+    completed outside the bound is marked not converged here (``res.converged`` and ``res.stop_reason`` too),
+    its stop reason saying by how much the bound was missed.
     """
     cfg = controller.config
     curve = controller.trajectory.dense()
@@ -213,6 +219,15 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
         "clamped_leg_steps": log.clamped if log else 0,
         "limited_steps": log.limited if log else 0,
     }
+    bound = float(getattr(cfg, "error_bound", math.inf))
+    s["error_bound_m"] = bound if math.isfinite(bound) else None
+    err = {"tracking": rmse_time, "switching": rmse_curve}.get(cfg.mode)   # regulate: the end point is the task
+    if res.converged and err is not None and err > bound:
+        which = "rmse_time" if cfg.mode == "tracking" else "rmse_curve"
+        res.converged = False
+        res.stop_reason = (f"trajectory completed, but the rms tip error ({which}) {1e3 * err:.4g} mm misses the error "
+                           f"bound of {1e3 * bound:.4g} mm (controller.error_bound) by {1e3 * (err - bound):.4g} mm")
+        s["converged"], s["stop_reason"] = False, res.stop_reason
     if cfg.mode == "switching":
         s["dwell"] = controller.dwell
     return s

@@ -170,21 +170,25 @@ class ArmSimulator:
         """
         return self.actuators.command(stamps, setpoints, rates, segments)
 
-    def step_command(self, hold=None):
+    def step_command(self, hold=None, extrapolate_guess=True):
         """Advance one step through the position actuators, then forward kinematics.
 
         :param hold: (N,) bool, segments to hold still this step (e.g. unreachable, lost), or None.
+        :param extrapolate_guess: warm-start the forward kinematics from the extrapolated motion (default), or
+            from the current poses (a retry after a jump: a held or caught-up segment is where it was).
         :return: an :class:`~octo_ros.sim.actuator.ActuatorReport`.
         :raises UnreachableLegsError: the legs have no pose; the state is left unchanged.
         """
         legs, rep = self.actuators.advance(self.t, self.legs, hold)
-        self._move_to(legs)
+        self._move_to(legs, None if extrapolate_guess else self.local_T)
         return rep
 
-    def _move_to(self, legs):
-        """Forward kinematics of the new legs (warm start :func:`extrapolate`), then advance the clock."""
+    def _move_to(self, legs, guess=None):
+        """Forward kinematics of the new legs (warm start ``guess``, default :func:`extrapolate`), then advance
+        the clock."""
         arm = self.arm
-        guess = extrapolate(self.local_T_prev2, self.local_T_prev, self.local_T)
+        if guess is None:
+            guess = extrapolate(self.local_T_prev2, self.local_T_prev, self.local_T)
         local_T = arm.forward_local(legs, guess=guess)
         self.local_T_prev2 = self.local_T_prev
         self.local_T_prev = self.local_T

@@ -97,12 +97,18 @@ CONTROLLER_SPECS: list[ParamSpec] = [
               min=0.0, max=1.0),
     ParamSpec("controller.error_limit", _C.error_limit,
               "Tip error beyond which the controller stops as diverging, m.", min=1e-6, max=1e6),
+    ParamSpec("controller.error_bound", _C.error_bound,
+              "A run converges when it completes the trajectory with an rms tip error within this (to the curve "
+              "when switching, to p_d(t) when tracking), m.", min=1e-9, max=1e3),
 ]
 
 #: The step, one value for the whole loop: the controller's control period and the simulator's step.
 TIMING_SPECS: list[ParamSpec] = [
     ParamSpec("dt", _C.dt, "Control period of the controller and step of the simulator (one value for both), s.",
               min=1e-6, max=1.0, read_only=True),
+    ParamSpec("realtime", False, "Real time: the simulator steps on the wall clock at 1/dt whether or not commands "
+              "came, and the controller predicts the tick its command acts at; false: lock-step (the simulator "
+              "waits for every command; deterministic, equal to the ROS-free run).", read_only=True),
 ]
 
 LIMIT_SPECS: list[ParamSpec] = [
@@ -317,6 +323,7 @@ def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits
         epsilon=float(_get(values, "controller.epsilon")),
         lambda_max=float(_get(values, "controller.lambda_max")),
         error_limit=float(_get(values, "controller.error_limit")),
+        error_bound=float(_get(values, "controller.error_bound")),
     )
 
 

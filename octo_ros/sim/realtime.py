@@ -1,0 +1,140 @@
+"""The real-time loop's bookkeeping, ROS-free: which ticks are due, which were late or skipped, and how old the
+commands the actuators followed were.
+
+A physical arm does not wait for its nervous system: its actuators move every tick whether or not a new
+command came. The simulator's real-time loop therefore steps once per tick of *wall* time. When a cycle
+overruns (the process was busy or descheduled), the ticks it missed are still simulated (the arm moved on
+under its actuators) but their states are not published: they are *skipped*, counted and reported, and the
+loop goes on at the next tick of the wall-clock schedule, so it never accumulates lag and simulated time
+keeps pace with wall time (:class:`TickSchedule`).
+
+:class:`RealTimeStats` gathers the figures every real-time run reports: ticks, late ticks (skipped, or
+stepped more than ``late_fraction`` of a tick after their due time) and their share, the age of the command
+each segment followed at each tick (p50 / p99 / max, ms), the stale and held segment-steps, and simulated
+over wall time.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["TickSchedule", "RealTimeStats"]
+
+
+class TickSchedule:
+    """The wall-clock schedule of the real-time loop: tick j is due at ``start + j dt``.
+
+    :param dt: tick, s.  :param start_ns: wall time of tick 0, ns (monotonic clock).
+    :param late_fraction: a tick stepped more than this fraction of dt after its due time is late.
+    :param max_catch_up: at most this many missed ticks are simulated at once; beyond that the schedule is
+        moved on (simulated time then falls behind wall time, and the run reports it).
+    """
+
+    def __init__(self, dt: float, start_ns: int, late_fraction: float = 0.5, max_catch_up: int = 100):
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"tick dt must be a finite number > 0 s, got {dt!r}")
+        self.dt_ns = int(round(dt * 1e9))
+        self.start_ns = int(start_ns)
+        self.late_ns = int(round(late_fraction * self.dt_ns))
+        self.max_catch_up = int(max_catch_up)
+        self.next_tick = 1          # the next tick to step (tick 0 is the initial state)
+        self.dropped = 0            # ticks neither simulated nor published (past max_catch_up)
+
+    def due(self, now_ns: int):
+        """The ticks to step at wall time ``now_ns``.
+
+        :return: (steps, skipped, late): ``steps`` ticks to simulate now (0 if none is due yet), of which the
+            first ``skipped`` = steps - 1 are not published; ``late`` of them count as late (the skipped ones,
+            and the last one if it is stepped more than ``late_fraction`` of a tick after its due time).
+        """
+        due_tick = (int(now_ns) - self.start_ns) // self.dt_ns          # the newest tick whose time has come
+        steps = due_tick - self.next_tick + 1
+        if steps <= 0:
+            return 0, 0, 0
+        if steps > self.max_catch_up:
+            self.dropped += steps - self.max_catch_up
+            self.start_ns += (steps - self.max_catch_up) * self.dt_ns  # move the schedule on
+            steps = self.max_catch_up
+        last_due = self.start_ns + (self.next_tick + steps - 1) * self.dt_ns
+        late_last = int(now_ns) - last_due > self.late_ns
+        self.next_tick += steps
+        return steps, steps - 1, steps - 1 + int(late_last)
+
+
+class RealTimeStats:
+    """Figures of a real-time run, accumulated tick by tick.
+
+    :param N: number of segments.  :param dt: tick, s.
+    :param age_bin_s: resolution of the command-age histogram, s.  :param age_max_s: its range (older ages
+        count in the last bin; the maximum is kept exactly).
+    """
+
+    def __init__(self, N: int, dt: float, age_bin_s: float = 1e-4, age_max_s: float = 2.0):
+        self.N, self.dt = int(N), float(dt)
+        self.ticks = 0                  # tick slots of the schedule (published or skipped)
+        self.published = 0
+        self.late = 0
+        self.skipped = 0
+        self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
+        self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
+        self.age_max = -math.inf
+        self._bin = float(age_bin_s)
+        self._offset = 0.5              # ages from -0.5 s (early commands) up
+        self._hist = np.zeros(int(math.ceil((age_max_s + self._offset) / self._bin)) + 1, dtype=np.int64)
+        self._quantiles = {}            # q -> (samples counted when computed, value): recomputed every 1 % more
+        self._count = 0
+
+    def add_slots(self, steps: int, skipped: int, late: int) -> None:
+        """The schedule stepped ``steps`` ticks at once, ``skipped`` of them unpublished, ``late`` late."""
+        self.ticks += int(steps)
+        self.published += int(steps) - int(skipped)
+        self.skipped += int(skipped)
+        self.late += int(late)
+
+    def add_step(self, age_s: np.ndarray, stale: np.ndarray, held: np.ndarray) -> None:
+        """One simulated tick: the age (t + dt - t*) of the point each commanded segment followed, s (inf: none),
+        and the (N,) stale and held flags of the actuators' report."""
+        held = np.asarray(held, dtype=bool)
+        self.held_segment_steps += int(held.sum())
+        self.stale_segment_steps += int(np.asarray(stale, dtype=bool).sum())
+        a = np.asarray(age_s, dtype=float)[~held]
+        a = a[np.isfinite(a)]
+        if a.size:
+            self._count += a.size
+            self.age_max = max(self.age_max, float(a.max()))
+            idx = np.clip(((a + self._offset) / self._bin).astype(np.int64), 0, len(self._hist) - 1)
+            np.add.at(self._hist, idx, 1)
+
+    def age_quantile(self, q: float) -> float:
+        """The ``q`` quantile of the command ages, s (nan before any). Recomputed once the samples have grown by
+        1 % since the last time (a report per tick would otherwise sum the histogram every tick)."""
+        total = self._count
+        if total == 0:
+            return math.nan
+        seen, value = self._quantiles.get(q, (0, math.nan))
+        if total > 1.01 * seen:
+            k = int(np.searchsorted(np.cumsum(self._hist), q * total, side="left"))
+            value = (k + 0.5) * self._bin - self._offset
+            self._quantiles[q] = (total, value)
+        return value
+
+    def summary(self, sim_time_s: float, wall_time_s: float) -> dict:
+        """The figures, JSON-ready: ticks, late_ticks, late_share, skipped_ticks, command age p50 / p99 / max
+        (ms), stale and held segment-steps, and simulated / wall time."""
+        def ms(x):
+            return None if not math.isfinite(x) else 1e3 * x
+
+        return {
+            "ticks": self.ticks,
+            "published_ticks": self.published,
+            "late_ticks": self.late,
+            "late_share": self.late / self.ticks if self.ticks else 0.0,
+            "skipped_ticks": self.skipped,
+            "command_age_p50_ms": ms(self.age_quantile(0.5)),
+            "command_age_p99_ms": ms(self.age_quantile(0.99)),
+            "command_age_max_ms": ms(self.age_max),
+            "stale_segment_steps": self.stale_segment_steps,
+            "held_segment_steps": self.held_segment_steps,
+            "sim_per_wall": sim_time_s / wall_time_s if wall_time_s > 0 else None,
+        }
