@@ -7,8 +7,8 @@
   ros__parameters:
     dt: 0.001                  # the step: control period of the controller and step of the simulator, one value
                                # for both (the simulator node reads it too), s, [1e-06, 1] [read-only]
-    realtime: false            # true: the simulator steps on the wall clock and the controller predicts the tick
-                               # its command acts at; false: lock-step (deterministic) [read-only]
+    realtime: false            # true | false: the simulator steps on the wall clock and the controller predicts
+                               # the tick its command acts at, or lock-step (deterministic) [read-only]
     controller:
       ## Reference and redundancy resolution
       mode: switching          # switching (Eq. 21: waypoint to waypoint) | tracking (p_d(t) over duration, with
@@ -35,5 +35,5 @@
 
       ## Safety
       error_limit: 100.0       # tip error beyond which the controller stops as diverging, m, [1e-06, 1e+06]
-      error_bound: 0.05        # a run converges when it completes the trajectory with an rms tip error within this
-                               # (to the curve when switching, to p_d(t) when tracking), m, [1e-09, 1000]
+      error_bound: 0.05        # rms tip error within which a completed run converges, m, [1e-09, 1000] (to the
+                               # curve when switching, to p_d(t) when tracking)

@@ -25,6 +25,7 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
 from octo_ros.launch import processes  # noqa: E402
@@ -388,6 +389,17 @@ def _joint_state(ns, names, position=(), velocity=()):
     return m
 
 
+def _trajectory(ns, names, points, step_ns=5_000_000):
+    """A leg command: JointTrajectory stamped ``ns``, point h (positions, velocities) at (h + 1) step."""
+    m = JointTrajectory(joint_names=list(names))
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 10**9)
+    for h, (pos, vel) in enumerate(points):
+        pt = JointTrajectoryPoint(positions=[float(v) for v in pos], velocities=[float(v) for v in vel])
+        pt.time_from_start.sec, pt.time_from_start.nanosec = divmod((h + 1) * step_ns, 10**9)
+        m.points.append(pt)
+    return m
+
+
 def _pose_stamped(ns, frame="world", xyz=(0.0, 0.0, 5.0), q=(0.0, 0.0, 0.0, 1.0)):
     from geometry_msgs.msg import PoseStamped
 
@@ -470,8 +482,8 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
     inj.create_subscription(DiagnosticArray, "/diagnostics", on_diag, state_qos(100000))
     qos = state_qos(100)
     pub = {
-        "cmd2": inj.create_publisher(JointState, "segment_02/leg_velocity_cmd", qos),
-        "cmd3": inj.create_publisher(JointState, "segment_03/leg_velocity_cmd", qos),
+        "cmd2": inj.create_publisher(JointTrajectory, "segment_02/leg_velocity_cmd", qos),
+        "cmd3": inj.create_publisher(JointTrajectory, "segment_03/leg_velocity_cmd", qos),
         "path": inj.create_publisher(PathMsg, "controller/path", state_qos(10)),
         "joint2": inj.create_publisher(JointState, "segment_02/joint_states", qos),
         "pose1": inj.create_publisher(TransformStamped, "segment_01/local_pose", qos),
@@ -496,14 +508,18 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
         future = now + 100 * 10**9
         names2 = [f"seg02_leg{k}" for k in range(1, 7)]
         nan6, ok6 = [np.nan] + [0.0] * 5, [0.0] * 6
+        legs2 = sim.sim.legs[1].tolist()         # a set-point where segment 2 is
         pose = (0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0)
         sent = {
             "simulator/inputs": [
-                ("cmd2", _joint_state(now, names2, velocity=nan6), "NaN"),
-                ("cmd2", _joint_state(now, names2[:5], velocity=ok6[:5]), "5 joint names"),
-                ("cmd2", _joint_state(now, [f"seg09_leg{k}" for k in range(1, 7)], velocity=ok6), "joint names"),
-                ("cmd2", _joint_state(future, names2, velocity=ok6), "future"),
-                ("cmd2", _joint_state(1, names2, velocity=ok6), "past"),
+                ("cmd2", _trajectory(now, names2, [(legs2, nan6)]), "NaN"),
+                ("cmd2", _trajectory(now, names2, [(nan6, ok6)]), "NaN"),
+                ("cmd2", _trajectory(now, names2[:5], [(legs2[:5], ok6[:5])]), "5 joint names"),
+                ("cmd2", _trajectory(now, [f"seg09_leg{k}" for k in range(1, 7)], [(legs2, ok6)]), "joint names"),
+                ("cmd2", _trajectory(now, names2, []), "no points"),
+                ("cmd2", _trajectory(now, names2, [(legs2[:5], ok6)]), "5 positions"),
+                ("cmd2", _trajectory(future, names2, [(legs2, ok6)]), "future"),
+                ("cmd2", _trajectory(1, names2, [(legs2, ok6)]), "past"),
                 ("cmd3", b"\x00\x01\x00\x00\x07\x00", "undecodable"),
             ],
             "segment_02/inputs": [
@@ -640,7 +656,7 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
 
     from octo_ros.nodes.simulator import SimulatorNode
     from octo_ros.ros.conversions import leg_joint_names
-    from octo_ros.ros.wire import encode_joint_state, joint_names_blob
+    from octo_ros.ros.wire import encode_joint_trajectory, joint_names_blob
 
     dt, N = 0.01, 4
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
@@ -648,14 +664,18 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
                                            "diagnostics_period": 0.0}.items()])
     io = Node("rogue_controller", namespace="/octo", context=ros_context)
     obs = Observer(ros_context, N)
-    pubs = [io.create_publisher(JointState, segment_topic(i, "leg_velocity_cmd"), state_qos()) for i in range(1, 5)]
+    pubs = [io.create_publisher(JointTrajectory, segment_topic(i, "leg_velocity_cmd"), state_qos())
+            for i in range(1, 5)]
     blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, 5)]
+    dt_ns = int(dt * 1e9)
 
     def answer(data):
         ns = decode_joint_state(data)[0]
-        pubs[0].publish(encode_joint_state(ns, blobs[0], None, np.full(6, 50.0)))     # 5 x v_max
-        for pub, blob in zip(pubs[1:], blobs[1:]):
-            pub.publish(encode_joint_state(ns, blob, None, np.zeros(6)))
+        # segment 1: a set-point 0.5 m longer on every leg, asked of it at 50 m/s = 5 x v_max
+        pubs[0].publish(encode_joint_trajectory(ns, blobs[0], (sim.sim.legs[0] + 0.5)[None], np.full((1, 6), 50.0),
+                                                dt_ns))
+        for i, (pub, blob) in enumerate(zip(pubs[1:], blobs[1:])):
+            pub.publish(encode_joint_trajectory(ns, blob, sim.sim.legs[i + 1][None], np.zeros((1, 6)), dt_ns))
 
     io.create_subscription(JointState, segment_topic(4, "joint_states"), answer, state_qos(), raw=True)
     ex = make_executor("events", ros_context)

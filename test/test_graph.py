@@ -169,3 +169,25 @@ def test_launch_arm_exit_statuses(capsys):
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert "not converged: time limit 0.05 s reached at step 10" in err and "Traceback" not in err
+
+
+# --------------------------------------------------------------------------- real time
+
+def test_realtime_graph_tracks_at_20_ms_within_its_bound():
+    """Real time, in one process, dt = 20 ms (N = 6, ellipse, tracking, T = 2 s): what a loaded 2-core machine
+    still guarantees. The run completes within the error bound (converged), no step leaves the legs without a
+    pose, every recorded tip is finite, the tip follows p_d(t) (rms in time within 10 mm; ~0.5 mm on an idle
+    machine), simulated time keeps pace with wall time, and the summary carries the real-time figures."""
+    s = settings_from_args(build_parser("t", "").parse_args(
+        ["--segments", "6", "--dt", "0.02", "--controller", "tracking", "--duration", "2", "--no-output"]))
+    res = run_graph(s, GraphOptions(realtime=True, quiet=True))
+    sm = res.summary
+    assert res.converged, res.stop_reason
+    assert np.all(np.isfinite(res.tip)) and len(res.t) >= 20
+    assert sm["rmse_time_m"] <= 0.010, sm["rmse_time_m"]
+    rt = sm["realtime"]
+    assert rt["unreachable_steps"] == 0
+    assert rt["ticks"] == rt["published_ticks"] + rt["skipped_ticks"] and rt["late_ticks"] <= rt["ticks"]
+    assert 0.9 <= rt["sim_per_wall"] <= 1.05, rt
+    assert rt["command_age_p50_ms"] is not None and rt["command_age_max_ms"] >= rt["command_age_p50_ms"]
+    assert sm["error_bound_m"] == s.controller_config.error_bound

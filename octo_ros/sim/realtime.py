@@ -79,6 +79,7 @@ class RealTimeStats:
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
         self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
         self.age_max = -math.inf
+        self.age_min = math.inf
         self._bin = float(age_bin_s)
         self._offset = 0.5              # ages from -0.5 s (early commands) up
         self._hist = np.zeros(int(math.ceil((age_max_s + self._offset) / self._bin)) + 1, dtype=np.int64)
@@ -103,6 +104,7 @@ class RealTimeStats:
         if a.size:
             self._count += a.size
             self.age_max = max(self.age_max, float(a.max()))
+            self.age_min = min(self.age_min, float(a.min()))
             idx = np.clip(((a + self._offset) / self._bin).astype(np.int64), 0, len(self._hist) - 1)
             np.add.at(self._hist, idx, 1)
 
@@ -117,7 +119,7 @@ class RealTimeStats:
             k = int(np.searchsorted(np.cumsum(self._hist), q * total, side="left"))
             value = (k + 0.5) * self._bin - self._offset
             self._quantiles[q] = (total, value)
-        return value
+        return min(max(value, self.age_min), self.age_max)     # a bin's centre, within the ages seen
 
     def summary(self, sim_time_s: float, wall_time_s: float) -> dict:
         """The figures, JSON-ready: ticks, late_ticks, late_share, skipped_ticks, command age p50 / p99 / max

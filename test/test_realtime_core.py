@@ -1,0 +1,43 @@
+"""The real-time loop's bookkeeping without ROS (octo_ros.sim.realtime): the wall-clock schedule never
+accumulates lag, and the figures count what happened."""
+import math
+
+import numpy as np
+
+from octo_ros.sim.realtime import RealTimeStats, TickSchedule
+
+MS = 1_000_000
+
+
+def test_schedule_steps_each_due_tick_once_and_skips_overruns():
+    s = TickSchedule(0.01, start_ns=0)
+    assert s.due(5 * MS) == (0, 0, 0)                 # tick 1 is not due yet
+    assert s.due(10 * MS + 100) == (1, 0, 0)          # on time
+    assert s.due(12 * MS) == (0, 0, 0)                # nothing new
+    assert s.due(26 * MS) == (1, 0, 1)                # tick 2 stepped 6 ms late (> half a tick): late
+    assert s.due(51 * MS) == (3, 2, 2)                # ticks 3, 4, 5 due: two skipped (not published)
+    assert s.due(60 * MS) == (1, 0, 0) and s.next_tick == 7   # back on the schedule: no lag carried
+
+
+def test_schedule_moves_on_past_max_catch_up():
+    s = TickSchedule(0.01, start_ns=0, max_catch_up=5)
+    steps, skipped, late = s.due(1000 * MS)            # 100 ticks due after a freeze
+    assert (steps, skipped) == (5, 4) and s.dropped == 95
+    assert s.due(1010 * MS) == (1, 0, 0)               # the schedule moved on; the next tick is on time
+
+
+def test_stats_count_ticks_ages_and_segments():
+    st = RealTimeStats(N=3, dt=0.01)
+    st.add_slots(1, 0, 0)
+    st.add_step(np.array([0.0, 0.0, np.inf]), stale=np.zeros(3, bool), held=np.array([False, False, True]))
+    st.add_slots(3, 2, 2)
+    for _ in range(3):
+        st.add_step(np.array([0.03, 0.0, 0.0]), stale=np.array([True, False, False]), held=np.zeros(3, bool))
+    sm = st.summary(sim_time_s=0.04, wall_time_s=0.04)
+    assert (sm["ticks"], sm["published_ticks"], sm["skipped_ticks"], sm["late_ticks"]) == (4, 2, 2, 2)
+    assert sm["late_share"] == 0.5 and sm["held_segment_steps"] == 1 and sm["stale_segment_steps"] == 3
+    assert sm["command_age_max_ms"] == 30.0 and abs(sm["command_age_p50_ms"]) <= 0.1   # 0.1 ms histogram bins
+    assert math.isclose(sm["command_age_p99_ms"], 30.0, abs_tol=0.1)
+    assert sm["sim_per_wall"] == 1.0
+    empty = RealTimeStats(N=2, dt=0.01).summary(0.0, 0.0)
+    assert empty["command_age_p50_ms"] is None and empty["sim_per_wall"] is None and empty["late_share"] == 0.0
