@@ -32,7 +32,7 @@ from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.processes import spawn, start_remote, stop_children
 from octo_ros.launch.spin import spin_until
 from octo_ros.recording.recorder import add_recorder, run_info_dict
-from octo_ros.ros.executor import StopFlag, make_executor
+from octo_ros.ros.executor import StopFlag, make_executor, quiet_gc
 
 __all__ = ["run_graph"]
 
@@ -87,6 +87,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             bag = add_recorder(executor, options.record, namespace=options.namespace, context=context,
                                run_info=run_info_dict(settings, graph=graph_info))
             bag.wait_until_ready(timeout=options.discovery_timeout)
+        quiet_gc()                  # the graph is up: what was built until now is never collected again
         if sim is not None:
             sim.start()
         else:

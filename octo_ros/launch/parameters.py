@@ -9,10 +9,13 @@ from octo_ros.launch.options import GraphOptions
 from octo_ros.ros.names import segment_name
 from octo_ros.spec.params import load_params_file
 
-__all__ = ["REALTIME_QOS_DEPTH", "node_parameters", "params_file"]
+__all__ = ["REALTIME_CLOCK_PERIOD", "REALTIME_QOS_DEPTH", "REALTIME_REPORT_PERIOD", "node_parameters", "params_file"]
 
 #: Depth of every stream of a real-time graph (lock-step: the nodes' qos_depth, 100 by default).
 REALTIME_QOS_DEPTH = 2
+#: Real time: the simulator's /diagnostics period and its /clock period (at least dt), sim s.
+REALTIME_REPORT_PERIOD = 0.1
+REALTIME_CLOCK_PERIOD = 0.05
 
 
 def node_parameters(settings, options: GraphOptions) -> dict:
@@ -47,6 +50,10 @@ def node_parameters(settings, options: GraphOptions) -> dict:
         # REALTIME_QOS_DEPTH on every stream; a later state supersedes an earlier one everywhere in the graph)
         for vals in own.values():
             vals["qos_depth"] = REALTIME_QOS_DEPTH
+        # the real-time record needs no simulator report per state (only the controller's), and the nodes'
+        # ROS clock need not tick at every state (the controller extrapolates its own /clock on the wall clock)
+        own["simulator"].update(diagnostics_period=REALTIME_REPORT_PERIOD,
+                                clock_period=max(float(settings.dt), REALTIME_CLOCK_PERIOD))
     out = {}
     for name, vals in own.items():
         merged = {}

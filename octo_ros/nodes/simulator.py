@@ -104,8 +104,8 @@ SIMULATOR_SPECS = [
     ParamSpec("resend_period", 1.0, "Lock-step: publish the current state again when not all commands "
               "arrived within this long, wall s.", min=0.01),
     ParamSpec("command_timeout", 1.5, "Lock-step: a segment whose command has not come this long after the "
-              "state was published is held still and stepped without (0: wait for ever), wall s. Real time: the "
-              "start-up grace, sim s, before a segment never commanded is reported as held.", min=0.0),
+              "state was published is held still and stepped without (0: wait for ever); real time: the start-up "
+              "grace before a segment never commanded is reported as held, wall s.", min=0.0),
     ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),

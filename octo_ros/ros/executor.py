@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 import threading
@@ -15,7 +16,7 @@ from rclpy.utilities import remove_ros_args
 
 from octo_ros.ros.names import EXECUTORS
 
-__all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "StopFlag", "node_main"]
+__all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "quiet_gc", "StopFlag", "node_main"]
 
 
 
@@ -37,6 +38,19 @@ def make_executor(kind: str = "events", context=None):
     if kind == "single":
         return SingleThreadedExecutor(context=context)
     raise ValueError(f"unknown executor {kind!r}; valid: {', '.join(EXECUTORS)}")
+
+
+def quiet_gc() -> None:
+    """Keep the garbage collector's pauses out of the control loop: collect once, then freeze every object
+    alive (the nodes, their messages' types, numpy, rclpy) so that no later collection walks them.
+
+    CPython's full (generation 2) collection walks every tracked object: with 23 nodes in one process that
+    took ~0.1 s, a real-time run saw the controller silent for 6 ticks of 20 ms at such a pause and the tip
+    error jump from 0.3 mm to 96 mm. Objects made per cycle die by reference counting or in the cheap young
+    collections. Call it once a process has built its nodes.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def default_use_sim_time(node) -> None:
@@ -108,6 +122,7 @@ def node_main(factory, args=None, prog="node", description=""):
                 return 2
             executor = make_executor(opts.executor, context)
             executor.add_node(node)
+            quiet_gc()
             # EventsExecutor.spin() of rclpy 7.1.6 busy-loops without running callbacks and ignores
             # signals (measured); spin_once in a loop works with both executors
             while context.ok() and not stop.flag:
