@@ -594,7 +594,8 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
             left.remove(hit)
     # nothing moved the arm: the run is the ROS-free one, step by step
     res = collector.result
-    assert res.converged and len(res.t) == len(ref.t) and np.array_equal(res.t, ref.t)
+    assert (res.converged, res.stop_reason) == (ref.converged, ref.stop_reason)
+    assert len(res.t) == len(ref.t) and np.array_equal(res.t, ref.t)
     assert np.abs(res.tip - ref.tip).max() <= 1e-9 and np.abs(res.target - ref.target).max() <= 1e-9
     assert list(res.status) == list(ref.status) and res.summary["waypoints_reached"] == 21
 

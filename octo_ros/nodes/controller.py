@@ -208,7 +208,7 @@ class ControllerNode(Node):
         self._bypass_chains = {}                 # stamp ns -> (pq, gaps) from the bypass, not used yet
         self._newest_tip_ns = -1                 # stamp of the newest tip pose
         self._newest_chain_ns = -1               # stamp of the newest chain of segment N
-        self._tip_ahead = None                   # steady ns since a tip pose is newer than every chain
+        self._tip_ahead = None                   # steady ns since the first tip pose newer than the last chain
         self._bypass_ahead = None                # steady ns since segment N-1's chain is newer than N's
         self._lost_changed = False
         self._hold_why = ""
@@ -257,8 +257,9 @@ class ControllerNode(Node):
             return
         ns, verdict, pq, gaps = got
         self._newest_chain_ns = max(ns, self._newest_chain_ns) if verdict != RESTART else ns
-        if self._tip_ahead is not None and self._newest_chain_ns >= self._newest_tip_ns:
-            self._tip_ahead = None
+        # segment N is heard: its chain may lag the tip poses (real time: the chain takes N hops, the tip pose
+        # two), but it is not silent; the silence watch starts again from the next tip pose newer than this chain
+        self._tip_ahead = None
         if self._bypass is not None:
             self._set_bypass(False, f"{segment_name(self.arm.N)} is heard again")
         if verdict == RESTART:
