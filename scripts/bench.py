@@ -10,7 +10,12 @@ Sections (each can be skipped):
 - ``control``: one full controller step at N = 20 (Eq. 15 back-propagation, Jacobian, resolution,
   command), one whole simulated step (controller + integration + forward kinematics), and one segment's
   own forward kinematics with the Newton iterations it takes from each warm-start guess.
-- ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.launch.graph).
+- ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.launch.graph), and the
+  milliseconds a cycle costs.
+- ``realtime``: the graph in real time (N = 20, ellipse, tracking, T = 5 s) at dt = 10 ms and 20 ms, in one
+  process and with one process per node, beside the lock-step (ROS-free) run at the same dt: rmse and max error
+  in time, late and skipped ticks, command age p50 / p99 / max, stale segment-steps, unreachable-leg steps,
+  simulated / wall time.
 
 Timing is wall-clock (time.perf_counter) over repeated calls, median reported. Run with numpy's
 OpenBLAS unthrottled and single-threaded for the figures in the README:
@@ -36,7 +41,7 @@ from octo_ros.control import ArmController, ControllerConfig  # noqa: E402
 from octo_ros.control.dls import damped_solve  # noqa: E402
 from octo_ros.control.resolution import resolve_twist  # noqa: E402
 from octo_ros.kinematics import ArmModel, exp_so3, make_T  # noqa: E402
-from octo_ros.sim import ArmSimulator, extrapolate  # noqa: E402
+from octo_ros.sim import ArmSimulator, extrapolate, run  # noqa: E402
 from octo_ros.trajectories import get_trajectory  # noqa: E402
 
 #: Table I of the paper, ms (MATLAB, i7-8750H)
@@ -174,15 +179,13 @@ def bench_graph(duration):
 
 
 def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
-              single_duration=0.1, realtime_dt=0.01, realtime_duration=2.0, repeats=3):
+              single_duration=0.1, repeats=3):
     """Lock-step cycles per second of the graph (the ellipse, switching controller, ``segments`` segments).
 
     :param duration: simulated seconds per run (``single_duration`` for the SingleThreadedExecutor, about
         ten times slower).
     :param executors: the executors to measure in one process.
     :param processes: also measure one process per node (with the first executor).
-    :param realtime_dt: also run real time at this step (0: skip) for ``realtime_duration`` simulated s and
-        count the late steps (timer ticks at which some segment had no fresh command, so it was held).
     :param repeats: runs of the first executor in one process (the figure is their median; the machine's
         load moves single runs by 20 %).
     :return: ``{"segments": N, "<mode>/<executor>": {"cycles_per_s", "runs", "steps", "wall_time_s"}, ...}``.
@@ -203,13 +206,47 @@ def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), p
         out[f"{'processes' if proc else 'in-process'}/{ex}"] = {
             "cycles_per_s": rates[len(rates) // 2], "runs": rates, "steps": sm["steps"],
             "wall_time_s": sm["wall_time_s"]}
-    if realtime_dt:
-        argv = ["--segments", str(segments), "--dt", str(realtime_dt), "--time-limit", str(realtime_duration),
-                "--no-output"]
+    for r in out.values():
+        if isinstance(r, dict) and r.get("cycles_per_s"):
+            r["ms_per_cycle"] = 1e3 / r["cycles_per_s"]
+    return out
+
+
+def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2):
+    """Real time beside lock-step: N = ``segments``, paper preset, the ellipse, tracking over ``duration`` s, at each
+    dt in one process and with one process per node, ``repeats`` runs each (the worst and the median shown).
+
+    :return: ``{"<dt>": {"lockstep": {...}, "in-process": [runs], "processes": [runs]}}``; a run's figures are the
+        summary's real-time figures (ticks, late share, command age p50/p99/max ms, stale / held segment-steps,
+        unreachable steps, simulated / wall time) with rmse and max error in time, mm, and converged.
+    """
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.launch import GraphOptions, run_graph
+
+    try:
+        import octo_ros.launch  # noqa: F401
+    except ImportError as exc:
+        return {"skipped": f"octo_ros.launch unavailable: {exc}"}
+    out = {"segments": segments, "duration_s": duration}
+    for dt in dts:
+        argv = ["--segments", str(segments), "--dt", str(dt), "--controller", "tracking", "--duration",
+                str(duration), "--no-output"]
         s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
-        g = run_graph(s, GraphOptions(realtime=True, executor=executors[0], quiet=True)).summary["graph"]
-        out[f"realtime/{executors[0]}"] = {"dt_s": realtime_dt, "ticks": g["ticks"], "late_steps": g["late_steps"],
-                                           "late_share": g["late_steps"] / max(g["ticks"], 1)}
+        ref = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt,
+                  time_limit=s.time_limit).summary
+        row = {"lockstep": {"rmse_time_mm": 1e3 * ref["rmse_time_m"], "max_error_mm": 1e3 * ref["max_error_m"]}}
+        for proc in (False, True):
+            runs = []
+            for _ in range(repeats):
+                res = run_graph(s, GraphOptions(realtime=True, processes=proc, quiet=True))
+                sm = res.summary
+                fig = dict(sm.get("realtime") or {})
+                fig.update(converged=bool(res.converged),
+                           rmse_time_mm=None if sm["rmse_time_m"] is None else 1e3 * sm["rmse_time_m"],
+                           max_error_mm=None if sm["max_error_m"] is None else 1e3 * sm["max_error_m"])
+                runs.append(fig)
+            row["processes" if proc else "in-process"] = runs
+        out[f"{dt:g}"] = row
     return out
 
 
@@ -232,17 +269,41 @@ def print_tables(res, out):
                   f"per segment solve {it['constant_acceleration']:.2f} from the constant-acceleration guess, "
                   f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
     if "graph" in res:
-        out.write("\nNode graph\n")
+        out.write("\nNode graph, lock-step\n")
         out.write(json.dumps(res["graph"], indent=2) + "\n")
+    rt = res.get("realtime")
+    if rt and "skipped" not in rt:
+        out.write(f"\nReal time, N = {rt['segments']}, ellipse, tracking, T = {rt['duration_s']:g} s\n")
+        out.write(f"{'dt':>6} {'mode':>11} {'rmse mm':>9} {'max mm':>8} {'late %':>7} {'skipped':>7} "
+                  f"{'age p50/p99/max ms':>20} {'stale':>6} {'unreach':>7} {'sim/wall':>8} conv\n")
+        def f(x, spec):
+            return "-" if x is None else format(x, spec)
+
+        for dt, row in rt.items():
+            if not isinstance(row, dict) or "lockstep" not in row:
+                continue
+            ls = row["lockstep"]
+            out.write(f"{dt:>6} {'lock-step':>11} {ls['rmse_time_mm']:9.3f} {ls['max_error_mm']:8.3f}\n")
+            for mode in ("in-process", "processes"):
+                for r in row[mode]:
+                    age = "/".join(f(r.get(k), ".3g") for k in ("command_age_p50_ms", "command_age_p99_ms",
+                                                                "command_age_max_ms"))
+                    out.write(f"{dt:>6} {mode:>11} {f(r.get('rmse_time_mm'), '9.3f'):>9} "
+                              f"{f(r.get('max_error_mm'), '8.1f'):>8} {100 * (r.get('late_share') or 0):7.2f} "
+                              f"{r.get('skipped_ticks', 0):>7} {age:>20} {r.get('stale_segment_steps', 0):>6} "
+                              f"{r.get('unreachable_steps', 0):>7} {f(r.get('sim_per_wall'), '8.3f'):>8} "
+                              f"{'yes' if r.get('converged') else 'no'}\n")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, help="write the figures to this JSON file")
     ap.add_argument("--repeat", type=int, default=200, help="timed calls per figure (default 200)")
-    ap.add_argument("--skip", action="append", default=[], choices=["kinematics", "control", "graph"],
+    ap.add_argument("--skip", action="append", default=[], choices=["kinematics", "control", "graph", "realtime"],
                     help="skip a section (repeatable)")
     ap.add_argument("--graph-duration", type=float, default=1.0, help="simulated seconds per graph benchmark")
+    ap.add_argument("--realtime-duration", type=float, default=5.0, help="tracking duration T of the real-time runs, s")
+    ap.add_argument("--realtime-repeats", type=int, default=2, help="runs per real-time configuration")
     args = ap.parse_args(argv)
     res = {
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
@@ -254,6 +315,8 @@ def main(argv=None):
         res["kinematics"] = bench_kinematics(args.repeat)
     if "control" not in args.skip:
         res["control"] = bench_control(args.repeat)
+    if "realtime" not in args.skip:
+        res["realtime"] = bench_realtime(args.realtime_duration, repeats=args.realtime_repeats)
     if "graph" not in args.skip:
         res["graph"] = bench_graph(args.graph_duration)
     print_tables(res, sys.stdout)

@@ -61,7 +61,7 @@ from octo_ros.ros.wire import (
     joint_names_blob,
     pose_row_problem,
 )
-from octo_ros.sim import extrapolate
+from octo_ros.sim.warm_start import PoseHistory
 from octo_ros.spec.settings import ARM_SPECS, arm_from
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -153,9 +153,7 @@ class SegmentNode(Node):
     # ------------------------------------------------------------------ proprioception
     def reset(self):
         """Forget the pose history (the next joint state is treated as the first one)."""
-        self.T = None                    # (1, 4, 4) current local pose
-        self.T_prev = None               # (1, 4, 4) the one before
-        self.T_prev2 = None              # (1, 4, 4) the one before that
+        self.history = PoseHistory()     # our last three poses (1, 4, 4): the warm start, as the simulator's
         self.stamp_ns = -1               # stamp of the current pose
         self.pq = None                   # (7,) current pose as it travels: position, quaternion (x, y, z, w)
         self._pose_bytes = None          # local_pose published for the current stamp (serialized)
@@ -193,7 +191,7 @@ class SegmentNode(Node):
             self._stamps.newest["joint"] = ns
             self._nb_ns = {j: -1 for j in self._neighbours}
         legs = legs.reshape(1, 6)
-        guess = self.model.home_local_T() if self.T is None else extrapolate(self.T_prev2, self.T_prev, self.T)
+        guess = self.history.guess(default=self.model.home_local_T())
         try:
             T = self.model.forward_local(legs, guess=guess)
         except (UnreachableLegsError, ValueError) as exc:
@@ -203,10 +201,7 @@ class SegmentNode(Node):
                 self._stamps.newest["joint"] = previous
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
-        # as ArmSimulator.reset: no motion before the first state
-        self.T_prev2 = T if self.T is None else self.T_prev
-        self.T_prev = T if self.T is None else self.T
-        self.T = T
+        self.history.push(T)             # the first state counts as unmoved before it, as ArmSimulator.reset
         self.stamp_ns = ns
         self.pq = matrix_pq(T[0])
         self._recent[ns] = self.pq

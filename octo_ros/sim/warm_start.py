@@ -1,0 +1,122 @@
+"""The forward kinematics warm start: the next poses of segments predicted from their last three
+(:func:`extrapolate`), and the history that feeds it (:class:`PoseHistory`).
+
+The simulator and every segment node warm-start their forward kinematics the same way, so that a segment
+moving through the fold keeps going to the branch it was heading for (DESIGN.md section 2) and one Newton
+iteration usually suffices.
+"""
+import math
+
+import numpy as np
+
+__all__ = ["SMOOTH_RATIO", "extrapolate", "PoseHistory"]
+
+#: largest change of the step, relative to the step, for which :func:`extrapolate` predicts with constant
+#: acceleration (above it, constant velocity)
+SMOOTH_RATIO = 0.25
+
+
+def extrapolate(local_T_prev2, local_T_prev, local_T):
+    """Prediction of the next local poses from the last three (the FK warm start).
+
+    Forward kinematics converges to the pose whose basin holds the guess, so the guess decides the branch
+    at the fold (DESIGN.md): it must follow the motion, never leap ahead of it.
+
+    - Constant velocity: p + (p - p_prev), D R with the step rotation D = R R_prev^T.
+    - Constant acceleration, where the motion is smooth: p + 2 (p - p_prev) - (p_prev - p_prev2), and
+      D D_prev^T D R with D_prev = R_prev R_prev2^T. Along the ellipse at dt = 1 ms this guess is ~50x
+      closer (median leg residual 3e-8 m against 1e-6 m), and one Newton iteration instead of two
+      reaches 1e-12 m.
+
+    A segment counts as smooth when the change of its step, |dp - dp_prev| + ||D - D_prev||_F / sqrt(2),
+    is at most :data:`SMOOTH_RATIO` times the step, |dp| + ||D - I||_F / sqrt(2) (about the rotation angle).
+    At a start from rest, a halt, a switch of the controller or a clamp the step jumps and the constant-
+    acceleration guess would leap (twice the new step at a start from rest, enough to land on the other
+    branch near the fold); there the constant-velocity guess is kept. Give the same pose twice
+    (local_T_prev2 = local_T_prev) for the constant-velocity guess, three times for none.
+
+    :param local_T_prev2: (N, 4, 4) poses two steps ago.  :param local_T_prev: (N, 4, 4) one step ago.
+    :param local_T: (N, 4, 4) current poses.
+    :return: (N, 4, 4) predicted poses.
+    """
+    if len(local_T) == 1:
+        return _extrapolate_one(local_T_prev2[0], local_T_prev[0], local_T[0])[None]
+    R, Rp, Rpp = local_T[:, :3, :3], local_T_prev[:, :3, :3], local_T_prev2[:, :3, :3]
+    p, pp, ppp = local_T[:, :3, 3], local_T_prev[:, :3, 3], local_T_prev2[:, :3, 3]
+    D = R @ np.swapaxes(Rp, 1, 2)
+    D_prev = Rp @ np.swapaxes(Rpp, 1, 2)
+    v, v_prev = p - pp, pp - ppp
+    step = np.sqrt(np.einsum("ni,ni->n", v, v)) + np.sqrt(0.5 * np.einsum("nij,nij->n", D - _I3, D - _I3))
+    dv, dD = v - v_prev, D - D_prev
+    change = np.sqrt(np.einsum("ni,ni->n", dv, dv)) + np.sqrt(0.5 * np.einsum("nij,nij->n", dD, dD))
+    smooth = change <= SMOOTH_RATIO * step
+    D_next = np.where(smooth[:, None, None], D @ np.swapaxes(D_prev, 1, 2) @ D, D)
+    X = D_next @ R
+    # The product of rotations is off SO(3) by round-off only; one Newton step of the polar decomposition,
+    # X (3 I - X^T X) / 2, maps it back to the nearest rotation to second order in that error (the SVD's
+    # U V^T to the last bit, at a third of its cost).
+    out = np.empty_like(local_T)
+    out[:, :3, :3] = 1.5 * X - 0.5 * (X @ (np.swapaxes(X, 1, 2) @ X))
+    out[:, :3, 3] = p + v + np.where(smooth[:, None], dv, 0.0)
+    out[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def _extrapolate_one(T_prev2, T_prev, T):
+    """:func:`extrapolate` of one segment on (4, 4) arrays (a segment node's own guess; half the numpy calls)."""
+    R, Rp = T[:3, :3], T_prev[:3, :3]
+    D = R @ Rp.T
+    D_prev = Rp @ T_prev2[:3, :3].T
+    p = T[:3, 3]
+    v = p - T_prev[:3, 3]
+    dv = v - (T_prev[:3, 3] - T_prev2[:3, 3])
+    E, F = D - _I3, D - D_prev
+    step = math.sqrt(float(v @ v)) + math.sqrt(0.5 * float(np.vdot(E, E)))
+    change = math.sqrt(float(dv @ dv)) + math.sqrt(0.5 * float(np.vdot(F, F)))
+    if change <= SMOOTH_RATIO * step:
+        X, p_next = D @ D_prev.T @ D @ R, p + v + dv
+    else:
+        X, p_next = D @ R, p + v
+    out = np.empty((4, 4))
+    out[:3, :3] = 1.5 * X - 0.5 * (X @ (X.T @ X))
+    out[:3, 3] = p_next
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+_I3 = np.eye(3)
+
+
+class PoseHistory:
+    """The last three poses of some segments, and the warm start they predict.
+
+    :param local_T: (n, 4, 4) poses at the start, or None (empty: :meth:`guess` gives its default).
+    """
+
+    def __init__(self, local_T=None):
+        self.reset(local_T)
+
+    def reset(self, local_T=None):
+        """Forget the motion: ``local_T`` (or nothing) three times, as if it had not moved before."""
+        self.T = self.T_prev = self.T_prev2 = None
+        if local_T is not None:
+            self.push(local_T)
+
+    @property
+    def empty(self) -> bool:
+        return self.T is None
+
+    def guess(self, default=None):
+        """(n, 4, 4) the poses predicted for the next step (:func:`extrapolate`), or ``default`` when empty."""
+        if self.T is None:
+            return default
+        return extrapolate(self.T_prev2, self.T_prev, self.T)
+
+    def push(self, local_T):
+        """The poses of a new step ((n, 4, 4)); the first one counts as the two before it too (no motion
+        before it, as at t = 0)."""
+        local_T = np.asarray(local_T, dtype=float)
+        if self.T is None:
+            self.T = self.T_prev = self.T_prev2 = local_T
+        else:
+            self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, local_T
