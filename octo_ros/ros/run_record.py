@@ -32,7 +32,7 @@ from rclpy.serialization import deserialize_message
 from octo_ros.kinematics.quaternion import pq_to_matrices
 from octo_ros.ros.diagnostics import level_name
 from octo_ros.ros.names import step_seconds
-from octo_ros.ros.path import trajectory_from_path
+from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.report import ControllerReport
 from octo_ros.ros.wire import (
     chain_header,
@@ -169,8 +169,12 @@ class RunRebuilder:
         self._advance()
 
     def on_path(self, data: bytes) -> None:
+        """A new reference: the record's curve from then on, if the controller takes it (the same checks,
+        :func:`~octo_ros.ros.path.reference_from_path`, reach within the leg limits included)."""
+        lim = self.cfg.limits
         try:
-            self.trajectory = trajectory_from_path(deserialize_message(data, PathMsg))
+            self.trajectory = reference_from_path(deserialize_message(data, PathMsg), self.arm,
+                                                  lim.l_max if lim is not None else float("inf"))
         except Exception:  # noqa: BLE001 - a Path the controller refused changes nothing here either
             pass
 
