@@ -265,9 +265,8 @@ class RunRebuilder:
                                 self.stop_segment, self.info, dt=self.dt)
         if self.sim_realtime:
             # the simulator's own figures (octo_ros.sim.realtime.RealTimeStats) as of its last report, and the
-            # controller's measured latency; simulated over wall time of the record itself
-            rt = dict(self.sim_realtime)
-            rt["sim_per_wall"] = res.summary["sim_time_s"] / wall if wall > 0 else None
+            # controller's measured latency
+            rt = dict(self.sim_realtime)      # sim_per_wall as the simulator measured it on its own wall clock
             rt["latency_ticks_p50"] = self.latency_p50
             res.summary["realtime"] = rt
         return res
