@@ -247,7 +247,10 @@ def test_segment_process_killed_and_restarted(policy, k, tmp_path):
     name = f"segment_{k:02d}"
     neighbours = [f"segment_{j:02d}" for j in (k - 1, k + 1) if 1 <= j <= 4]
     others = [i for i in range(1, 5) if i != k]
-    with ProcessGraph(s, tmp_path, extra={"controller": {"on_segment_loss": policy}}) as g:
+    # startup_grace 0.3 s: a neighbour whose first pose had not reached the other yet when it was killed (its
+    # subscription discovered but not yet matched, on a loaded machine) counts as silent as soon as one heard
+    with ProcessGraph(s, tmp_path, extra={"controller": {"on_segment_loss": policy},
+                                          "segment": {"startup_grace": 0.3}}) as g:
         o = g.obs
         g.spin(lambda: o.sim_t >= 0.6, 120, "the arm to run")
         tk = g.kill(name)
