@@ -6,7 +6,15 @@ import pytest
 from octo_ros.kinematics import ArmModel, exp_so3, make_T
 from octo_ros.kinematics.chain import chain, recover_local
 from octo_ros.kinematics.quaternion import matrix_pq, pq_to_matrices
-from octo_ros.policy import Condition, LimitWatch, LockStepBarrier, SegmentLossPolicy, StampPairing, StepCheck
+from octo_ros.policy import (
+    ChainBypass,
+    Condition,
+    LimitWatch,
+    LockStepBarrier,
+    SegmentLossPolicy,
+    StampPairing,
+    StepCheck,
+)
 
 RNG = np.random.default_rng(5)
 
@@ -179,3 +187,38 @@ def test_condition_hysteresis_merges_flickers():
     events = [c.update(p, float(t)) for t, p in enumerate(seq)]
     assert [e.kind for e in events if e is not None] == ["started", "ended"]
     assert c.episodes == 1 and c.total_steps == 3
+
+
+# --------------------------------------------------------------------------- the last segment's bypass
+
+S = 1_000_000_000
+
+
+def test_bypass_listens_then_uses_the_chain_below_once_segment_n_is_silent_and_ends_when_it_is_heard():
+    b = ChainBypass(timeout=1.0)
+    b.on_chain(10, restart=False)
+    b.on_tip(10, now_ns=0)
+    assert b.watch(5 * S) is None                 # the tip is not newer than the chain: nothing waits
+    b.on_tip(20, now_ns=1 * S)                    # a tip pose newer than the last chain...
+    assert b.watch(int(1.5 * S)) is None
+    ev = b.watch(2 * S)                            # ... for 1 s: listen to segment N-1's chain too
+    assert ev[0] == "listen" and ev[1] == 1.0 and b.listening and not b.silent
+    assert b.on_bypass_chain(30, "c30", now_ns=2 * S, answered_ns=0) is None    # kept, N not silent yet
+    assert b.on_bypass_chain(40, "c40", now_ns=int(2.5 * S), answered_ns=0) is None
+    ev = b.watch(3 * S)                            # N-1 ahead of N for 1 s: N silent, the newest chain to use
+    assert ev[0] == "silent" and ev[2] == (40, "c40") and b.silent
+    assert b.on_bypass_chain(50, "c50", now_ns=3 * S, answered_ns=40) == "c50"   # used at once now
+    assert b.on_bypass_chain(45, "old", now_ns=3 * S, answered_ns=50) is None    # older than answered
+    assert b.on_chain(60) is True and not b.listening and not b.silent           # N heard: bypass ends
+    assert b.on_chain(70) is False
+
+
+def test_bypass_never_starts_while_chains_keep_coming_even_lagging_the_tip():
+    """Real time: the chain of N always lags the tip poses (N hops against two), yet it is heard."""
+    b = ChainBypass(timeout=1.0)
+    for k in range(300):                           # 3 s of ticks at 10 ms, the chain two ticks behind the tip
+        now = k * 10_000_000
+        b.on_tip(k, now_ns=now)
+        b.on_chain(k - 2)
+        assert b.watch(now) is None
+    assert not b.listening

@@ -67,7 +67,7 @@ from trajectory_msgs.msg import JointTrajectory
 from octo_ros.control import ArmController
 from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
-from octo_ros.policy import LimitWatch, SegmentLossPolicy, StampPairing, StepCheck
+from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
@@ -203,13 +203,8 @@ class ControllerNode(Node):
         self.limit_watch = LimitWatch(float(values["stuck_time"]))
         self.step_check = StepCheck(self.dt, DT_CHECK_STATES)
         self.vision_silent = False
-        self.n_silent = False                    # segment N's chain stays away: use N-1's with a gap at N
-        self._bypass = None                      # subscription to segment_{N-1}/chain
-        self._bypass_chains = {}                 # stamp ns -> (pq, gaps) from the bypass, not used yet
-        self._newest_tip_ns = -1                 # stamp of the newest tip pose
-        self._newest_chain_ns = -1               # stamp of the newest chain of segment N
-        self._tip_ahead = None                   # steady ns since the first tip pose newer than the last chain
-        self._bypass_ahead = None                # steady ns since segment N-1's chain is newer than N's
+        self.bypass = ChainBypass(float(values["chain_timeout"]))   # segment N silent: N-1's chain with a gap
+        self._bypass = None                      # the subscription to segment_{N-1}/chain while bypassing
         self._lost_changed = False
         self._hold_why = ""
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
@@ -256,12 +251,9 @@ class ControllerNode(Node):
         if got is None:
             return
         ns, verdict, pq, gaps = got
-        self._newest_chain_ns = max(ns, self._newest_chain_ns) if verdict != RESTART else ns
-        # segment N is heard: its chain may lag the tip poses (real time: the chain takes N hops, the tip pose
-        # two), but it is not silent; the silence watch starts again from the next tip pose newer than this chain
-        self._tip_ahead = None
-        if self._bypass is not None:
-            self._set_bypass(False, f"{segment_name(self.arm.N)} is heard again")
+        was_silent = self.bypass.silent
+        if self.bypass.on_chain(ns, restart=verdict == RESTART):
+            self._end_bypass(f"{segment_name(self.arm.N)} is heard again", was_silent)
         if verdict == RESTART:
             self._restart("the simulator restarted (the chain and the clock went back)")
         elif ns == self._answered_ns:
@@ -282,18 +274,10 @@ class ControllerNode(Node):
         if got is None:
             return
         ns, verdict, pq, gaps = got
-        if ns <= self._answered_ns or ns <= self._newest_chain_ns:
-            return
-        if self._bypass_ahead is None:
-            self._bypass_ahead = self._steady.now().nanoseconds
-        pq = np.vstack([pq, GAP_ROW])
-        gaps = np.append(gaps, True)
-        if self.n_silent:
-            self._store_chain(ns, pq, gaps)
-        else:
-            self._bypass_chains[ns] = (pq, gaps)
-            for old in [s for s in self._bypass_chains if s < ns]:
-                del self._bypass_chains[old]
+        chain = (np.vstack([pq, GAP_ROW]), np.append(gaps, True))
+        use = self.bypass.on_bypass_chain(ns, chain, self._steady.now().nanoseconds, self._answered_ns)
+        if use is not None:
+            self._store_chain(ns, *use)
 
     def _on_tip(self, data):
         """The measured tip pose (serialized PoseStamped in world), kept as its (7,) row until its chain."""
@@ -307,10 +291,7 @@ class ControllerNode(Node):
         if reason is not None:
             self.guard.reject(self._sub_tip.topic_name, reason)
             return
-        if ns > self._newest_tip_ns or verdict == RESTART:
-            self._newest_tip_ns = ns
-        if self._tip_ahead is None and ns > self._newest_chain_ns:
-            self._tip_ahead = self._steady.now().nanoseconds
+        self.bypass.on_tip(ns, self._steady.now().nanoseconds, restart=verdict == RESTART)
         if self.vision_silent:
             self.vision_silent = False
             self.get_logger().info(f"t = {ns * 1e-9:g} s: tip poses again; tracking resumes")
@@ -360,7 +341,7 @@ class ControllerNode(Node):
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
             return ns
-        now = self._newest_tip_ns
+        now = self.bypass.newest_tip_ns
         if self._clock_seen is not None:
             stamp, wall = self._clock_seen
             now = max(now, stamp + (self._steady.now().nanoseconds - wall))
@@ -474,52 +455,45 @@ class ControllerNode(Node):
             self._lost_changed = True
         return verdict.pq, verdict.why
 
-    def _set_bypass(self, on, why):
-        """Start / stop listening to segment_{N-1}/chain (see the module docstring)."""
-        N = self.arm.N
-        if on and self._bypass is None and N > 1:
-            self.get_logger().warning(f"{why}: listening to {segment_name(N - 1)}/chain too")
-            self._bypass = self.create_subscription(PoseArray, segment_topic(N - 1, "chain"), self._on_bypass,
-                                                    self._qos, raw=True)
-        elif not on and self._bypass is not None:
-            if self.n_silent:
-                self.get_logger().info(f"{why}: its chain is used again")
+    @property
+    def n_silent(self) -> bool:
+        """Segment N counts as silent: segment N-1's chains are used with a gap at N
+        (:class:`~octo_ros.policy.ChainBypass`)."""
+        return self.bypass.silent
+
+    def _end_bypass(self, why, was_silent):
+        """Stop listening to segment_{N-1}/chain (see the module docstring)."""
+        if was_silent:
+            self.get_logger().info(f"{why}: its chain is used again")
+        if self._bypass is not None:
             self.destroy_subscription(self._bypass)
             self._bypass = None
-            self.n_silent = False
-            self._bypass_chains.clear()
-            self._bypass_ahead = None
-            self._stamps.forget("bypass")
+        self._stamps.forget("bypass")
 
     def _watch_tick(self):
         """Every 0.05 wall s: tip_vision silent (a chain waits for its tip pose), segment N silent."""
         now = self._steady.now().nanoseconds
         waiting = self.pairing.waiting(self._answered_ns)
-        if waiting and not self.vision_silent and self._newest_tip_ns >= 0:
+        if waiting and not self.vision_silent and self.bypass.newest_tip_ns >= 0:
             first = self.pairing.first_arrival(waiting, now)
             if now - first >= float(self.values["tip_timeout"]) * 1e9:
                 self.vision_silent = True
                 self.get_logger().warning(f"no tip pose for {(now - first) * 1e-9:.2f} s after the chain of t = "
                                           f"{min(waiting) * 1e-9:g} s: tip_vision silent, holding the arm")
                 self._try(max(waiting))
-        timeout = float(self.values["chain_timeout"]) * 1e9
-        if (self._tip_ahead is not None and now - self._tip_ahead >= timeout and self._bypass is None
-                and self._newest_chain_ns >= 0):
-            self._set_bypass(True, f"no chain from {segment_name(self.arm.N)} for "
-                                   f"{(now - self._tip_ahead) * 1e-9:.2f} s while tip poses come")
-        if (self._bypass is not None and not self.n_silent and self._bypass_ahead is not None
-                and now - self._bypass_ahead >= timeout):
-            self.n_silent = True
-            N = self.arm.N
+        self.bypass.timeout_ns = int(round(float(self.values["chain_timeout"]) * 1e9))
+        event = self.bypass.watch(now) if self.arm.N > 1 else None
+        N = self.arm.N
+        if event is not None and event[0] == "listen":
+            self.get_logger().warning(f"no chain from {segment_name(N)} for {event[1]:.2f} s while tip poses come: "
+                                      f"listening to {segment_name(N - 1)}/chain too")
+            self._bypass = self.create_subscription(PoseArray, segment_topic(N - 1, "chain"), self._on_bypass,
+                                                    self._qos, raw=True)
+        elif event is not None:
             self.get_logger().warning(f"{segment_name(N)} silent: {segment_name(N - 1)}'s chain has been ahead of "
-                                      f"its for {(now - self._bypass_ahead) * 1e-9:.2f} s; using it with a gap at "
-                                      f"{segment_name(N)}")
-            if self._bypass_chains:
-                ns = max(self._bypass_chains)
-                pq, gaps = self._bypass_chains.pop(ns)
-                self._bypass_chains.clear()
-                if ns > self._answered_ns:
-                    self._store_chain(ns, pq, gaps)
+                                      f"its for {event[1]:.2f} s; using it with a gap at {segment_name(N)}")
+            if event[2] is not None and event[2][0] > self._answered_ns:
+                self._store_chain(event[2][0], *event[2][1])
 
     # ------------------------------------------------------------------ control
     def control(self, ns, chain, tip):

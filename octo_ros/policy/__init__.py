@@ -2,15 +2,17 @@
 
 - :mod:`.pairing`: the controller pairs each state's chain with its tip pose by stamp.
 - :mod:`.segment_loss`: what the controller does while segments are missing from the chain (Eq. 15 recovery).
+- :mod:`.bypass`: the controller's bypass of a silent last segment (segment N-1's chain with a gap at N).
 - :mod:`.watchdog`: a target out of reach within the leg limits; states at another step than ``dt``.
 - :mod:`.barrier`: the simulator's lock-step barrier (one command per segment per state, lost segments).
 - :mod:`.conditions`: a condition reported when it starts and when it ends, with a count, never per step.
 """
 from octo_ros.policy.barrier import LockStepBarrier
+from octo_ros.policy.bypass import ChainBypass
 from octo_ros.policy.conditions import Condition, ConditionEvent
 from octo_ros.policy.pairing import Pairing, StampPairing
 from octo_ros.policy.segment_loss import LossVerdict, SegmentLossPolicy
 from octo_ros.policy.watchdog import LimitWatch, StepCheck
 
-__all__ = ["Condition", "ConditionEvent", "LockStepBarrier", "Pairing", "StampPairing", "LossVerdict",
+__all__ = ["ChainBypass", "Condition", "ConditionEvent", "LockStepBarrier", "Pairing", "StampPairing", "LossVerdict",
            "SegmentLossPolicy", "LimitWatch", "StepCheck"]
