@@ -214,34 +214,44 @@ def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), p
 
 def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2):
     """Real time beside lock-step: N = ``segments``, paper preset, the ellipse, tracking over ``duration`` s, at each
-    dt in one process and with one process per node, ``repeats`` runs each (the worst and the median shown).
+    dt in one process and with one process per node, ``repeats`` runs each.
+
+    Every real-time run is its own ``python scripts/launch_arm.py --realtime`` process, as a user runs it (runs
+    made one after the other inside one process degrade: each leaves DDS participants, executor threads and
+    frozen objects behind). The lock-step reference is the ROS-free loop, which the lock-step graph equals.
 
     :return: ``{"<dt>": {"lockstep": {...}, "in-process": [runs], "processes": [runs]}}``; a run's figures are the
         summary's real-time figures (ticks, late share, command age p50/p99/max ms, stale / held segment-steps,
         unreachable steps, simulated / wall time) with rmse and max error in time, mm, and converged.
     """
+    import subprocess
+    import tempfile
+
     from octo_ros.cli.common import build_parser, settings_from_args
-    from octo_ros.launch import GraphOptions, run_graph
 
     try:
         import octo_ros.launch  # noqa: F401
     except ImportError as exc:
         return {"skipped": f"octo_ros.launch unavailable: {exc}"}
+    launcher = Path(__file__).resolve().parent / "launch_arm.py"
     out = {"segments": segments, "duration_s": duration}
     for dt in dts:
         argv = ["--segments", str(segments), "--dt", str(dt), "--controller", "tracking", "--duration",
-                str(duration), "--no-output"]
-        s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+                str(duration)]
+        s = settings_from_args(build_parser("benchmark", "").parse_args(argv + ["--no-output"]))
         ref = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt,
                   time_limit=s.time_limit).summary
         row = {"lockstep": {"rmse_time_mm": 1e3 * ref["rmse_time_m"], "max_error_mm": 1e3 * ref["max_error_m"]}}
         for proc in (False, True):
             runs = []
             for _ in range(repeats):
-                res = run_graph(s, GraphOptions(realtime=True, processes=proc, quiet=True))
-                sm = res.summary
+                with tempfile.TemporaryDirectory(prefix="octo_bench_") as d:
+                    cmd = [sys.executable, str(launcher), *argv, "--realtime", "--quiet", "--output", d]
+                    subprocess.run(cmd + (["--processes"] if proc else []), stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL, timeout=600)
+                    sm = json.loads((Path(d) / "summary.json").read_text())
                 fig = dict(sm.get("realtime") or {})
-                fig.update(converged=bool(res.converged),
+                fig.update(converged=bool(sm["converged"]),
                            rmse_time_mm=None if sm["rmse_time_m"] is None else 1e3 * sm["rmse_time_m"],
                            max_error_mm=None if sm["max_error_m"] is None else 1e3 * sm["max_error_m"])
                 runs.append(fig)
