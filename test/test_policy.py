@@ -222,3 +222,26 @@ def test_bypass_never_starts_while_chains_keep_coming_even_lagging_the_tip():
         b.on_chain(k - 2)
         assert b.watch(now) is None
     assert not b.listening
+
+
+def test_pairing_overdue_says_the_camera_is_silent_once_a_chain_waited_the_timeout():
+    p = StampPairing()
+    assert p.overdue(after_ns=-1, now_ns=0, timeout_ns=10) is None
+    p.add_chain(5, ("a",), wall_ns=100)
+    p.add_chain(6, ("b",), wall_ns=104)
+    assert p.overdue(after_ns=-1, now_ns=105, timeout_ns=10) is None
+    assert p.overdue(after_ns=-1, now_ns=110, timeout_ns=10) == (6, 10)    # newest waiting, waited since the first
+    assert p.overdue(after_ns=6, now_ns=200, timeout_ns=10) is None          # answered already
+
+
+def test_barrier_overdue_resends_at_start_up_and_loses_once_armed():
+    b = LockStepBarrier(2)
+    assert b.overdue(waited=5.0, since_sent=0.5, command_timeout=1.5, resend_period=1.0) is None
+    assert b.overdue(waited=5.0, since_sent=1.0, command_timeout=1.5, resend_period=1.0) == "resend"  # not armed
+    b.offer(0, "c")
+    b.offer(1, "c")
+    b.take()                                         # armed: every segment answered once
+    assert b.overdue(waited=1.5, since_sent=0.0, command_timeout=1.5, resend_period=1.0) == "lose"
+    assert b.overdue(waited=9.0, since_sent=9.0, command_timeout=0.0, resend_period=1.0) == "resend"   # never lose
+    b.mark_missing_lost()
+    assert b.overdue(waited=9.0, since_sent=9.0, command_timeout=1.5, resend_period=1.0) is None   # all lost: paced

@@ -473,14 +473,13 @@ class ControllerNode(Node):
     def _watch_tick(self):
         """Every 0.05 wall s: tip_vision silent (a chain waits for its tip pose), segment N silent."""
         now = self._steady.now().nanoseconds
-        waiting = self.pairing.waiting(self._answered_ns)
-        if waiting and not self.vision_silent and self.bypass.newest_tip_ns >= 0:
-            first = self.pairing.first_arrival(waiting, now)
-            if now - first >= float(self.values["tip_timeout"]) * 1e9:
+        if not self.vision_silent and self.bypass.newest_tip_ns >= 0:
+            late = self.pairing.overdue(self._answered_ns, now, int(float(self.values["tip_timeout"]) * 1e9))
+            if late is not None:
                 self.vision_silent = True
-                self.get_logger().warning(f"no tip pose for {(now - first) * 1e-9:.2f} s after the chain of t = "
-                                          f"{min(waiting) * 1e-9:g} s: tip_vision silent, holding the arm")
-                self._try(max(waiting))
+                self.get_logger().warning(f"no tip pose for {late[1] * 1e-9:.2f} s after a chain (newest t = "
+                                          f"{late[0] * 1e-9:g} s): tip_vision silent, holding the arm")
+                self._try(late[0])
         self.bypass.timeout_ns = int(round(float(self.values["chain_timeout"]) * 1e9))
         event = self.bypass.watch(now) if self.arm.N > 1 else None
         N = self.arm.N

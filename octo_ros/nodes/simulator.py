@@ -507,15 +507,14 @@ class SimulatorNode(Node):
         limit = float(self.values["time_limit"])
         if limit > 0 and self.sim.t >= limit - 1e-12:
             return
-        waited = (self._steady.now() - self._state_wall).nanoseconds * 1e-9
-        timeout = float(self.values["command_timeout"])
-        if self.barrier.lost.all():
-            return                      # paced by _on_pace
-        if self.barrier.armed and timeout > 0 and waited >= timeout:
+        now = self._steady.now()
+        waited = (now - self._state_wall).nanoseconds * 1e-9
+        since = (now - self._sent_wall).nanoseconds * 1e-9
+        verdict = self.barrier.overdue(waited, since, float(self.values["command_timeout"]),
+                                       float(self.values["resend_period"]))
+        if verdict == "lose":
             self._mark_lost(waited)
-            return
-        since = (self._steady.now() - self._sent_wall).nanoseconds * 1e-9
-        if since >= float(self.values["resend_period"]):
+        elif verdict == "resend":
             missing = [f"segment_{i + 1:02d}" for i in self.barrier.missing()]
             self._resends += 1
             self.get_logger().warning(

@@ -59,6 +59,23 @@ class LockStepBarrier:
         self.lost[i] = False
         return was
 
+    def overdue(self, waited: float, since_sent: float, command_timeout: float, resend_period: float):
+        """What to do about a state whose commands are not all in: ``"lose"`` (the run is armed and the state was
+        published ``command_timeout`` ago: declare the missing segments lost), ``"resend"`` (it was last sent
+        ``resend_period`` ago: publish it again, as at start-up discovery), or None. Nothing while every segment
+        is lost (the simulator then paces itself).
+
+        :param waited: s since the state was first published.  :param since_sent: s since it was last sent.
+        :param command_timeout: s (0: never lose).  :param resend_period: s.
+        """
+        if self.lost.all():
+            return None
+        if self.armed and command_timeout > 0 and waited >= command_timeout:
+            return "lose"
+        if since_sent >= resend_period:
+            return "resend"
+        return None
+
     def skip(self) -> None:
         """Forget the commands offered for the current state (it is stepped some other way)."""
         self.have[:] = False

@@ -89,6 +89,15 @@ class StampPairing:
         """Stamps of the chains after ``after_ns`` still waiting for a tip pose."""
         return [s for s in self.chains if s > after_ns]
 
+    def overdue(self, after_ns: int, now_ns: int, timeout_ns: int):
+        """The camera's silence: (newest waiting stamp, wall ns waited) when a chain after ``after_ns`` has waited
+        ``timeout_ns`` for its tip pose, else None."""
+        waiting = self.waiting(after_ns)
+        if not waiting:
+            return None
+        waited = now_ns - self.first_arrival(waiting, now_ns)
+        return (max(waiting), waited) if waited >= timeout_ns else None
+
     def first_arrival(self, stamps, now_ns: int) -> int:
         """The earliest wall ns at which one of the chains ``stamps`` arrived (``now_ns`` if none is known)."""
         return min((self.arrival.get(s, now_ns) for s in stamps), default=now_ns)
