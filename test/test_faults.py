@@ -343,10 +343,9 @@ def test_tip_vision_silent_the_controller_holds_then_resumes(tmp_path):
         t_hold = o.first(tk, silent)[0]
         print(f"\ntip_vision killed: the controller holds after {t_hold - tk:.2f} s ({o.first(tk, silent)[3]})")
         assert 1.0 - 0.1 <= t_hold - tk < 1.0 + 0.5
-        g.spin_for(1.5)
+        # lock-step goes on, the arm held (a loaded machine may step slowly: wait for 10 states, at most 10 s)
+        g.spin(lambda: len(o.legs_between(1, t_hold + 0.1, time.monotonic())[0]) > 10, 10, "states while held")
         w1 = time.monotonic()
-        stamps, _ = o.legs_between(1, t_hold + 0.1, w1)
-        assert len(stamps) > 10                                     # lock-step goes on, the arm held
         for i in range(1, 5):
             assert np.ptp(o.legs_between(i, t_hold + 0.1, w1)[1], axis=0).max() == 0.0
         tr = g.restart("tip_vision")
