@@ -126,6 +126,11 @@ def build_parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 # --------------------------------------------------------------------------- settings
 
+def _strip_value(reason: str) -> str:
+    """A ParamSpec.check reason ``= value is ...`` -> ``value is ...``."""
+    return reason[2:] if reason.startswith("= ") else reason
+
+
 def settings_from_args(args: argparse.Namespace) -> RunSettings:
     """Validated :class:`RunSettings` from parsed arguments (config files, then command-line overrides).
 
@@ -147,7 +152,7 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
             continue
         reason = settings.check_value(name, given)
         if reason:
-            raise UserError(f"argument {flag}: {reason[2:] if reason.startswith('= ') else reason} ({name})")
+            raise UserError(f"argument {flag}: {_strip_value(reason)} ({name})")
         values[name] = settings.SPECS_BY_NAME[name].coerce(given)
         sources[name] = flag
 

@@ -230,8 +230,7 @@ class StatePredictor:
         lim = self.limits
         nxt = legs + (rates if lim is None else np.clip(rates, -lim.v_max, lim.v_max)) * self.dt
         if lim is not None:       # a leg moving past a length limit stops there (ArmSimulator.step)
-            nxt = np.where((nxt < lim.l_min) & (nxt < legs), np.maximum(np.minimum(lim.l_min, legs), nxt), nxt)
-            nxt = np.where((nxt > lim.l_max) & (nxt > legs), np.minimum(np.maximum(lim.l_max, legs), nxt), nxt)
+            nxt = lim.clamp_lengths(legs, nxt)[0]
         return nxt
 
     def predict(self, t_k, local_T_k, G_T_tip_k, t_a):

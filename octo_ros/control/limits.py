@@ -45,6 +45,20 @@ class LegLimits:
         hi = self.l_max - self.margin
         return gain * (np.clip(legs, lo, hi) - legs)
 
+    def clamp_lengths(self, legs, legs_next):
+        """Stop legs at the length limits: a leg moving past l_min / l_max stops there, one already beyond it
+        (e.g. at home) stays where it is and never jumps to the limit.
+
+        :param legs: (N, 6) current leg lengths, m.  :param legs_next: (N, 6) lengths the step would give, m.
+        :return: (legs (N, 6) m, clamped (N, 6) bool).
+        """
+        lo, hi = self.l_min, self.l_max
+        length = ((legs_next < lo) & (legs_next < legs)) | ((legs_next > hi) & (legs_next > legs))
+        if np.any(length):
+            legs_next = np.where(length & (legs_next < lo), np.maximum(np.minimum(lo, legs), legs_next), legs_next)
+            legs_next = np.where(length & (legs_next > hi), np.minimum(np.maximum(hi, legs), legs_next), legs_next)
+        return legs_next, length
+
     def violations(self, legs, tol=0.0):
         """Boolean (N, 6) mask of legs outside [l_min, l_max] (by more than ``tol``)."""
         return (legs < self.l_min - tol) | (legs > self.l_max + tol)

@@ -309,10 +309,9 @@ class ControllerNode(Node):
             self.control(ns, got.chain, got.tip)
         elif got.kind == "silent":
             self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)",
-                      self._chain_poses(got.chain))
+                      got.chain[0])
         elif got.kind == "stale":
-            self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s",
-                      self._chain_poses(got.chain))
+            self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s", got.chain[0])
 
     def _publish_cmds(self, start_ns, setpoints, rates):
         """Publish one leg command per segment heard (the lost ones get none: the simulator holds them):
@@ -349,15 +348,9 @@ class ControllerNode(Node):
         self.latency.add(ns * 1e-9, (ns + d * self.dt_ns) * 1e-9)
         return ns + d * self.dt_ns
 
-    @staticmethod
-    def _chain_poses(chain):
-        """The poses of a stored chain (pq (N, 7), gaps (N,)) with NaN rows at the gaps."""
-        pq, gaps = chain
-        return np.where(gaps[:, None], np.nan, pq)
-
     def _hold_setpoints(self, pq):
         """(H, N, 6) set-points holding every segment heard at its measured legs (zeros for the others, which
-        get no command)."""
+        get no command). :param pq: (N, 7) the chain's poses, NaN rows at its gaps, or None."""
         H, N = int(self.values["command_horizon"]), self.arm.N
         legs = np.zeros((N, 6))
         if pq is not None:
@@ -501,10 +494,10 @@ class ControllerNode(Node):
         t = step_seconds(ns, self.dt)
         pq, gaps = chain
         G_T_tip = pq_matrix(tip)
-        held_pq = np.where(gaps[:, None], np.nan, pq)
+        measured = pq                        # NaN rows at the gaps (the chain's own)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
         if pq is None:
-            self.hold(ns, why, held_pq)
+            self.hold(ns, why, measured)
             return
         local_T = pq_to_matrices(pq)
         self._check_dt(ns)
@@ -518,7 +511,7 @@ class ControllerNode(Node):
         if np.all(np.isfinite(cmd.setpoints[:, ~self.lost])):
             pairs = self._publish_cmds(act_ns, cmd.setpoints, cmd.rates)
         else:                                # a stop on non-finite input: hold at the measured legs
-            setpoints = self._hold_setpoints(np.where(gaps[:, None], np.nan, chain[0]))
+            setpoints = self._hold_setpoints(measured)
             pairs = self._publish_cmds(act_ns, setpoints, np.zeros_like(setpoints))
         # the step's reference, its error and the report are for t_a (the recorded tip of t_a pairs with them)
         tx, ty, tz = np.asarray(out.target, dtype=float).tolist()

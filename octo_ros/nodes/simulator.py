@@ -72,6 +72,7 @@ from octo_ros.ros.names import (
     SIMULATOR_REFERENCE,
     SIMULATOR_TIP,
     WORLD_FRAME,
+    segment_name,
     segment_topic,
     step_seconds,
 )
@@ -462,7 +463,7 @@ class SimulatorNode(Node):
             self.publish_state()
 
     def _held_names(self):
-        return tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(self.barrier.lost))
+        return tuple(segment_name(i + 1) for i in np.flatnonzero(self.barrier.lost))
 
     def _rejoin(self, i):
         """A command for lost segment ``i`` came: lock-step waits for it again from now on."""
@@ -555,10 +556,10 @@ class SimulatorNode(Node):
             if not self._rt_armed:
                 return
         off = rep.stale | rep.held
-        names = tuple(f"segment_{i + 1:02d}" for i in np.flatnonzero(off))
+        names = tuple(segment_name(i + 1) for i in np.flatnonzero(off)) if off.any() else ()
         self._held_prev = names
-        what = f"{len(names)} segment(s) without a fresh command: {', '.join(names[:5])}" + (
-            " ..." if len(names) > 5 else "")
+        what = (f"{len(names)} segment(s) without a fresh command: {', '.join(names[:5])}"
+                + (" ..." if len(names) > 5 else "")) if names else ""
         event = self._held_cond.update(bool(names), t, what)
         if event is not None:
             text = event.text("holding segments (stale or no command)")
@@ -568,8 +569,8 @@ class SimulatorNode(Node):
                              "command", {})
             else:
                 self.get_logger().info(text)
-        event = self._late_cond.update(skipped > 0, t, f"{self.rt.skipped} tick(s) skipped, {self.rt.late} late, of "
-                                       f"{self.rt.ticks} so far")
+        what = f"{self.rt.skipped} tick(s) skipped, {self.rt.late} late, of {self.rt.ticks} so far" if skipped else ""
+        event = self._late_cond.update(skipped > 0, t, what)
         if event is not None and event.kind == "started":
             self.get_logger().warning(event.text("skipped ticks (a cycle overran dt; the arm moved on unpublished)"))
         elif event is not None:

@@ -62,21 +62,16 @@ class ActuatorReport(NamedTuple):
 
 
 def clamp_lengths(legs, legs_next, limits):
-    """Stop legs at the length limits: a leg moving past l_min / l_max stops there, one already beyond stays.
+    """:meth:`LegLimits.clamp_lengths <octo_ros.control.LegLimits.clamp_lengths>`, or nothing when ``limits`` is
+    None (no limit).
 
     :param legs: (N, 6) current leg lengths, m.  :param legs_next: (N, 6) lengths the step would give, m.
-    :param limits: :class:`~octo_ros.control.LegLimits` or None (no limit).
+    :param limits: :class:`~octo_ros.control.LegLimits` or None.
     :return: (legs (N, 6) m, clamped (N, 6) bool).
     """
     if limits is None:
         return legs_next, np.zeros(legs_next.shape, dtype=bool)
-    lo, hi = limits.l_min, limits.l_max
-    length = ((legs_next < lo) & (legs_next < legs)) | ((legs_next > hi) & (legs_next > legs))
-    if np.any(length):
-        # stop at the limit; a leg already beyond it (e.g. at home) stays where it is, never jumps
-        legs_next = np.where(length & (legs_next < lo), np.maximum(np.minimum(lo, legs), legs_next), legs_next)
-        legs_next = np.where(length & (legs_next > hi), np.minimum(np.maximum(hi, legs), legs_next), legs_next)
-    return legs_next, length
+    return limits.clamp_lengths(legs, legs_next)
 
 
 class PositionActuators:

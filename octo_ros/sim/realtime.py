@@ -73,7 +73,6 @@ class RealTimeStats:
     def __init__(self, N: int, dt: float, age_bin_s: float = 1e-4, age_max_s: float = 2.0):
         self.N, self.dt = int(N), float(dt)
         self.ticks = 0                  # tick slots of the schedule (published or skipped)
-        self.published = 0
         self.late = 0
         self.skipped = 0
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
@@ -89,7 +88,6 @@ class RealTimeStats:
     def add_slots(self, steps: int, skipped: int, late: int) -> None:
         """The schedule stepped ``steps`` ticks at once, ``skipped`` of them unpublished, ``late`` late."""
         self.ticks += int(steps)
-        self.published += int(steps) - int(skipped)
         self.skipped += int(skipped)
         self.late += int(late)
 
@@ -129,7 +127,7 @@ class RealTimeStats:
 
         return {
             "ticks": self.ticks,
-            "published_ticks": self.published,
+            "published_ticks": self.ticks - self.skipped,
             "late_ticks": self.late,
             "late_share": self.late / self.ticks if self.ticks else 0.0,
             "skipped_ticks": self.skipped,

@@ -102,10 +102,6 @@ class PoseHistory:
         if local_T is not None:
             self.push(local_T)
 
-    @property
-    def empty(self) -> bool:
-        return self.T is None
-
     def guess(self, default=None):
         """(n, 4, 4) the poses predicted for the next step (:func:`extrapolate`), or ``default`` when empty."""
         if self.T is None:

@@ -55,11 +55,6 @@ class RunSettings:
     quiet: bool = False
 
 
-def _strip_value(reason: str) -> str:
-    """A ParamSpec.check reason ``= value is ...`` -> ``value is ...``."""
-    return reason[2:] if reason.startswith("= ") else reason
-
-
 def _where(name: str, sources: dict) -> str:
     src = sources.get(name)
     return f"{name} from {src}" if src else f"{name} (default)"
