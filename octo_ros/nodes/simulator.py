@@ -309,7 +309,9 @@ class SimulatorNode(Node):
             pub.publish(encode_joint_state(ns, blobs[i], legs[i], rates[i]))
         self._pub_tip.publish(encode_pose_stamped(ns, WORLD_FRAME, matrix_pq(sim.G_T[-1])))
         if not resend:
-            self._report(t, ns)
+            limit = float(self.values["time_limit"])
+            # the state at the time limit is the last one: its report carries the run's final figures
+            self._report(t, ns, force=limit > 0 and t >= limit - 1e-12)
             mp = float(self.values["markers_period"])
             if mp > 0 and t >= self._next_markers - 1e-12:
                 self._next_markers = t + mp
@@ -325,9 +327,9 @@ class SimulatorNode(Node):
             return True
         return False
 
-    def _report(self, t, ns, level=diag.OK, message=None, extra=None):
+    def _report(self, t, ns, level=diag.OK, message=None, extra=None, force=False):
         period = float(self.values["diagnostics_period"])
-        if level == diag.OK and period > 0 and t < self._next_diag - 1e-12:
+        if level == diag.OK and period > 0 and t < self._next_diag - 1e-12 and not force:
             return
         self._next_diag = t + period
         if level == diag.OK and self._clamp_note:
