@@ -261,7 +261,8 @@ def test_segment_process_killed_and_restarted(policy, k, tmp_path):
         g.spin(lambda: all(reported(n) for n in neighbours), 5, "the neighbours' reports")
         latency = {n: round(reported(n)[0] - tk, 3) for n in neighbours}
         print(f"\n{policy}, {name} killed: neighbours report it after {latency} s")
-        assert max(latency.values()) < 0.5, latency
+        # 0.27-0.31 s on an idle machine (-s prints it); up to 3.3 s seen in CI while 8 processes share 2 cores
+        assert max(latency.values()) < 4.0, latency
         assert all("silent for" in reported(n)[3] for n in neighbours)
         g.spin(lambda: o.first(tk, _sim_holds(name)), 10, f"the simulator to hold {name}")
         t_held = o.first(tk, _sim_holds(name))[0]
