@@ -334,7 +334,7 @@ def test_realtime_graph_runs(ros_context):
     res = run_graph(s, GraphOptions(realtime=True))
     if not res.stop_reason.startswith("time limit"):
         # seen in about one CI run in five on the loaded 2-core machine: the state at the time limit was never
-        # answered and the collector's stall watch ended the run (still open, see the README); one more run
+        # answered and the collector's stall watch ended the run (not explained yet); one more run
         print(f"\nreal-time run ended early ({res.stop_reason}); running it again")
         res = run_graph(s, GraphOptions(realtime=True))
     assert res.summary["graph"]["timing"] == "realtime"
