@@ -42,6 +42,7 @@ from octo_ros.control.dls import damped_solve  # noqa: E402
 from octo_ros.control.resolution import resolve_twist  # noqa: E402
 from octo_ros.kinematics import ArmModel, exp_so3, make_T  # noqa: E402
 from octo_ros.sim import ArmSimulator, extrapolate, run  # noqa: E402
+from octo_ros.sim.proprioception import Proprioception  # noqa: E402
 from octo_ros.trajectories import get_trajectory  # noqa: E402
 
 #: Table I of the paper, ms (MATLAB, i7-8750H)
@@ -164,8 +165,12 @@ def bench_segment_fk(repeat, steps=1500):
     k, i = len(poses) - 1, arm.N // 2
     g = extrapolate(poses[k - 3][i:i + 1], poses[k - 2][i:i + 1], poses[k - 1][i:i + 1])
     one = models[i]
+    node = Proprioception(one)          # what a segment node runs per state: guess + solve
+    for j in (k - 3, k - 2, k - 1):
+        node.push(poses[j][i])
     return {
         "segment_fk_ms": 1e3 * median_time(lambda: one.forward_local(legs[k][i:i + 1], guess=g), repeat),
+        "segment_proprioception_ms": 1e3 * median_time(lambda: node.solve(legs[k][i]), repeat),
         "segment_fk_iterations_mean": {key: float(np.mean(v)) for key, v in its.items()},
     }
 
@@ -275,7 +280,8 @@ def print_tables(res, out):
         out.write(f"\nN = 20: controller step {1e3 * c['controller_step_ms']:.0f} us (target <= 200 us), "
                   f"whole simulated step {1e3 * c['simulated_step_ms']:.0f} us (target <= 1000 us)\n")
         it = c["segment_fk_iterations_mean"]
-        out.write(f"one segment's FK (a segment node's solve) {1e3 * c['segment_fk_ms']:.0f} us; Newton iterations "
+        out.write(f"one segment's FK: forward_local {1e3 * c['segment_fk_ms']:.0f} us, a segment node's guess + solve "
+                  f"(Proprioception) {1e3 * c['segment_proprioception_ms']:.0f} us; Newton iterations "
                   f"per segment solve {it['constant_acceleration']:.2f} from the constant-acceleration guess, "
                   f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
     if "graph" in res:

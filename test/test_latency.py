@@ -122,6 +122,29 @@ def test_prediction_is_the_arm_at_the_time_the_command_acts(arm, delay):
     assert crossed >= 1
 
 
+def test_setpoint_prediction_is_what_forward_kinematics_of_the_setpoints_finds(arm):
+    """With "setpoints" actuators the prediction is the pose the last command in flight drives to (no
+    forward kinematics); the general path (forward kinematics of the set-points from the moved pose, here
+    through an identical legs_after model) finds the same poses, across the fold."""
+    ctrl_a, ctrl_b = _controller(arm), _controller(arm)
+    fast = LatencyCompensator(ctrl_a, latency=2, horizon=2)
+    slow = LatencyCompensator(ctrl_b, latency=2, horizon=2,
+                              legs_after=lambda tick, legs, setpoints, rates: setpoints)
+    sim = ArmSimulator(arm, DT, limits=ctrl_a.config.limits)
+    arriving = {}
+    for k in range(40):
+        a = fast.step(sim.t, sim.G_T[-1], sim.local_T)
+        b = slow.step(sim.t, sim.G_T[-1], sim.local_T)
+        assert a.prediction.in_flight == b.prediction.in_flight
+        assert np.abs(a.prediction.local_T - b.prediction.local_T).max() < 1e-10
+        assert np.abs(a.prediction.G_T_tip - b.prediction.G_T_tip).max() < 1e-10
+        arriving[k + 2] = a
+        c = arriving.pop(k, None)
+        if c is not None:
+            sim.command(c.stamps, c.setpoints, c.rates)
+        sim.step_command()
+
+
 def test_prediction_carries_a_measured_error_once(arm):
     """A command lost in flight: the arm lags; the next prediction starts from the measurement, so the
     lag is in it (not counted twice) and the set-points bring the arm back."""

@@ -176,7 +176,9 @@ class StatePredictor:
     any model given as ``legs_after``), and each pose by
     forward kinematics warm-started from the previous pose moved by the command's move
     (:func:`apply_displacements`), as a segment finds its pose from its warm start. Where those legs have no
-    pose the move itself is the prediction.
+    pose the move itself is the prediction. With "setpoints" the legs end each tick on its set-points
+    wherever they started, so the arm is at the pose the last command in flight drives it to: that pose is
+    the prediction, with no forward kinematics (it is what they would find, to their tolerance).
 
     Anchoring every prediction on the measurement carries an error measured at t_k (a lost or clamped
     command) once. Taking instead the pose predicted for t_a corrected by the error at t_k against the pose
@@ -251,6 +253,13 @@ class StatePredictor:
         if not ticks:
             return Prediction(local_T_k.copy(), G_T_tip_k.copy(), a, 0)
         arm = self.arm
+        if self.legs_after is None and self.actuators == "setpoints":
+            # the legs reach each on-time set-point wherever they start, and the set-points are the inverse
+            # kinematics of the pose the command drives the arm to: the arm is at that pose of the last tick
+            # (what forward kinematics of the set-points from the moved pose finds, to its tolerance)
+            T = self.sent[ticks[-1]][1]
+            G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])      # base frame recovered by Eq. 15
+            return Prediction(T.copy(), G_T_0 @ arm.chain(T)[-1], a, len(ticks))
         T = local_T_k
         legs = arm.leg_lengths(T)
         for j in ticks:

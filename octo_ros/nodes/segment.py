@@ -61,7 +61,7 @@ from octo_ros.ros.wire import (
     joint_names_blob,
     pose_row_problem,
 )
-from octo_ros.sim.warm_start import PoseHistory
+from octo_ros.sim.proprioception import Proprioception
 from octo_ros.spec.settings import ARM_SPECS, arm_from
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -115,6 +115,7 @@ class SegmentNode(Node):
         self.index = i
         self.N = arm.N
         self.model = arm.subset(i - 1)
+        self.proprioception = Proprioception(self.model)   # our FK, warm-started from our last three poses
         self.names = leg_joint_names(i)
         self._blob = joint_names_blob(self.names)
         depth = int(values["qos_depth"])
@@ -153,7 +154,7 @@ class SegmentNode(Node):
     # ------------------------------------------------------------------ proprioception
     def reset(self):
         """Forget the pose history (the next joint state is treated as the first one)."""
-        self.history = PoseHistory()     # our last three poses (1, 4, 4): the warm start, as the simulator's
+        self.proprioception.reset()      # our last three poses: the warm start, as the simulator's
         self.stamp_ns = -1               # stamp of the current pose
         self.pq = None                   # (7,) current pose as it travels: position, quaternion (x, y, z, w)
         self._pose_bytes = None          # local_pose published for the current stamp (serialized)
@@ -190,10 +191,8 @@ class SegmentNode(Node):
             self._stamps.forget()
             self._stamps.newest["joint"] = ns
             self._nb_ns = {j: -1 for j in self._neighbours}
-        legs = legs.reshape(1, 6)
-        guess = self.history.guess(default=self.model.home_local_T())
         try:
-            T = self.model.forward_local(legs, guess=guess)
+            T = self.proprioception.solve(legs)
         except (UnreachableLegsError, ValueError) as exc:
             if previous is None:
                 self._stamps.forget("joint")
@@ -201,9 +200,9 @@ class SegmentNode(Node):
                 self._stamps.newest["joint"] = previous
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
-        self.history.push(T)             # the first state counts as unmoved before it, as ArmSimulator.reset
+        self.proprioception.push(T)      # the first state counts as unmoved before it, as ArmSimulator.reset
         self.stamp_ns = ns
-        self.pq = matrix_pq(T[0])
+        self.pq = matrix_pq(T)
         self._recent[ns] = self.pq
         if len(self._recent) > RECENT_STATES:
             del self._recent[min(self._recent)]

@@ -46,24 +46,24 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from octo_ros.kinematics.forward import UnreachableLegsError
-from octo_ros.kinematics.quaternion import matrix_pq, rotation_to_quaternion
+from octo_ros.kinematics.quaternion import matrix_pq
 from octo_ros.policy import Condition, LockStepBarrier
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, ns_to_time
 from octo_ros.ros.executor import node_main
 from octo_ros.ros.guard import NEW, SAME, InputGuard, StampGate, trajectory_values
+from octo_ros.ros.markers import MarkerEncoder, arm_markers
 from octo_ros.ros.names import (
     CLOCK,
     CONTROLLER_PATH,
@@ -80,7 +80,7 @@ from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec,
 from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
 from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob
-from octo_ros.sim import ArmSimulator, plate_radii
+from octo_ros.sim import ArmSimulator
 from octo_ros.sim.realtime import RealTimeStats, TickSchedule
 from octo_ros.spec.settings import (
     ARM_SPECS,
@@ -119,54 +119,6 @@ SIMULATOR_SPECS = [
 ]
 
 
-def _color(r, g, b, a=1.0):
-    return ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
-
-
-def arm_markers(arm, G_T, local_T, stamp_ns, frame=WORLD_FRAME):
-    """RViz markers of the arm: the N+1 plates (cylinders), the 6N legs (one line list) and the tip (sphere).
-
-    :param arm: :class:`~octo_ros.kinematics.ArmModel`.
-    :param G_T: (N+1, 4, 4) global poses of the base and every end plate.
-    :param local_T: (N, 4, 4) local poses (for the radii and the joint points).
-    :param stamp_ns: stamp, ns.  :param frame: frame of G_T.
-    :return: visualization_msgs/MarkerArray.
-    """
-    stamp = ns_to_time(stamp_ns)
-    radii = plate_radii(arm, local_T)
-    markers = []
-    # every plate's pose in one batched quaternion call (a Pose per plate through matrix_to_pose costs ~50 us each)
-    q = rotation_to_quaternion(G_T[:, :3, :3]).tolist()
-    p = G_T[:, :3, 3].tolist()
-    poses = [Pose(position=Point(x=pi[0], y=pi[1], z=pi[2]), orientation=Quaternion(x=qi[0], y=qi[1], z=qi[2], w=qi[3]))
-             for pi, qi in zip(p, q)]
-    for i in range(arm.N + 1):
-        m = Marker(ns="plates", id=i, type=Marker.CYLINDER, action=Marker.ADD, pose=poses[i],
-                   color=_color(0.85, 0.45, 0.2, 0.8))
-        m.header.stamp, m.header.frame_id = stamp, frame
-        m.scale.x = m.scale.y = float(2.0 * radii[i])
-        m.scale.z = 0.005
-        markers.append(m)
-    a, b = arm.joint_points(local_T)                                   # (N, 6, 3) in F_{i-1} / F_i
-    Ra, pa = G_T[:-1, :3, :3], G_T[:-1, :3, 3]
-    Rb, pb = G_T[1:, :3, :3], G_T[1:, :3, 3]
-    wa = np.einsum("nij,nkj->nki", Ra, a) + pa[:, None, :]
-    wb = np.einsum("nij,nkj->nki", Rb, b) + pb[:, None, :]
-    pts = np.stack([wa, wb], axis=2).reshape(-1, 3)                    # a_1 b_1 a_2 b_2 ...
-    legs = Marker(ns="legs", id=0, type=Marker.LINE_LIST, action=Marker.ADD, color=_color(0.2, 0.5, 0.9))
-    legs.header.stamp, legs.header.frame_id = stamp, frame
-    legs.pose.orientation.w = 1.0
-    legs.scale.x = 0.006
-    legs.points = [Point(x=x, y=y, z=z) for x, y, z in pts.tolist()]
-    markers.append(legs)
-    tip = Marker(ns="tip", id=0, type=Marker.SPHERE, action=Marker.ADD, pose=poses[-1],
-                 color=_color(0.1, 0.8, 0.2))
-    tip.header.stamp, tip.header.frame_id = stamp, frame
-    tip.scale.x = tip.scale.y = tip.scale.z = 0.05
-    markers.append(tip)
-    return MarkerArray(markers=markers)
-
-
 class SimulatorNode(Node):
     """The simulated arm as a node (see the module docstring).
 
@@ -197,6 +149,10 @@ class SimulatorNode(Node):
                            for i in range(1, N + 1)]
         self._pub_tip = self.create_publisher(PoseStamped, SIMULATOR_TIP, record_qos(depth))
         self._pub_markers = self.create_publisher(MarkerArray, MARKERS, state_qos(10))
+        self._markers = MarkerEncoder(self.arm)      # the arm_markers message, encoded in tens of us
+        if not self._markers.fast:
+            self.get_logger().info("arm_markers: this serializer's layout is not plain CDR; markers are built "
+                                   "as messages (about 2 ms each at N = 20)")
         self._pub_ref = self.create_publisher(Path, SIMULATOR_REFERENCE, latched_qos())
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._names = [leg_joint_names(i) for i in range(1, N + 1)]
@@ -315,7 +271,7 @@ class SimulatorNode(Node):
             mp = float(self.values["markers_period"])
             if mp > 0 and t >= self._next_markers - 1e-12:
                 self._next_markers = t + mp
-                self._pub_markers.publish(arm_markers(self.arm, sim.G_T, sim.local_T, ns))
+                self._pub_markers.publish(self._markers.encode(sim.G_T, sim.local_T, ns))
         self._sent_wall = self._steady.now()       # last publication (resends included)
         if not resend:
             self._state_wall = self._sent_wall      # first publication of this state

@@ -59,6 +59,7 @@ class StampGate:
         self.tol_ns = int(round(float(tolerance_s) * 1e9))
         self.newest = {}
         self._now = now_ns
+        self._read_ns = None             # the clock when last read (it only goes forward between restarts)
 
     def now(self):
         """Reference time, ns, or None when the clock cannot judge (wall clock, or /clock not started)."""
@@ -80,10 +81,13 @@ class StampGate:
         if ns == last:
             return SAME
         if last is None or ns > last:
-            now = self.now()
-            if now is not None and ns > now + self.tol_ns:
-                return (f"stamp {ns * 1e-9:.9g} s is {(ns - now) * 1e-9:.6g} s in the future of the clock "
-                        f"({now * 1e-9:.9g} s; stamp_tolerance {self.tol_ns * 1e-9:g} s)")
+            # a stamp within the tolerance of the clock as last read is within it of the clock now: the clock
+            # is read only for a stamp beyond that (about once per state instead of once per message)
+            if self._read_ns is None or ns > self._read_ns + self.tol_ns:
+                now = self._read_ns = self.now()
+                if now is not None and ns > now + self.tol_ns:
+                    return (f"stamp {ns * 1e-9:.9g} s is {(ns - now) * 1e-9:.6g} s in the future of the clock "
+                            f"({now * 1e-9:.9g} s; stamp_tolerance {self.tol_ns * 1e-9:g} s)")
             self.newest[key] = ns
             return NEW
         clock_active = self._now is not None or self.node.get_clock().ros_time_is_active
@@ -94,6 +98,7 @@ class StampGate:
             restarted = ns == 0
         if restarted:
             self.newest[key] = ns
+            self._read_ns = None         # the clock went back
             return RESTART
         return f"stamp {ns * 1e-9:.9g} s is from the past (older than {last * 1e-9:.9g} s already received)"
 
@@ -101,6 +106,7 @@ class StampGate:
         """Forget the newest stamp of ``key`` (every stream if None)."""
         if key is None:
             self.newest.clear()
+            self._read_ns = None
         else:
             self.newest.pop(key, None)
 

@@ -1,0 +1,73 @@
+"""One segment's proprioception: its local pose from its own six legs, warm-started as the simulator does.
+
+A segment node solves the forward kinematics of its one segment once per state. The math is the
+simulator's (:meth:`~octo_ros.kinematics.ArmModel.forward_local` from the :func:`~.warm_start.extrapolate`
+of the last three poses), so that the segment's pose is the simulator's to the solver's tolerance, but on
+(4, 4) arrays of one segment, through the unbatched Newton fast path
+(:func:`~octo_ros.kinematics.forward_single.solve_forward_single`), without the batched validation and
+wrapping: about half the cost per state of the general call (``scripts/bench.py``, "segment FK"). Where the
+fast path hands over (a step to shorten, no convergence in a few iterations), the general solver runs from
+the same guess, with its line search, least-squares fallback and
+:class:`~octo_ros.kinematics.forward.UnreachableLegsError`.
+"""
+import numpy as np
+
+from octo_ros.kinematics.forward_single import solve_forward_single
+
+from .warm_start import _extrapolate_one
+
+__all__ = ["Proprioception"]
+
+
+class Proprioception:
+    """The local pose i-1_T_i of one segment from its leg lengths (Eq. 3 and 7 inverted by Newton).
+
+    :param model: the one-segment :class:`~octo_ros.kinematics.ArmModel` (``arm.subset(i - 1)``).
+    """
+
+    def __init__(self, model):
+        if model.N != 1:
+            raise ValueError(f"Proprioception is for one segment, got a model of {model.N}")
+        self.model = model
+        self._home = model.home_local_T()[0]
+        self._c = float(model.c[0])
+        self.reset()
+
+    def reset(self):
+        """Forget the motion: the next solve starts from the home pose, as at t = 0."""
+        self.T = self.T_prev = self.T_prev2 = None
+
+    def guess(self):
+        """(4, 4) the warm start of the next solve: the extrapolated motion, or the home pose at first."""
+        if self.T is None:
+            return self._home
+        return _extrapolate_one(self.T_prev2, self.T_prev, self.T)
+
+    def solve(self, legs):
+        """The local pose of the six leg lengths ``legs`` (not yet kept: see :meth:`push`).
+
+        :param legs: (6,) leg lengths, m, finite and > 0.
+        :return: (4, 4) local pose i-1_T_i.
+        :raises UnreachableLegsError: no pose reproduces the legs (naming the segment and the shortfall).
+        :raises ValueError: legs not finite or not > 0.
+        """
+        legs = np.asarray(legs, dtype=float)
+        if legs.shape != (6,) or not (legs.min() > 0.0 and legs.max() < np.inf):
+            return self.model.forward_local(legs.reshape(1, 6), guess=self.guess()[None])[0]   # its error
+        G = self.guess()
+        m = self.model
+        fast = solve_forward_single(legs, G[:3, 3], G[:3, :3], self._c, m.alpha, m.A_hat, m.B_hat)
+        if fast is None:
+            return m.forward_local(legs[None], guess=G[None])[0]
+        T = np.empty((4, 4))
+        T[:3, :3] = fast[1]
+        T[:3, 3] = fast[0]
+        T[3] = (0.0, 0.0, 0.0, 1.0)
+        return T
+
+    def push(self, T):
+        """Keep the pose of a new state ((4, 4)); the first counts as the two before it (no motion before)."""
+        if self.T is None:
+            self.T = self.T_prev = self.T_prev2 = T
+        else:
+            self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T

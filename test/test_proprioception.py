@@ -1,0 +1,77 @@
+"""A segment's own forward kinematics (octo_ros.sim.proprioception) against the simulator's, without ROS."""
+import numpy as np
+import pytest
+
+from octo_ros.control import ArmController, ControllerConfig
+from octo_ros.kinematics import ArmModel
+from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.sim import ArmSimulator
+from octo_ros.sim.proprioception import Proprioception
+from octo_ros.trajectories import get_trajectory
+
+
+def test_segment_poses_equal_the_simulators_along_a_run():
+    """Every segment, solving alone from its own legs and history, finds the simulator's pose at every step
+    (through the fold crossings of the switching ellipse)."""
+    arm = ArmModel.from_preset("paper", segments=6)
+    cfg = ControllerConfig(mode="switching", dt=1e-2)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=cfg.limits)
+    segs = [Proprioception(arm.subset(i)) for i in range(arm.N)]
+    worst = 0.0
+    for _ in range(150):
+        for i, s in enumerate(segs):
+            T = s.solve(sim.legs[i])
+            s.push(T)
+            worst = max(worst, float(np.abs(T - sim.local_T[i]).max()))
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        sim.step(out.leg_rates)
+    assert worst < 1e-10
+
+
+def test_first_solve_starts_at_home_and_reset_forgets():
+    arm = ArmModel.from_preset("paper", segments=3)
+    one = arm.subset(1)
+    s = Proprioception(one)
+    home = one.home_local_T()[0]
+    np.testing.assert_array_equal(s.guess(), home)
+    T = s.solve(one.home_legs()[0])
+    np.testing.assert_allclose(T, home, atol=1e-12)
+    s.push(T)
+    s.push(T)
+    s.reset()
+    np.testing.assert_array_equal(s.guess(), home)
+
+
+def test_inverse_of_the_forward_map():
+    """solve(legs(T)) = T for a bent pose near the guess (FK inverts IK)."""
+    arm = ArmModel.from_preset("paper", segments=2)
+    one = arm.subset(0)
+    T0 = one.home_local_T()[0]
+    s = Proprioception(one)
+    s.push(T0)
+    T = T0.copy()
+    T[:3, 3] += (0.004, -0.003, 0.002)
+    c, sn = np.cos(0.03), np.sin(0.03)
+    T[:3, :3] = np.array([[1, 0, 0], [0, c, -sn], [0, sn, c]])
+    legs = one.leg_lengths(T[None])[0]
+    np.testing.assert_allclose(s.solve(legs), T, atol=1e-11)
+
+
+def test_bad_and_unreachable_legs_raise_the_solvers_errors():
+    arm = ArmModel.from_preset("paper", segments=2)
+    s = Proprioception(arm.subset(1))
+    legs = arm.subset(1).home_legs()[0]
+    with pytest.raises(ValueError, match="finite and > 0"):
+        s.solve(np.where(np.arange(6) == 2, np.nan, legs))
+    with pytest.raises(ValueError, match="finite and > 0"):
+        s.solve(np.where(np.arange(6) == 0, -1.0, legs))
+    wild = legs.copy()
+    wild[0] *= 3.0                       # one leg three times the others: no pose of this segment has it
+    with pytest.raises(UnreachableLegsError):
+        s.solve(wild)
+
+
+def test_one_segment_only():
+    with pytest.raises(ValueError, match="one segment"):
+        Proprioception(ArmModel.from_preset("paper", segments=2))

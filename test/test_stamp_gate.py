@@ -1,0 +1,46 @@
+"""The stamp rule of octo_ros.ros.guard.StampGate on a clock the test moves (no node needed)."""
+from octo_ros.ros.guard import NEW, RESTART, SAME, StampGate
+
+MS = 1_000_000
+
+
+class _Clock:
+    def __init__(self, ns):
+        self.ns = ns
+        self.reads = 0
+
+    def __call__(self):
+        self.reads += 1
+        return self.ns
+
+
+def test_new_same_past_future_and_restart():
+    clock = _Clock(100 * MS)
+    gate = StampGate(None, 0.05, now_ns=clock)
+    assert gate.check("a", 100 * MS) == NEW
+    assert gate.check("a", 100 * MS) == SAME
+    assert "from the past" in gate.check("a", 90 * MS)
+    assert gate.check("a", 149 * MS) == NEW                 # within stamp_tolerance ahead of the clock
+    reason = gate.check("a", 151 * MS)
+    assert "in the future of the clock" in reason and "0.051 s" in reason
+    clock.ns = 10 * MS                                       # the simulator restarted: the clock went back
+    assert gate.check("a", 10 * MS) == RESTART
+    assert gate.check("a", 20 * MS) == NEW
+    assert "in the future" in gate.check("a", 61 * MS)     # judged against the clock after the restart
+
+
+def test_the_clock_is_read_once_per_state_not_per_message():
+    """Stamps within the tolerance of the clock as last read need no new read (it only moves forward);
+    one beyond it is judged against the clock now, so a stamp is never rejected for a stale read."""
+    clock = _Clock(100 * MS)
+    gate = StampGate(None, 0.05, now_ns=clock)
+    assert gate.check("joint", 100 * MS) == NEW
+    reads = clock.reads
+    for key in ("pose_below", "pose_above", "chain"):
+        assert gate.check(key, 100 * MS) == NEW
+    assert clock.reads == reads
+    clock.ns = 200 * MS                                      # the clock moved on, unread
+    assert gate.check("joint", 200 * MS) == NEW              # beyond the last read + tolerance: read, accepted
+    assert clock.reads == reads + 1
+    gate.forget()
+    assert gate.check("joint", 210 * MS) == NEW and clock.reads == reads + 2
