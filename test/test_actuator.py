@@ -197,3 +197,46 @@ def test_lock_step_through_the_actuators_equals_bare_rates(arm, mode):
         sim.step(out.leg_rates)
     assert len(tips) == len(res.tip)
     assert np.max(np.linalg.norm(np.asarray(tips) - res.tip, axis=1)) <= 1e-9
+
+
+# --------------------------------------------------------------------------- legs with no pose (real time)
+
+def test_legs_with_no_pose_raise_or_stop_short_along_the_chord():
+    """A goal no pose of segment 2 has (one leg three times its length): "raise" refuses the step and keeps
+    the state; "shorten" moves that segment's legs along the straight line toward the goal as far as poses
+    go, reports it blocked, and moves the other segments as commanded."""
+    arm = ArmModel.from_preset("paper", segments=3)
+    dt = 0.01
+    sim = ArmSimulator(arm, dt)
+    Q = sim.legs.copy()
+    T = arm.home_local_T()
+    T[:, 2, 3] *= 1.01                               # every segment 1 % taller: reachable goals
+    goal = arm.leg_lengths(T)
+    goal[1, 0] = 3.0 * Q[1, 0]                       # segment 2: no pose has this leg
+    sim.command(dt, goal, (goal - Q) / dt)
+    with pytest.raises(UnreachableLegsError):
+        sim.step_command()
+    assert sim.k == 0 and np.array_equal(sim.legs, Q)
+    rep = sim.step_command(blocked="shorten")
+    assert rep.blocked.tolist() == [False, True, False]
+    assert sim.k == 1
+    np.testing.assert_allclose(sim.legs[[0, 2]], goal[[0, 2]], atol=1e-12)
+    np.testing.assert_allclose(sim.local_T[[0, 2]], T[[0, 2]], atol=1e-10)
+    f = (sim.legs[1] - Q[1]) / (goal[1] - Q[1])      # one fraction of the chord for all six legs
+    assert 0.0 <= f[0] < 1.0 and np.allclose(f, f[0])
+    np.testing.assert_allclose(arm.leg_lengths(sim.local_T), sim.legs, atol=1e-9)   # the legs have that pose
+
+
+def test_shorten_equals_raise_when_every_goal_has_a_pose():
+    arm = ArmModel.from_preset("paper", segments=4)
+    a, b = ArmSimulator(arm, 0.01), ArmSimulator(arm, 0.01)
+    T = arm.home_local_T()
+    for k in range(1, 6):
+        T[:, 0, 3] += 2e-4 * np.arange(1, 5)
+        goal = arm.leg_lengths(T)
+        for s in (a, b):
+            s.command(k * 0.01, goal, np.zeros_like(goal))
+        a.step_command()
+        rep = b.step_command(blocked="shorten")
+        assert not rep.blocked.any()
+        np.testing.assert_array_equal(a.local_T, b.local_T)

@@ -58,7 +58,8 @@ def _apply(p, R, xi):
     return p + xi[:, :3], exp_so3(xi[:, 3:]) @ R
 
 
-def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None):
+def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None,
+                  fallback=True):
     """Newton-Raphson on the local poses of all segments at once.
 
     :param legs: (N, 6) leg lengths, m.
@@ -69,6 +70,9 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
     :param max_iter: Newton iterations before the least-squares fallback.
     :param accept_tol: residual still accepted after the fallback (at the fold Newton is only linear), m.
     :param index: (N,) 1-based segment numbers for error messages (default 1..N).
+    :param fallback: run the least-squares fallback on segments Newton leaves above ``tol`` (default); False:
+        those raise at once (a quick test of legs that may have no pose; near the fold, where Newton is only
+        linear, reachable legs may then be refused).
     :return: (p (N, 3), R (N, 3, 3), iterations).
     :raises UnreachableLegsError: when no pose reproduces some segment's legs to accept_tol.
 
@@ -119,6 +123,9 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
             err_c = np.where(keep, err, err_c)
         p, R, geom, e, err = p_c, R_c, g_c, e_c, err_c
     bad = err > tol
+    if np.any(bad) and not fallback:
+        idx = np.arange(1, len(legs) + 1) if index is None else np.asarray(index)
+        raise UnreachableLegsError(idx[bad], legs[bad], legs[bad] - e[bad])
     if np.any(bad):
         p, R, err = _least_squares(legs, p, R, c, alpha, A_hat, B_hat, bad, tol)
         still = err > accept_tol

@@ -166,7 +166,7 @@ class SimulatorNode(Node):
         self._pending = {}                  # real time: segment index -> newest command not yet given to the actuators
         self._rates = np.zeros((N, 6))      # rates that produced the current state (velocity of joint_states)
         self.clamped = 0
-        self.unreachable_steps = 0      # real time: steps at which some legs had no pose (those segments held)
+        self.unreachable_steps = 0      # real time: steps at which some legs had no pose (stopped short)
         self._last_report = None
         self.started = False
         self.failed = ""
@@ -176,6 +176,7 @@ class SimulatorNode(Node):
         self._rt_wall0 = None
         self._held_cond = Condition()                 # real time: segments stale or never commanded
         self._late_cond = Condition(hysteresis=10)    # real time: skipped ticks
+        self._blocked_cond = Condition(hysteresis=10)  # real time: legs stopped short (no pose beyond)
         self._rt_armed = False                        # real time: every segment commanded once
         self._next_markers = 0.0
         self._next_clock = 0.0
@@ -311,7 +312,9 @@ class SimulatorNode(Node):
 
         Legs no pose can reach (a set-point from a publisher other than the controller, or a leg past the fold
         after a clamp) stop the simulator in lock-step, where the run must equal the ROS-free one; in real time
-        those segments are held still this step, reported, and the arm goes on.
+        those segments' legs move toward their goal only as far as poses go (``blocked="shorten"``), the
+        condition is reported when it starts and when it ends, and the arm goes on (should even that fail, the
+        segments are held still this step).
         """
         if self.failed:
             return False
@@ -323,14 +326,9 @@ class SimulatorNode(Node):
             return False
         legs_before = self.sim.legs
         try:
-            try:
-                rep = self.sim.step_command(hold=hold)
-            except UnreachableLegsError:
-                if not self.realtime:
-                    raise
-                # real time: a segment that caught up with its set-point after late commands jumped; its
-                # pose is nearer where it was than where the motion was heading
-                rep = self.sim.step_command(hold=hold, extrapolate_guess=False)
+            # real time: legs with no pose (a segment catching up after late commands, near the fold) stop where
+            # the structure stops them (ArmSimulator.step_command "shorten"), reported as blocked
+            rep = self.sim.step_command(hold=hold, blocked="shorten" if self.realtime else "raise")
         except UnreachableLegsError as exc:
             mask = np.zeros(self.arm.N, dtype=bool)
             mask[np.asarray(exc.segments) - 1] = True
@@ -352,6 +350,7 @@ class SimulatorNode(Node):
             self._clamp_note = self._clamp_text(rep, n)
         if self.realtime:
             self.rt.add_step(rep.age, rep.stale, rep.held)
+            self.unreachable_steps += int(rep.blocked.any())
             self._last_report = rep
         self._rates = (self.sim.legs - legs_before) / self.dt     # what the legs really did, m/s
         return True
@@ -525,6 +524,18 @@ class SimulatorNode(Node):
                 self.get_logger().warning(text)
                 self._report(t, self.state_ns, diag.WARN, f"holding {len(names)} segment(s): stale or missing "
                              "command", {})
+            else:
+                self.get_logger().info(text)
+        blocked = tuple(segment_name(i + 1) for i in np.flatnonzero(rep.blocked)) if rep.blocked.any() else ()
+        what = (f"{', '.join(blocked[:5])}" + (" ..." if len(blocked) > 5 else "")
+                + f"; {self.unreachable_steps} step(s) so far") if blocked else ""
+        event = self._blocked_cond.update(bool(blocked), t, what)
+        if event is not None:
+            text = event.text("legs with no pose, stopped short of their set-points (near the fold)")
+            if event.kind == "started":
+                self.get_logger().warning(text)
+                self._report(t, self.state_ns, diag.WARN, f"legs of {', '.join(blocked[:5])} have no pose: "
+                             "stopped short of their set-points", {})
             else:
                 self.get_logger().info(text)
         what = f"{self.rt.skipped} tick(s) skipped, {self.rt.late} late, of {self.rt.ticks} so far" if skipped else ""

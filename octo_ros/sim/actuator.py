@@ -59,6 +59,8 @@ class ActuatorReport(NamedTuple):
                                 #: or holding their set-point)
     at_setpoint: np.ndarray     #: (N, 6) bool, legs whose feed-forward would have passed the set-point
     age: np.ndarray             #: (N,) age (t + dt) - t* of the point each segment followed, s (inf: none)
+    blocked: np.ndarray         #: (N,) bool, segments whose legs the structure stopped short of their goal (no
+                                #: pose beyond; :meth:`~octo_ros.sim.ArmSimulator.step_command` "shorten")
 
 
 def clamp_lengths(legs, legs_next, limits):
@@ -193,4 +195,4 @@ class PositionActuators:
                 speed = slow[:, None] & (np.abs(step) > 0)
                 goal = np.where(slow[:, None], legs + step * (reach / np.where(slow, peak, 1.0))[:, None], goal)
         nxt, length = clamp_lengths(legs, goal, self.limits)
-        return nxt, ActuatorReport(speed, length, held, stale, passed & ~held[:, None], age)
+        return nxt, ActuatorReport(speed, length, held, stale, passed & ~held[:, None], age, np.zeros(N, dtype=bool))

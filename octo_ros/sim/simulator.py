@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.sim.actuator import PositionActuators, clamp_lengths
 from octo_ros.sim.warm_start import SMOOTH_RATIO, PoseHistory, extrapolate  # noqa: F401 - part of this module's API
 
@@ -98,18 +99,76 @@ class ArmSimulator:
         """
         return self.actuators.command(stamps, setpoints, rates, segments)
 
-    def step_command(self, hold=None, extrapolate_guess=True):
+    def step_command(self, hold=None, extrapolate_guess=True, blocked="raise"):
         """Advance one step through the position actuators, then forward kinematics.
 
         :param hold: (N,) bool, segments to hold still this step (e.g. unreachable, lost), or None.
         :param extrapolate_guess: warm-start the forward kinematics from the extrapolated motion (default), or
             from the current poses (a retry after a jump: a held or caught-up segment is where it was).
+        :param blocked: what legs with no pose do: "raise" (default: UnreachableLegsError, the state left
+            unchanged; lock-step, where a run must equal the ROS-free one) or "shorten" (real time: the
+            structure stops them, :meth:`_along_chord`; the report's ``blocked`` names those segments).
         :return: an :class:`~octo_ros.sim.actuator.ActuatorReport`.
-        :raises UnreachableLegsError: the legs have no pose; the state is left unchanged.
+        :raises UnreachableLegsError: with "raise", the legs have no pose; the state is left unchanged.
         """
         legs, rep = self.actuators.advance(self.t, self.legs, hold)
-        self._move_to(legs, None if extrapolate_guess else self.local_T)
+        guess = None if extrapolate_guess else self.local_T
+        if blocked == "raise":
+            self._move_to(legs, guess)
+            return rep
+        if blocked != "shorten":
+            raise ValueError(f"blocked must be 'raise' or 'shorten', got {blocked!r}")
+        guess = self.history.guess() if guess is None else guess
+        try:
+            local_T = self.arm.forward_local(legs, guess=guess, fallback=False)
+        except UnreachableLegsError as exc:
+            bad = np.zeros(self.arm.N, dtype=bool)
+            bad[np.asarray(exc.segments) - 1] = True
+            legs, T_bad, short = self._along_chord(self.legs, legs, bad)
+            guess = guess.copy()
+            guess[bad] = T_bad
+            local_T = self.arm.forward_local(legs, guess=guess)
+            rep = rep._replace(blocked=short)
+        self._store(legs, local_T)
         return rep
+
+    #: substeps of :meth:`_along_chord`
+    CHORD_STEPS = 8
+
+    def _along_chord(self, legs_from, legs_to, mask):
+        """How far the legs of the segments in ``mask`` get from ``legs_from`` (a pose's) toward ``legs_to``
+        (none, possibly) along the straight line between them: forward kinematics continued in
+        :data:`CHORD_STEPS` substeps, each from the last pose found, so that it keeps the branch; a segment
+        stops at its last substep with a pose (the structure stops its legs: at the fold the set of leg lengths
+        with a pose has an edge). Each segment's remembered goal with no pose is not tried again in full.
+
+        :return: (legs (N, 6) with the rows of ``mask`` moved as far as they got, (n, 4, 4) their poses,
+            (N,) bool segments stopped short of ``legs_to``).
+        """
+        idx = np.flatnonzero(mask)
+        Q, G = legs_from[idx], legs_to[idx]
+        T = self.local_T[idx].copy()
+        frac = np.zeros(len(idx))
+        active = np.ones(len(idx), dtype=bool)
+        K = self.CHORD_STEPS
+        for k in range(1, K + 1):
+            f = k / K
+            while np.any(active):
+                a = np.flatnonzero(active)
+                sub = self.arm.subset(idx[a])
+                try:
+                    T[a] = sub.forward_local(Q[a] + f * (G[a] - Q[a]), guess=T[a], max_iter=10,
+                                             fallback=k == K)
+                except UnreachableLegsError as exc:
+                    active[np.searchsorted(idx + 1, exc.segments)] = False
+                    continue
+                frac[a] = f
+                break
+        legs = legs_to.copy()
+        legs[idx] = Q + frac[:, None] * (G - Q)
+        short = np.zeros(self.arm.N, dtype=bool)
+        short[idx[frac < 1.0]] = True
+        return legs, T, short
 
     def _move_to(self, legs, guess=None):
         """Forward kinematics of the new legs (warm start ``guess``, default :func:`extrapolate`), then advance
@@ -117,7 +176,11 @@ class ArmSimulator:
         arm = self.arm
         if guess is None:
             guess = self.history.guess()
-        local_T = arm.forward_local(legs, guess=guess)
+        self._store(legs, arm.forward_local(legs, guess=guess))
+
+    def _store(self, legs, local_T):
+        """The new state: legs and their poses; the clock advances."""
+        arm = self.arm
         self.history.push(local_T)
         self.legs = legs
         self.G_T = arm.chain(local_T)
