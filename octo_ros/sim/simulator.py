@@ -140,7 +140,8 @@ class ArmSimulator:
         (none, possibly) along the straight line between them: forward kinematics continued in
         :data:`CHORD_STEPS` substeps, each from the last pose found, so that it keeps the branch; a segment
         stops at its last substep with a pose (the structure stops its legs: at the fold the set of leg lengths
-        with a pose has an edge). Each segment's remembered goal with no pose is not tried again in full.
+        with a pose has an edge). Substeps are quick Newton solves (10 iterations, no least squares), the last
+        one (the goal itself) with the least-squares fallback, so a reachable goal near the fold is reached.
 
         :return: (legs (N, 6) with the rows of ``mask`` moved as far as they got, (n, 4, 4) their poses,
             (N,) bool segments stopped short of ``legs_to``).
