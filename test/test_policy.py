@@ -11,6 +11,7 @@ from octo_ros.policy import (
     Condition,
     LimitWatch,
     LockStepBarrier,
+    RespawnPolicy,
     SegmentLossPolicy,
     StampPairing,
     StepCheck,
@@ -245,3 +246,34 @@ def test_barrier_overdue_resends_at_start_up_and_loses_once_armed():
     assert b.overdue(waited=9.0, since_sent=9.0, command_timeout=0.0, resend_period=1.0) == "resend"   # never lose
     b.mark_missing_lost()
     assert b.overdue(waited=9.0, since_sent=9.0, command_timeout=1.5, resend_period=1.0) is None   # all lost: paced
+
+
+# --------------------------------------------------------------------------- the launcher's supervision
+
+def test_respawn_after_the_delay_then_counted():
+    pol = RespawnPolicy(delay=0.5, max_retries=2)
+    ex = pol.exited("segment_05", -9, 10.0)
+    assert ex.action == "respawn" and ex.at == 10.5
+    assert ex.text() == ("node process segment_05 was killed by signal 9; respawning it in 0.5 s (respawn 1 of 2)")
+    assert pol.due(10.4) == [] and pol.due(10.5) == ["segment_05"] and pol.due(11.0) == []
+    assert pol.exited("segment_05", 1, 20.0).action == "respawn"
+    assert pol.due(21.0) == ["segment_05"]
+    third = pol.exited("segment_05", 0, 30.0)
+    assert third.action == "dead" and "respawned 2 time(s) already" in third.reason
+    assert "exited with code 0" in third.text()
+    assert [e.action for e in pol.exits] == ["respawn", "respawn", "dead"]
+    assert pol.retries == {"segment_05": 2}
+
+
+def test_respawn_off_leaves_it_dead_and_the_simulator_ends_the_run():
+    off = RespawnPolicy(respawn=False)
+    assert off.exited("controller", -9, 1.0).action == "dead"
+    assert "--no-respawn" in off.exits[-1].reason and off.due(100.0) == []
+    on = RespawnPolicy(max_retries=-1, delay=0.0)
+    end = on.exited("simulator", -9, 1.0)
+    assert end.action == "end" and "cannot go on" in end.text()
+    for k in range(20):                      # no limit
+        assert on.exited("tip_vision", 1, float(k)).action == "respawn"
+        assert on.due(float(k)) == ["tip_vision"]
+    with pytest.raises(ValueError, match="delay"):
+        RespawnPolicy(delay=-1.0)

@@ -43,6 +43,17 @@ def _parser():
                    help="rclpy executor: events (rclpy.experimental.EventsExecutor, measured fastest) or single "
                         "(SingleThreadedExecutor)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node and topic")
+    sup = p.add_argument_group("supervision (--processes)")
+    sup.add_argument("--no-respawn", action="store_false", dest="respawn",
+                     help="leave a node process that exits dead (default: respawn it, as ros2 launch's respawn; "
+                          "the simulator's exit always ends the run)")
+    sup.add_argument("--respawn-delay", type=float, default=0.5, metavar="S",
+                     help="wall seconds between a node's exit and its new start (default 0.5)")
+    sup.add_argument("--respawn-max-retries", type=int, default=5, metavar="N",
+                     help="respawns per node over the run, negative for no limit (default 5)")
+    p.add_argument("--on-segment-loss", choices=("hold", "continue"), dest="on_segment_loss",
+                   help="what the controller does while a segment is lost: hold the arm, or continue with the "
+                        "segments still heard (the controller's on_segment_loss parameter; default hold)")
     p.add_argument("--record", metavar="DIR",
                    help="record every topic of the run into a rosbag2 bag with MCAP storage at DIR (ros2 bag, "
                         "Foxglove, PlotJuggler); python scripts/replay_plot.py DIR rebuilds the outputs from it")
@@ -76,11 +87,15 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         rec = Path(args.record)
         if rec.exists() and not (rec.is_dir() and not any(rec.iterdir())):
             raise UserError(f"argument --record: '{rec}' exists already; give a new directory for the bag")
+    if not (args.respawn_delay >= 0 and args.respawn_delay < float("inf")):
+        raise UserError(f"argument --respawn-delay: {args.respawn_delay!r} is not a number of seconds >= 0")
+    extra = {"controller": {"on_segment_loss": args.on_segment_loss}} if args.on_segment_loss else {}
     progress = None if s.quiet else progress_printer(sys.stderr)
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
     options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
-                           record=args.record)
+                           record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
+                           respawn_max_retries=args.respawn_max_retries, extra=extra)
     try:
         try:
             result = run_graph(s, options)

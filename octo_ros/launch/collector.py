@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from octo_ros.launch.options import GraphOptions
+from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.names import (
     CONTROLLER_PATH,
     CONTROLLER_TARGET,
@@ -65,6 +66,7 @@ class Collector(Node):
                 (PathMsg, self._abs(CONTROLLER_PATH), state_qos(10)),
             ]]
         assert all(sub.topic_name in feeds for sub in self._subs), "collector topics and the record disagree"
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(100))
         self.future = Future()
         self.last_record_wall = None
         self.result = None
@@ -135,6 +137,22 @@ class Collector(Node):
         wall = (self.steady.now().nanoseconds - rec.wall0) * 1e-9 if rec.wall0 is not None else 0.0
         self.result = rec.result(wall=wall)
         self.future.set_result(self.result)
+
+    def report_launcher(self, level, message, values):
+        """The launcher's word on a node process (its supervision): logged and on /diagnostics as ``launcher``.
+
+        :param level: "OK" | "WARN" | "ERROR".  :param message: one line.  :param values: key/values.
+        """
+        log = self.get_logger()
+        if level == "ERROR":
+            log.error(message)
+        elif level == "WARN":
+            log.warning(message)
+        else:
+            log.info(message)
+        const = {"OK": diag.OK, "WARN": diag.WARN, "ERROR": diag.ERROR}[level]
+        st = diag.status("launcher", "launcher", const, message, values)
+        self._pub_diag.publish(diag.array(max(self.record.last_ns, 0), st))
 
     # ---------------------------------------------------------- the end
     @property

@@ -28,9 +28,10 @@ from octo_ros.launch.collector import make_collector
 from octo_ros.launch.inprocess import build_nodes
 from octo_ros.launch.options import GraphError, GraphOptions
 from octo_ros.launch.parameters import node_parameters
+from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
 from octo_ros.launch.processes import dead as dead_child
-from octo_ros.launch.processes import spawn, start_remote, stop_children
 from octo_ros.launch.spin import spin_until
+from octo_ros.policy.respawn import RespawnPolicy
 from octo_ros.recording.recorder import add_recorder, run_info_dict
 from octo_ros.ros.executor import StopFlag, make_executor, quiet_gc
 
@@ -57,7 +58,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     # `--ros-args --log-level warn` does for a node run alone; the children get the same argument
     args = ["launch_arm"] + (["--ros-args", "--log-level", "warn"] if options.quiet else [])
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    nodes, procs, executor = [], [], None
+    nodes, procs, executor, supervisor = [], [], None, None
     interrupted = False
     bag = None
     graph_info = {"mode": "processes" if options.processes else "in-process",
@@ -92,6 +93,11 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             sim.start()
         else:
             start_remote(executor, collector, options, stop)
+            # from the first step on, a node process that exits is supervised (respawned, left dead, or the
+            # end of the run), no longer a failure of the start-up
+            supervisor = Supervisor(procs, params, options,
+                                    RespawnPolicy(options.respawn, options.respawn_delay, options.respawn_max_retries),
+                                    collector.report_launcher)
         collector.armed()
         while not collector.future.done():
             if stop.flag or not context.ok():
@@ -99,13 +105,19 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             # many callbacks per call: spin_once returns after every callback, and this loop's own checks
             # (the context, the future, the children) then cost ~5 % of a lock-step cycle
             executor.spin_until_future_complete(collector.future, timeout_sec=0.1)
-            gone = dead_child(procs)
-            if gone:
-                collector.fail(f"node process {gone} exited")
+            if supervisor is not None:
+                end = supervisor.poll()
+                procs = supervisor.entries()
+                if end:
+                    collector.fail(end)
         if bag is not None:
             bag.drain(executor)
         res = collector.result
         res.summary["graph"] = graph_info      # real time: the figures are in res.summary["realtime"]
+        if supervisor is not None:
+            res.summary["supervision"] = {"respawn": bool(options.respawn), "respawn_delay_s": options.respawn_delay,
+                                          "respawn_max_retries": options.respawn_max_retries,
+                                          "exits": supervisor.events}
         return res
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True

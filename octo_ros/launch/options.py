@@ -29,6 +29,10 @@ class GraphOptions:
     :ivar log_dir: where child processes write their output (default: a temporary directory).
     :ivar quiet: in-process nodes log warnings and errors only.
     :ivar record: directory of a rosbag2 (MCAP) bag recording every topic of the run (None: no bag).
+    :ivar respawn: processes: a node process that exits is started again (ros2 launch's ``respawn``); the
+        simulator's exit ends the run whatever this says (:class:`~octo_ros.policy.RespawnPolicy`).
+    :ivar respawn_delay: wall seconds between the exit and the new start (``respawn_delay``).
+    :ivar respawn_max_retries: respawns per node over the run (< 0: no limit).
     """
 
     processes: bool = False
@@ -43,3 +47,6 @@ class GraphOptions:
     log_dir: Optional[str] = None
     quiet: bool = False
     record: Optional[str] = None
+    respawn: bool = True
+    respawn_delay: float = 0.5
+    respawn_max_retries: int = 5

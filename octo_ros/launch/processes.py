@@ -1,5 +1,6 @@
 """The process runner: one OS process per node (``python -m octo_ros.nodes.X --ros-args ...``) over DDS,
-their start-up, their death and their end."""
+their start-up, their supervision (:class:`Supervisor`: a node that exits is respawned, left dead or ends
+the run, by :class:`~octo_ros.policy.RespawnPolicy`) and their end."""
 from __future__ import annotations
 
 import os
@@ -15,8 +16,9 @@ from std_srvs.srv import Trigger
 from octo_ros.launch.options import GraphError
 from octo_ros.launch.parameters import params_file
 from octo_ros.launch.spin import spin_until
+from octo_ros.policy.respawn import RespawnPolicy
 
-__all__ = ["spawn", "dead", "start_remote", "stop_children"]
+__all__ = ["spawn", "dead", "start_remote", "stop_children", "Supervisor"]
 
 _MODULES = {"simulator": "simulator", "tip_vision": "tip_vision", "controller": "controller"}
 
@@ -66,16 +68,79 @@ def spawn(params, options, names=None):
     return procs
 
 
+def _last_line(log_path) -> str:
+    """The last non-empty line a child wrote, or ''."""
+    try:
+        tail = [ln for ln in Path(log_path).read_text().splitlines() if ln.strip()][-1:]
+    except OSError:
+        tail = []
+    return tail[0].strip() if tail else ""
+
+
 def dead(procs):
     """Name and last output line of the first child that exited, or ''."""
     for name, p, log_path in procs:
         if p.poll() is not None:
-            try:
-                tail = [ln for ln in Path(log_path).read_text().splitlines() if ln.strip()][-1:]
-            except OSError:
-                tail = []
-            return f"{name} (exit code {p.returncode}{': ' + tail[0].strip() if tail else ''})"
+            tail = _last_line(log_path)
+            return f"{name} (exit code {p.returncode}{': ' + tail if tail else ''})"
     return ""
+
+
+class Supervisor:
+    """The node processes of a running graph, watched: an exit is decided by a
+    :class:`~octo_ros.policy.RespawnPolicy` (respawn after its delay, leave dead, or end the run), said in one
+    line and handed to ``report``.
+
+    :param procs: [(name, Popen, log path)] as :func:`spawn` returns them.
+    :param params: the node parameters (to start a node again with the same ones).
+    :param options: the :class:`~octo_ros.launch.options.GraphOptions`.
+    :param policy: the :class:`~octo_ros.policy.RespawnPolicy`.
+    :param report: callable(level "WARN" | "ERROR" | "OK", one-line text, values dict).
+    :param clock: callable() -> monotonic s.
+    """
+
+    def __init__(self, procs, params, options, policy: RespawnPolicy, report, clock=time.monotonic):
+        self.procs = {name: (p, log) for name, p, log in procs}
+        self.params, self.options, self.policy = params, options, policy
+        self.report = report
+        self.clock = clock
+        self.t0 = clock()
+        self.down = set()                # nodes whose process has exited and is not running again
+        self.events = []                 # the run's supervision record (summary.json)
+
+    def entries(self):
+        """[(name, Popen, log path)] of the current processes (for :func:`stop_children`)."""
+        return [(n, p, log) for n, (p, log) in self.procs.items()]
+
+    def poll(self):
+        """Handle exits and due respawns; returns the one-line reason to end the run, or None."""
+        now = self.clock()
+        end = None
+        for name, (p, log) in list(self.procs.items()):
+            if name in self.down or p.poll() is None:
+                continue
+            ex = self.policy.exited(name, p.returncode, now)
+            self.down.add(name)
+            tail = _last_line(log)
+            line = ex.text() + (f" (its last output: {tail[:160]})" if tail and ex.code not in (-9, -15) else "")
+            self.events.append({"node": name, "exit_code": p.returncode, "wall_s": round(now - self.t0, 3),
+                                "action": ex.action})
+            self.report("ERROR" if ex.action == "end" else "WARN", line,
+                        {"node": name, "exit_code": p.returncode, "action": ex.action})
+            if ex.action == "end":
+                end = line
+        if end is None:
+            for name in self.policy.due(now):
+                (entry,) = spawn(self.params, self.options, names=[name])
+                self.procs[name] = (entry[1], entry[2])
+                self.down.discard(name)
+                for ev in reversed(self.events):
+                    if ev["node"] == name and "respawned_wall_s" not in ev:
+                        ev["respawned_wall_s"] = round(now - self.t0, 3)
+                        break
+                self.report("OK", f"node process {name} respawned (pid {entry[1].pid})",
+                            {"node": name, "action": "respawned", "pid": entry[1].pid})
+        return end
 
 
 def start_remote(executor, collector, options, stop):

@@ -6,13 +6,15 @@
 - :mod:`.watchdog`: a target out of reach within the leg limits; states at another step than ``dt``.
 - :mod:`.barrier`: the simulator's lock-step barrier (one command per segment per state, lost segments).
 - :mod:`.conditions`: a condition reported when it starts and when it ends, with a count, never per step.
+- :mod:`.respawn`: the launcher's supervision: respawn a node process that exited, leave it dead, or end the run.
 """
 from octo_ros.policy.barrier import LockStepBarrier
 from octo_ros.policy.bypass import ChainBypass
 from octo_ros.policy.conditions import Condition, ConditionEvent
 from octo_ros.policy.pairing import Pairing, StampPairing
+from octo_ros.policy.respawn import Exit, RespawnPolicy
 from octo_ros.policy.segment_loss import LossVerdict, SegmentLossPolicy
 from octo_ros.policy.watchdog import LimitWatch, StepCheck
 
-__all__ = ["ChainBypass", "Condition", "ConditionEvent", "LockStepBarrier", "Pairing", "StampPairing", "LossVerdict",
-           "SegmentLossPolicy", "LimitWatch", "StepCheck"]
+__all__ = ["ChainBypass", "Condition", "ConditionEvent", "Exit", "LockStepBarrier", "Pairing", "StampPairing",
+           "LossVerdict", "RespawnPolicy", "SegmentLossPolicy", "LimitWatch", "StepCheck"]

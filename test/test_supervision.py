@@ -1,0 +1,98 @@
+"""The launcher as a supervisor (``--processes``): a node process that dies does not end the run.
+
+Through the launcher's own command line, as a user runs it: ``scripts/launch_arm.py --processes`` is started,
+one of its node processes is killed with SIGKILL once the arm is stepping, and the run is watched to its end.
+The bounds are what a loaded 2-core machine still meets (every node is its own interpreter).
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _children(pid):
+    """{pid: command line} of the processes whose parent is ``pid``."""
+    out = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            ppid = int(stat[stat.rindex(")") + 2:].split()[1])
+            if ppid == pid:
+                out[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def _run_and_kill(tmp_path, env, node, extra=(), segments=4, duration=8.0):
+    """Run the launcher, SIGKILL ``node``'s process once the arm steps; returns (exit code, stderr, summary)."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--processes", "--segments", str(segments),
+           "--controller", "tracking", "--duration", str(duration), "--dt", "0.01", "--output", str(out), *extra]
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
+    try:
+        t_end = time.monotonic() + 180
+        while "tracking |e|" not in err_path.read_text():         # the progress line: the arm is stepping
+            assert p.poll() is None, err_path.read_text()
+            assert time.monotonic() < t_end, "the run did not start stepping"
+            time.sleep(0.2)
+        want = f"index:={node[len('segment_'):].lstrip('0')}" if node.startswith("segment_") else f"nodes.{node} "
+        victims = [pid for pid, cmdline in _children(p.pid).items() if want in cmdline + " "]
+        assert len(victims) == 1, _children(p.pid)
+        os.kill(victims[0], signal.SIGKILL)
+        p.wait(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    stderr = err_path.read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    return p.returncode, stderr, summary
+
+
+def test_a_killed_segment_is_respawned_and_the_run_converges(tmp_path, ros_subprocess_env):
+    # continue: the tip keeps tracking while the segment is down (with hold the arm stands still meanwhile and
+    # the rms error in time of a short run then depends on how long the machine took to respawn it)
+    code, stderr, summary = _run_and_kill(tmp_path, ros_subprocess_env, "segment_02",
+                                          extra=("--on-segment-loss", "continue"))
+    assert code == 0, stderr[-2000:]
+    assert "node process segment_02 was killed by signal 9; respawning it in 0.5 s (respawn 1 of 5)" in stderr
+    assert "node process segment_02 respawned" in stderr
+    assert "Traceback" not in stderr
+    (ev,) = summary["supervision"]["exits"]
+    assert ev["node"] == "segment_02" and ev["exit_code"] == -9 and ev["action"] == "respawn"
+    assert 0.0 < ev["respawned_wall_s"] - ev["wall_s"] < 3.0
+    assert summary["converged"] is True
+    assert (tmp_path / "run" / "tip.csv").is_file()
+
+
+def test_no_respawn_leaves_it_dead_and_continue_keeps_tracking(tmp_path, ros_subprocess_env):
+    code, stderr, summary = _run_and_kill(tmp_path, ros_subprocess_env, "segment_03",
+                                          extra=("--no-respawn", "--on-segment-loss", "continue"))
+    assert "node process segment_03 was killed by signal 9; respawn is off (--no-respawn): it stays down" in stderr
+    assert "respawned" not in stderr
+    (ev,) = summary["supervision"]["exits"]
+    assert ev["action"] == "dead" and "respawned_wall_s" not in ev
+    # the controller kept tracking with the other three segments, the lost one held by the simulator
+    assert code == 0 and summary["converged"] is True, stderr[-2000:]
+
+
+def test_the_simulator_killed_ends_the_run_with_its_record(tmp_path, ros_subprocess_env):
+    code, stderr, summary = _run_and_kill(tmp_path, ros_subprocess_env, "simulator", duration=30.0)
+    line = "node process simulator was killed by signal 9; the run cannot go on without it: ending the run"
+    assert line in stderr and "Traceback" not in stderr
+    assert code != 0
+    assert summary["converged"] is False and line in json.dumps(summary)
+    assert summary["steps"] > 0 and (tmp_path / "run" / "tip.csv").is_file()
