@@ -19,20 +19,36 @@ pytest.importorskip("rclpy")
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _children(pid):
-    """{pid: command line} of the processes whose parent is ``pid``."""
-    out = {}
+def _descendants(pid):
+    """{pid: command line} of the processes below ``pid`` (the node processes are forked from a server the
+    launcher started, so they are its grandchildren)."""
+    parent, cmdline = {}, {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
         try:
             stat = Path(f"/proc/{entry}/stat").read_text()
-            ppid = int(stat[stat.rindex(")") + 2:].split()[1])
-            if ppid == pid:
-                out[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+            parent[int(entry)] = int(stat[stat.rindex(")") + 2:].split()[1])
+            cmdline[int(entry)] = Path(f"/proc/{entry}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         except (OSError, ValueError):
             continue
-    return out
+    below, frontier = {}, {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier and p not in below}
+        below.update({p: cmdline[p] for p in frontier})
+    return below
+
+
+def _node_pid(pid, node):
+    """The pid of ``node``'s process below the launcher ``pid``: the forked child whose log is <node>.log is
+    found by the log file its output goes to."""
+    for p in _descendants(pid):
+        try:
+            if any(os.readlink(f"/proc/{p}/fd/{fd}").endswith(f"/{node}.log") for fd in (1, 2)):
+                return p
+        except OSError:
+            pass
+    raise AssertionError(f"no process of {node} below {pid}: {_descendants(pid)}")
 
 
 def _run_and_kill(tmp_path, env, node, extra=(), segments=4, duration=8.0):
@@ -49,10 +65,7 @@ def _run_and_kill(tmp_path, env, node, extra=(), segments=4, duration=8.0):
             assert p.poll() is None, err_path.read_text()
             assert time.monotonic() < t_end, "the run did not start stepping"
             time.sleep(0.2)
-        want = f"index:={node[len('segment_'):].lstrip('0')}" if node.startswith("segment_") else f"nodes.{node} "
-        victims = [pid for pid, cmdline in _children(p.pid).items() if want in cmdline + " "]
-        assert len(victims) == 1, _children(p.pid)
-        os.kill(victims[0], signal.SIGKILL)
+        os.kill(_node_pid(p.pid, node), signal.SIGKILL)
         p.wait(timeout=240)
     finally:
         if p.poll() is None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from std_srvs.srv import Trigger
 
+from octo_ros.launch import child
 from octo_ros.launch.options import GraphError
 from octo_ros.launch.parameters import params_file
 from octo_ros.launch.spin import spin_until
@@ -35,8 +36,9 @@ def _child_preexec():  # pragma: no cover - runs in the child
 
 def spawn(params, options, names=None):
     """Start one ``python -m octo_ros.nodes.X`` per node (of ``names``, default all: a node killed can be
-    started again alone); returns [(name, Popen, log path)]. Output goes to ``<log_dir>/<name>.log``
-    (appended)."""
+    started again alone), forked from a server that imported the modules once (``options.fork``,
+    :mod:`octo_ros.launch.child`) or as a new interpreter; returns [(name, Popen-like, log path)]. Output
+    goes to ``<log_dir>/<name>.log`` (appended)."""
     log_dir = Path(options.log_dir or tempfile.mkdtemp(prefix="octo_graph_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     pfile = params_file(params, options, log_dir)
@@ -58,9 +60,14 @@ def spawn(params, options, names=None):
             if options.quiet:
                 cmd += ["--log-level", "warn"]
             log_path = log_dir / f"{name}.log"
-            with open(log_path, "a") as log:
-                p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                     preexec_fn=_child_preexec if sys.platform.startswith("linux") else None)
+            if options.fork and child.available():
+                # the same command line, run by a child forked from the server that imported the modules once
+                p = child.start(module, [f"octo_ros.nodes.{module}"] + cmd[3:], log_path, env)
+            else:
+                with open(log_path, "a") as log:
+                    p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                         env=env,
+                                         preexec_fn=_child_preexec if sys.platform.startswith("linux") else None)
             procs.append((name, p, log_path))
     except BaseException:
         stop_children(procs, quick=True)
