@@ -1,18 +1,21 @@
-"""The files of a run (ROS-free): summary.json, tip.csv and the two figures, from a :class:`~octo_ros.sim.RunResult`."""
+"""The files of a run (ROS-free): summary.json, tip.csv, the two figures and, on request, the animation (arm.gif,
+arm.mp4 with ffmpeg), from a :class:`~octo_ros.sim.RunResult`."""
 from __future__ import annotations
 
 import csv
 import json
 import math
+import time
 import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from octo_ros.animation import arm_frames, write_animation
 from octo_ros.plots import plot_snapshots, plot_tip_xyz
 
-__all__ = ["write_outputs"]
+__all__ = ["write_animation_of", "write_outputs"]
 
 
 def _one_line(text: Any) -> str:
@@ -46,6 +49,30 @@ def _pick(n: int, k: int) -> list:
     return sorted({int(round(i)) for i in np.linspace(0, n - 1, k)})
 
 
+def _title(s, result) -> str:
+    cfg = s.controller_config
+    return (f"{s.trajectory.name}, {s.arm.preset} preset, N = {s.arm.N}, {cfg.mode} / {cfg.resolution}"
+            + ("" if result.converged else " (not converged)"))
+
+
+def write_animation_of(s, result, path, marks=None, mp4=None) -> dict:
+    """Write the animation of a run (:mod:`octo_ros.animation`): ``arm.gif``, and ``arm.mp4`` with ffmpeg.
+
+    :param s: the run's RunSettings (arm, trajectory, controller_config).
+    :param result: the RunResult (snapshots, t, tip, target, status).
+    :param path: the GIF file to write.
+    :param marks: ``(times (M,), held (M, N), lost (M, N))`` per-segment reports, or None (a run without
+        messages: only the controller's ``holding`` status marks segments held).
+    :param mp4: see :func:`octo_ros.animation.write_animation`.
+    :return: ``{"gif": path, ["mp4": path,] "frames": F, "seconds": wall time spent, s}``.
+    """
+    t0 = time.perf_counter()
+    frames = arm_frames(s.arm, result.snapshots, result.t, result.tip, result.target, result.status, marks=marks)
+    out = write_animation(path, frames, s.trajectory.dense(2001), title=_title(s, result), mp4=mp4)
+    out.update(frames=frames.count, seconds=time.perf_counter() - t0)
+    return out
+
+
 def write_outputs(s, result, outdir) -> dict:
     """Write a run's files into ``outdir`` (created if needed).
 
@@ -55,6 +82,8 @@ def write_outputs(s, result, outdir) -> dict:
       the step (the active waypoint when switching, p_d(t) when tracking).
     - ``snapshots.png``: the arm at up to 8 instants with the reference curve (the paper's Figs. 3a-6a).
     - ``tip_xyz.png``: x, y, z of the tip and the reference over time, waypoints when reached.
+
+    The animation (``--animate``) is :func:`write_animation_of`.
 
     :return: ``{"summary": path, "tip": path, "snapshots": path, "tip_xyz": path}``.
     """
@@ -87,8 +116,7 @@ def write_outputs(s, result, outdir) -> dict:
         for k in range(len(t)):
             w.writerow([f"{t[k]:.9g}"] + [f"{v:.9g}" for v in tip[k]] + [f"{v:.9g}" for v in target[k]])
 
-    title = (f"{s.trajectory.name}, {s.arm.preset} preset, N = {s.arm.N}, {cfg.mode} / {cfg.resolution}"
-             + ("" if result.converged else " (not converged)"))
+    title = _title(s, result)
     curve = s.trajectory.dense(2001)
     P = s.trajectory.waypoints(int(cfg.waypoints))
     with warnings.catch_warnings():

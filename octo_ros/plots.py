@@ -19,7 +19,7 @@ from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-__all__ = ["DPI", "SNAPSHOT_SIZE_PX", "XYZ_SIZE_PX", "plot_snapshots", "plot_tip_xyz"]
+__all__ = ["DPI", "SNAPSHOT_SIZE_PX", "XYZ_SIZE_PX", "equal_axes_3d", "plate_circles", "plot_snapshots", "plot_tip_xyz"]
 
 DPI = 100
 _SNAP_FIGSIZE = (8.0, 8.0)
@@ -64,7 +64,7 @@ def _figure(figsize) -> Figure:
     return fig
 
 
-def _equal_axes_3d(ax, pts: np.ndarray) -> None:
+def equal_axes_3d(ax, pts: np.ndarray) -> None:
     """Cubic limits around all drawn points so that one metre is as long on every axis."""
     lo = pts.min(axis=0)
     hi = pts.max(axis=0)
@@ -76,7 +76,7 @@ def _equal_axes_3d(ax, pts: np.ndarray) -> None:
     ax.set_box_aspect((1.0, 1.0, 1.0))
 
 
-def _plate_circles(G_T: np.ndarray, radii: np.ndarray) -> np.ndarray:
+def plate_circles(G_T: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Circles of the plates, (N+1, _CIRCLE_POINTS, 3): radius r_i in the x-y plane of frame i."""
     th = np.linspace(0.0, 2.0 * np.pi, _CIRCLE_POINTS)
     ring = np.stack([np.cos(th), np.sin(th)], axis=1)  # (P, 2)
@@ -134,7 +134,7 @@ def plot_snapshots(path, G_T_snaps, curve, waypoints=None, radii=None, title: st
                 lw=2.2 if full else 1.2, marker="o", ms=2.5 if full else 1.5, label=label,
                 zorder=3 if full else 2)
         if r is not None:
-            rings = _plate_circles(T[k], r[k])
+            rings = plate_circles(T[k], r[k])
             drawn.append(rings.reshape(-1, 3))
             ax.add_collection3d(Line3DCollection(rings, colors=[colour], linewidths=1.0 if full else 0.6,
                                                  alpha=0.9 if full else 0.6))
@@ -151,7 +151,7 @@ def plot_snapshots(path, G_T_snaps, curve, waypoints=None, radii=None, title: st
         drawn.append(w)
         ax.scatter(w[:, 0], w[:, 1], w[:, 2], c=np.arange(w.shape[0]), cmap=_WAYPOINT_CMAP, s=22,
                    depthshade=False, edgecolors="k", linewidths=0.4, label="waypoints", zorder=5)
-    _equal_axes_3d(ax, np.concatenate(drawn, axis=0))
+    equal_axes_3d(ax, np.concatenate(drawn, axis=0))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")

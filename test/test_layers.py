@@ -18,6 +18,7 @@ LAYERS = {
     "octo_ros.trajectories": 1,
     "octo_ros.metrics": 1,
     "octo_ros.plots": 1,
+    "octo_ros.animation": 2,
     "octo_ros.sim": 2,
     "octo_ros.spec": 3,
     "octo_ros.policy": 3,

@@ -332,12 +332,13 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "replay_plot.py"
 
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
-    """A lock-step launcher run (5 segments, 30 steps) recorded with --record: (bag, live output dir)."""
+    """A lock-step launcher run (5 segments, 30 steps) recorded with --record and animated with --animate:
+    (bag, live output dir)."""
     from octo_ros.cli.launch_arm import main
 
     root = tmp_path_factory.mktemp("launch")
     bag, live = root / "run_bag", root / "live"
-    rc = main([*RUN_ARGS, "--record", str(bag), "--output", str(live)])
+    rc = main([*RUN_ARGS, "--record", str(bag), "--output", str(live), "--animate"])
     assert rc in (0, 1)  # 1: not converged within the short time limit
     return bag, live
 
@@ -418,11 +419,33 @@ def test_replay_equals_live_run(recorded_run, tmp_path):
     assert "bag cut short" in part.result.stop_reason and not part.result.converged
 
 
+def _gif_frame_count(path) -> int:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.format == "GIF"
+        return im.n_frames
+
+
+def test_replay_animation_has_the_live_frames(recorded_run, tmp_path):
+    """--animate on the live run and on its replayed bag: the same frames (the same snapshots, the same marks
+    read from the bag), so the same GIF."""
+    from octo_ros.recording import replay_bag
+
+    bag, live = recorded_run
+    rep = replay_bag(bag, tmp_path / "anim", animate=True)
+    n_live = _gif_frame_count(live / "arm.gif")
+    assert n_live == len(rep.result.snapshots) == 7  # 0.3 s, a snapshot every 0.05 s: all kept
+    assert _gif_frame_count(rep.animation["gif"]) == rep.animation["frames"] == n_live
+    assert rep.animation["gif"].read_bytes() == (live / "arm.gif").read_bytes()
+    assert rep.marks is not None and not rep.marks[1].any() and not rep.marks[2].any()  # nothing held or lost
+
+
 def test_replay_plot_cli(recorded_run, tmp_path, ros_subprocess_env):
     bag, live = recorded_run
     out = tmp_path / "cli"
     ok = subprocess.run(
-        [sys.executable, str(SCRIPT), str(bag), "--output", str(out)],
+        [sys.executable, str(SCRIPT), str(bag), "--output", str(out), "--animate"],
         env=ros_subprocess_env,
         capture_output=True,
         text=True,
@@ -431,6 +454,8 @@ def test_replay_plot_cli(recorded_run, tmp_path, ros_subprocess_env):
     assert ok.returncode == 0, ok.stderr
     assert "complete" in ok.stdout
     assert _summary(out / "summary.json") == _summary(live / "summary.json")
+    assert f"animation {out / 'arm.gif'}: 7 frames" in ok.stdout
+    assert _gif_frame_count(out / "arm.gif") == _gif_frame_count(live / "arm.gif")
 
 
 def test_replay_plot_bad_input(tmp_path, ros_subprocess_env):

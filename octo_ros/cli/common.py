@@ -24,13 +24,14 @@ from typing import Any, Callable, Optional, TextIO
 
 from octo_ros.control import MODES, RESOLUTIONS
 from octo_ros.kinematics.arm import PRESETS
-from octo_ros.outputs import write_outputs
+from octo_ros.outputs import write_animation_of, write_outputs
 from octo_ros.spec import settings
 from octo_ros.spec.run import RunSettings, UserError, build_run_settings
 from octo_ros.trajectories import BUILTIN_NAMES
 
 __all__ = [
     "PAPER_CLAIM_PCT",
+    "animation_line",
     "OPTION_PARAMS",
     "UserError",
     "build_parser",
@@ -121,6 +122,9 @@ def build_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--config", action="append", metavar="FILE", type=str,
                    help="ROS 2 parameter file (repeatable; later files override earlier ones)")
     p.add_argument("--quiet", action="store_true", help="no progress and no summary table (errors still shown)")
+    p.add_argument("--animate", action="store_true",
+                   help="also write arm.gif (and arm.mp4 when ffmpeg is on the PATH) into the output directory: "
+                        "the arm in 3-D over the run, a few seconds long")
     return p
 
 
@@ -136,6 +140,9 @@ def settings_from_args(args: argparse.Namespace) -> RunSettings:
 
     :raises UserError: one line naming the option, or the file and the parameter, and what would be valid.
     """
+    if getattr(args, "animate", False) and getattr(args, "no_output", False):
+        raise UserError("argument --animate: not allowed with --no-output (the animation is written into the output "
+                        "directory)")
     paths = list(args.config) if getattr(args, "config", None) else settings.default_config_paths()
     for path in paths:
         if not Path(path).is_file():
@@ -317,9 +324,20 @@ def run_main(main_fn: Callable[[], Optional[int]], prog: Optional[str] = None) -
     return 0 if rc is None else int(rc)
 
 
-def finish_run(s: "RunSettings", result, prog: str) -> int:
+def animation_line(anim: dict, wall_time_s: Optional[float]) -> str:
+    """One line on a written animation: its files, frames, and the time it took against the run's wall time."""
+    files = ", ".join(str(anim[k]) for k in ("gif", "mp4") if k in anim)
+    share = ""
+    if wall_time_s:
+        share = f" = {100.0 * anim['seconds'] / wall_time_s:.0f} % of the run's {wall_time_s:.2f} s wall time"
+    return f"  animation {files}: {anim['frames']} frames, written in {anim['seconds']:.2f} s{share}"
+
+
+def finish_run(s: "RunSettings", result, prog: str, animate: bool = False, marks=None) -> int:
     """What every run command does at the end: the summary table, the output files, the exit status.
 
+    :param animate: also write the animation (``--animate``; :func:`octo_ros.outputs.write_animation_of`).
+    :param marks: its per-segment held / lost reports, or None.
     :return: 0 when the run converged, 1 otherwise (the stop reason as one line on stderr).
     """
     if not s.quiet:
@@ -328,6 +346,10 @@ def finish_run(s: "RunSettings", result, prog: str) -> int:
         paths = write_outputs(s, result, s.output)
         if not s.quiet:
             print(f"  wrote {', '.join(str(p) for p in paths.values())}")
+        if animate:
+            anim = write_animation_of(s, result, Path(s.output) / "arm.gif", marks=marks)
+            if not s.quiet:
+                print(animation_line(anim, result.summary.get("wall_time_s")))
     if not result.converged:
         reason = " ".join((result.stop_reason or "no reason given").split())
         sys.stderr.write(f"{prog}: not converged: {reason}\n")

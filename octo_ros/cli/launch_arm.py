@@ -6,10 +6,13 @@
     python scripts/launch_arm.py --realtime --executor single --namespace /arm2
 
 Same options, outputs and exit statuses as ``scripts/simulate.py`` (summary table on stdout, progress on
-stderr, summary.json, tip.csv, snapshots.png, tip_xyz.png; 0 converged, 1 not converged, 2 bad input,
-130 interrupted). In lock-step (the default) the numbers equal the ROS-free run's. Parameters of the
-nodes that are not run settings (tip_vision noise, simulator markers period, ...) come from the
-``--config`` files' sections matching each node (default: the package's config/*.yaml).
+stderr, summary.json, tip.csv, snapshots.png, tip_xyz.png, with ``--animate`` arm.gif; 0 converged, 1 not
+converged, 2 bad input, 130 interrupted). With ``--animate --record DIR`` the animation marks the held and
+lost segments the bag's /diagnostics name (as ``replay_plot.py DIR --animate`` does); without a bag only the
+controller's ``holding`` status marks segments held. In lock-step (the default) the numbers equal the
+ROS-free run's. Parameters of the nodes that are not run settings (tip_vision noise, simulator markers
+period, ...) come from the ``--config`` files' sections matching each node (default: the package's
+config/*.yaml).
 """
 
 from __future__ import annotations
@@ -92,7 +95,12 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
-    return finish_run(s, result, PROG)
+    marks = None
+    if args.animate and args.record and s.output is not None:
+        from octo_ros.recording.replay import segment_marks  # the held and lost segments, as a replay reads them
+
+        marks = segment_marks(args.record, s.arm.N, s.dt)
+    return finish_run(s, result, PROG, animate=args.animate, marks=marks)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -4,8 +4,9 @@
     python scripts/simulate.py --trajectory my_path.csv --controller tracking --duration 8 --output runs/mine
 
 Prints progress (stderr) and a summary table (stdout), writes summary.json, tip.csv, snapshots.png and
-tip_xyz.png, and exits with 0 when the run converged, 1 when it ended without converging (the stop
-reason on one line of stderr), 2 for bad input, 130 when interrupted.
+tip_xyz.png (with ``--animate`` also arm.gif, and arm.mp4 when ffmpeg is present), and exits with 0 when
+the run converged, 1 when it ended without converging (the stop reason on one line of stderr), 2 for bad
+input, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def _simulate(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
-    return finish_run(s, result, PROG)
+    return finish_run(s, result, PROG, animate=args.animate)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -29,6 +29,8 @@ _WHERE = {
     "run_info_dict": "recorder",
     "run_info_topic": "recorder",
     "ReplayError": "replay",
+    "SegmentMarks": "replay",
+    "segment_marks": "replay",
     "load_replay": "replay",
     "replay_bag": "replay",
 }

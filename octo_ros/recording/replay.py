@@ -28,19 +28,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 from nav_msgs.msg import Path as PathMsg
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from octo_ros.outputs import write_outputs
+from octo_ros.outputs import write_animation_of, write_outputs
 from octo_ros.recording.bag import BagError, BagInfo, read_messages
+from octo_ros.ros.names import DIAGNOSTICS, step_seconds
 from octo_ros.ros.path import trajectory_from_path
 from octo_ros.ros.run_record import RunRebuilder
+from octo_ros.ros.wire import decode_diagnostic_array
 from octo_ros.spec import settings as S
 from octo_ros.spec.run import RunSettings
 from octo_ros.trajectories import TrajectoryError, get_trajectory
 
-__all__ = ["ReplayError", "Replay", "RunRebuilder", "load_replay", "replay_bag", "settings_from_run_info"]
+__all__ = ["ReplayError", "Replay", "RunRebuilder", "SegmentMarks", "load_replay", "replay_bag", "segment_marks",
+           "settings_from_run_info"]
 
 
 class ReplayError(BagError):
@@ -91,6 +95,77 @@ def settings_from_run_info(run_info: dict, path_msg=None):
     )
 
 
+# --------------------------------------------------------------------------- held and lost segments
+
+
+class SegmentMarks:
+    """Which segments were held or lost over a run, from the /diagnostics reports a bag holds.
+
+    - held: the simulator's ``held`` list (segments stepped without a command: stale in real time, lost in
+      lock-step);
+    - lost: the controller's ``lost`` list (segments missing from the chain).
+
+    Feed the serialized DiagnosticArrays in order with :meth:`feed`; :meth:`arrays` gives the step function
+    :func:`octo_ros.animation.arm_frames` takes: each report holds from its stamp until the next one.
+
+    :param N: number of segments.  :param dt: the run's step, s (stamps -> step times).
+    """
+
+    def __init__(self, N: int, dt: float) -> None:
+        self.N = int(N)
+        self.dt = float(dt)
+        self.held: dict = {}  # stamp ns -> (N,) bool
+        self.lost: dict = {}
+
+    def _mask(self, text: str) -> Optional[np.ndarray]:
+        try:
+            names = json.loads(text)
+        except json.JSONDecodeError:
+            return None
+        mask = np.zeros(self.N, dtype=bool)
+        for name in names if isinstance(names, list) else []:
+            i = str(name).rpartition("_")[2]
+            if i.isdigit() and 1 <= int(i) <= self.N:
+                mask[int(i) - 1] = True
+        return mask
+
+    def feed(self, data: bytes) -> None:
+        """One serialized /diagnostics message; statuses other than the simulator's and the controller's are ignored."""
+        ns, statuses = decode_diagnostic_array(data)
+        for st in statuses:
+            key = {"simulator": "held", "controller": "lost"}.get(st.name)
+            if key is None:
+                continue
+            text = dict(st.values).get(key)
+            mask = None if text is None else self._mask(text)
+            if mask is not None:
+                getattr(self, key)[ns] = mask
+
+    def arrays(self):
+        """``(times (M,) s, held (M, N) bool, lost (M, N) bool)`` on the union of the report stamps (each kind
+        carried forward from its last report), or None when no report names either."""
+        stamps = sorted(set(self.held) | set(self.lost))
+        if not stamps:
+            return None
+        held = np.zeros((len(stamps), self.N), dtype=bool)
+        lost = np.zeros_like(held)
+        h = lo = np.zeros(self.N, dtype=bool)
+        for k, ns in enumerate(stamps):
+            h = self.held.get(ns, h)
+            lo = self.lost.get(ns, lo)
+            held[k], lost[k] = h, lo
+        return np.array([step_seconds(ns, self.dt) for ns in stamps]), held, lost
+
+
+def segment_marks(path, N: int, dt: float):
+    """The held and lost segments of a recorded run (see :class:`SegmentMarks`), e.g. of the bag a launcher
+    run with ``--record`` just wrote: ``(times, held, lost)`` or None."""
+    marks = SegmentMarks(N, dt)
+    for m in read_messages(path, topics={DIAGNOSTICS}, decode=False):
+        marks.feed(m.msg)
+    return marks.arrays()
+
+
 # --------------------------------------------------------------------------- from a bag
 
 
@@ -104,6 +179,8 @@ class Replay:
     :ivar run_info: the recorded run_info JSON.
     :ivar bag: what the reading of the bag found (complete / truncated, counts).
     :ivar outputs: paths written by :func:`replay_bag` (summary, tip, snapshots, tip_xyz).
+    :ivar marks: the held and lost segments, ``(times, held, lost)`` (:class:`SegmentMarks`), or None.
+    :ivar animation: what :func:`replay_bag` with ``animate`` wrote (gif, mp4, frames, seconds), or None.
     """
 
     settings: object
@@ -111,6 +188,8 @@ class Replay:
     run_info: dict
     bag: BagInfo
     outputs: dict = field(default_factory=dict)
+    marks: object = None
+    animation: Optional[dict] = None
 
 
 def _find_run_info(path) -> tuple[dict, Optional[str], object, BagInfo]:
@@ -145,24 +224,29 @@ def load_replay(path) -> Replay:
     settings = settings_from_run_info(run_info, path_msg)
     realtime = bool(graph.get("realtime", graph.get("timing") == "realtime"))
     rebuilder = RunRebuilder(settings, namespace=graph.get("namespace", ns or "/octo"), realtime=realtime)
+    marks = SegmentMarks(settings.arm.N, settings.dt)
     info = BagInfo(path=Path(os.fspath(path)), mcap_path=Path(os.fspath(path)))
     for m in read_messages(path, topics=set(rebuilder.topics), decode=False, info=info):
         rebuilder.feed(m.topic, m.msg, m.publish_time)
+        if m.topic == DIAGNOSTICS:
+            marks.feed(m.msg)
     if not rebuilder.log.t:
         raise ReplayError(f"{info.path}: no complete control step in the bag ({info.message_count} messages)")
     result = rebuilder.result()
     if graph:
         result.summary["graph"] = graph
-    return Replay(settings=settings, result=result, run_info=run_info, bag=info)
+    return Replay(settings=settings, result=result, run_info=run_info, bag=info, marks=marks.arrays())
 
 
-def replay_bag(path, output=None) -> Replay:
+def replay_bag(path, output=None, animate: bool = False) -> Replay:
     """Rebuild a run from its bag and write what ``scripts/simulate.py`` writes.
 
     :param path: the bag (directory or .mcap file).
     :param output: directory for summary.json, tip.csv, snapshots.png, tip_xyz.png (default:
         ``<bag>_replay`` beside the bag).
-    :return: the :class:`Replay`, with ``outputs`` the paths written.
+    :param animate: also write arm.gif (and arm.mp4 with ffmpeg), held and lost segments marked from the
+        bag's /diagnostics; its frames are the live run's (the same snapshots).
+    :return: the :class:`Replay`, with ``outputs`` the paths written and ``animation`` what the animation wrote.
     """
     rep = load_replay(path)
     if output is None:
@@ -170,4 +254,6 @@ def replay_bag(path, output=None) -> Replay:
         output = bag.with_name(bag.name + "_replay")
     out = Path(output)
     rep.outputs = write_outputs(rep.settings, rep.result, out)
+    if animate:
+        rep.animation = write_animation_of(rep.settings, rep.result, out / "arm.gif", marks=rep.marks)
     return rep
