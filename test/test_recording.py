@@ -36,6 +36,7 @@ from octo_ros.recording import (  # noqa: E402
     bag_info,
     publish_run_info,
     read_bag,
+    read_messages,
     recover_bag,
 )
 from octo_ros.recording.bag import jazzy_typestore  # noqa: E402
@@ -517,3 +518,98 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     rb._record(10_000_000, {"chain": serialize_message(gap), "ctrl": ctrl1, "tip": tip, "target": target})
     assert len(rb.log.t) == 2 and rb.log.vol_drift <= 1e-15 and rb.log.fold_crossings == 0
     assert np.array_equal(rb.last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])
+
+
+# --------------------------------------------------------------------------- segment frames (/tf)
+
+
+def _pq_matrix(t) -> np.ndarray:
+    """A geometry_msgs Transform (rosbags dataclass) as a 4x4 matrix."""
+    from octo_ros.kinematics.quaternion import pq_to_matrices
+
+    tr, q = t.translation, t.rotation
+    return pq_to_matrices(np.array([[tr.x, tr.y, tr.z, q.x, q.y, q.z, q.w]]))[0]
+
+
+def test_bag_tf_composes_to_the_arm_chain(recorded_run):
+    """/tf, read back through rosbags' own reader: one TFMessage per state with the N + 1 transforms world ->
+    base -> segment_01 -> ... -> segment_05, whose composition is the arm's chain() of that state's local poses
+    (Eq. 8) to 1e-9 m, ends at the simulator's ground-truth tip, and agrees with every segment's local_pose;
+    /tf_static holds segment_05 -> tip once, latched."""
+    from octo_ros.kinematics.quaternion import pq_to_matrices
+    from octo_ros.recording import load_replay
+    from octo_ros.ros.wire import decode_pose_array, decode_pose_stamped, decode_transform_stamped
+
+    bag, _ = recorded_run
+    N = 5
+    arm = load_replay(bag).settings.arm
+    store = jazzy_typestore()
+    tf, static = [], []
+    with Reader(bag) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns["/tf"].msgtype == conns["/tf_static"].msgtype == "tf2_msgs/msg/TFMessage"
+        for c, _, raw in reader.messages([conns["/tf"], conns["/tf_static"]]):
+            (tf if c.topic == "/tf" else static).append(store.deserialize_cdr(raw, c.msgtype))
+    chains, tips, local = {}, {}, {}
+    for m in read_messages(bag, decode=False):
+        if m.topic == f"/octo/segment_{N:02d}/chain":
+            ns, _, pq = decode_pose_array(m.msg)
+            chains[ns] = pq
+        elif m.topic == "/octo/simulator/tip_pose":
+            ns, _, pq = decode_pose_stamped(m.msg)
+            tips[ns] = pq_to_matrices(np.array([pq]))[0]
+        elif m.topic.endswith("/local_pose"):
+            ns, _, child, pq = decode_transform_stamped(m.msg)
+            local[(ns, child)] = pq_to_matrices(np.array([pq]))[0]
+    assert len(tf) == len(chains) >= 31  # every state 0..30 once
+    frames = [("world", "base")] + [("base" if i == 1 else f"segment_{i - 1:02d}", f"segment_{i:02d}")
+                                    for i in range(1, N + 1)]
+    for msg in tf:
+        assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == frames
+        stamps = {t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec for t in msg.transforms}
+        assert len(stamps) == 1
+        ns = stamps.pop()
+        T = np.stack([_pq_matrix(t.transform) for t in msg.transforms])
+        composed = np.stack([np.linalg.multi_dot([np.eye(4), *T[: i + 1]]) for i in range(N + 1)])
+        G_T = arm.chain(pq_to_matrices(chains[ns]))
+        assert np.max(np.abs(composed - G_T)) < 1e-9
+        assert np.max(np.abs(composed[-1] - tips[ns])) < 1e-9
+        for i in range(1, N + 1):
+            if (ns, f"segment_{i:02d}") in local:
+                assert np.max(np.abs(T[i] - local[(ns, f"segment_{i:02d}")])) < 1e-9
+    assert len(static) == 1
+    (st,) = static[0].transforms
+    assert (st.header.frame_id, st.child_frame_id) == (f"segment_{N:02d}", "tip")
+    assert np.array_equal(_pq_matrix(st.transform), np.eye(4))
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in bag_info(bag).metadata["topics_with_message_count"]}
+    assert qos["/tf_static"][0]["durability"] == "transient_local" and qos["/tf"][0]["durability"] == "volatile"
+
+
+def test_tf_writer_keeps_a_bridged_segment_and_skips_repeats(tmp_path):
+    """A chain with a gap (a segment bridged by its neighbour) keeps that segment's last pose; a state sent
+    again (lock-step resend) is written once; a gap before any pose is known writes nothing. Our reader
+    decodes the TFMessage from the bag's schema (tf2_msgs is not installed)."""
+    from octo_ros.recording.recorder import TfWriter
+    from octo_ros.ros.wire import encode_pose_array
+
+    w = BagWriter(tmp_path / "tf_bag")
+    w.open()
+    tfw = TfWriter(w, 3)
+    pq = np.tile([0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], (3, 1))
+    gap = pq.copy()
+    gap[1] = np.nan
+    assert not tfw.write_chain(encode_pose_array(0, "base", gap), 0)      # nothing known of segment 2 yet
+    assert tfw.write_chain(encode_pose_array(1 * MS, "base", pq), 1 * MS)
+    assert not tfw.write_chain(encode_pose_array(1 * MS, "base", pq), 2 * MS)  # the same state again
+    moved = gap.copy()
+    moved[0, 2] = 0.25
+    assert tfw.write_chain(encode_pose_array(2 * MS, "base", moved), 3 * MS)
+    assert not tfw.write_chain(encode_pose_array(3 * MS, "base", pq[:2]), 4 * MS)  # not N poses
+    w.close()
+    msgs = list(read_bag(tmp_path / "tf_bag"))
+    assert [(m[0], m[2]) for m in msgs] == [("/tf_static", 1 * MS), ("/tf", 1 * MS), ("/tf", 3 * MS)]
+    last = msgs[-1][3].transforms
+    assert len(last) == 4
+    assert last[1].transform.translation.z == 0.25 and last[2].transform.translation.z == 0.2  # kept
+    assert last[2].header.stamp.nanosec == 2 * MS

@@ -13,6 +13,17 @@ writes the index and ``metadata.yaml``.
 Run-time settings travel in the bag too: :func:`publish_run_info` latches a std_msgs/String with the
 run's settings as JSON on ``<namespace>/run_info``; :mod:`octo_ros.recording.replay` reads it back.
 
+Segment frames for Foxglove and RViz (:class:`TfWriter`): the PyPI ROS wheels carry no tf2_msgs, so the
+live graph publishes no ``/tf``; the recorder writes it into the bag instead, from the distal segment's
+``segment_NN/chain`` (the N local poses of state k): one tf2_msgs/msg/TFMessage per state on ``/tf``, stamped
+with the state's stamp, holding all N + 1 transforms ``world -> base`` (G_T_0, Eq. 8's base) and
+``segment_{i-1} -> segment_i`` (i-1_T_i; segment_00 is ``base``), so that composing them gives Eq. 8's
+chain. ``/tf_static`` holds once, latched, the frames fixed for the whole run: ``segment_NN -> tip``
+(identity; the point ``simulator/tip_pose``, the tip marker and the controller's target refer to). The
+number of segments comes from the run_info's ``arm.segments`` (or the ``tf_segments`` argument); without
+it no /tf is written. A segment bridged by its neighbour (an all-NaN pose in the chain) keeps its last
+pose, as the run record does. The message types come from rosbags' Jazzy typestore.
+
 In-process use (the launcher)::
 
     rec = add_recorder(executor, "runs/ellipse", namespace="/octo", context=context)
@@ -41,6 +52,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+from octo_ros.kinematics.quaternion import matrix_pq
 from octo_ros.recording.bag import (
     DEFAULT_CHUNK_SIZE,
     BagError,
@@ -49,13 +61,20 @@ from octo_ros.recording.bag import (
     message_class,
     qos_from_rclpy,
 )
+from octo_ros.ros.names import WORLD_FRAME, segment_frame, segment_topic
+from octo_ros.ros.wire import decode_pose_array
 
 __all__ = [
     "DEFAULT_EXCLUDE",
     "RUN_INFO_FORMAT",
     "RUN_INFO_QOS",
     "RUN_INFO_TYPE",
+    "TF_STATIC_TOPIC",
+    "TF_TOPIC",
+    "TF_TYPE",
+    "TIP_FRAME",
     "Recorder",
+    "TfWriter",
     "add_recorder",
     "publish_run_info",
     "run_info_dict",
@@ -75,6 +94,29 @@ RUN_INFO_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+
+#: Topics and type of the segment frames the recorder writes (tf2's names).
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+#: The frame of the tip, fixed to the distal segment's end plate (on /tf_static).
+TIP_FRAME = "tip"
+#: QoS offered on /tf and /tf_static, as tf2_ros's broadcasters offer them (ros2 bag play uses these).
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _base_pose(values: Mapping) -> np.ndarray:
+    """G_T_0 of the arm the parameter values describe (identity when they describe none)."""
+    from octo_ros.spec.settings import arm_from
+
+    try:
+        return arm_from(values).G_T_0
+    except (ValueError, TypeError, KeyError):
+        return np.eye(4)
 
 
 def _norm_ns(namespace: str) -> str:
@@ -152,6 +194,83 @@ def publish_run_info(node: Node, settings, namespace: Optional[str] = None, **ex
     return pub
 
 
+class TfWriter:
+    """Writes the segment frames of a run into a bag: ``/tf`` per state, ``/tf_static`` once (module docstring).
+
+    :param writer: the open :class:`~octo_ros.recording.bag.BagWriter`.
+    :param N: number of segments.
+    :param G_T_0: (4, 4) pose of the base in the world (the arm's ``G_T_0``), m.
+    :param typestore: rosbags' Jazzy typestore.
+    """
+
+    def __init__(self, writer, N: int, G_T_0=None, typestore=None) -> None:
+        self.N = int(N)
+        self.store = typestore or jazzy_typestore()
+        types = self.store.types
+        self._Time = types["builtin_interfaces/msg/Time"]
+        self._Header = types["std_msgs/msg/Header"]
+        self._TS = types["geometry_msgs/msg/TransformStamped"]
+        self._Transform = types["geometry_msgs/msg/Transform"]
+        self._Vector3 = types["geometry_msgs/msg/Vector3"]
+        self._Quaternion = types["geometry_msgs/msg/Quaternion"]
+        self._TF = types[TF_TYPE]
+        #: parent and child of the N + 1 transforms of a state: world -> base, base -> segment_01, ...
+        self.frames = [(WORLD_FRAME, segment_frame(0))] + [(segment_frame(i - 1), segment_frame(i))
+                                                           for i in range(1, self.N + 1)]
+        self.base_pq = matrix_pq(np.eye(4) if G_T_0 is None else np.asarray(G_T_0, dtype=float))
+        self._writer = writer
+        self._tf = writer.add_connection(TF_TOPIC, TF_TYPE, typestore=self.store,
+                                         offered_qos_profiles=[qos_from_rclpy(TF_QOS)])
+        self._static = writer.add_connection(TF_STATIC_TOPIC, TF_TYPE, typestore=self.store,
+                                             offered_qos_profiles=[qos_from_rclpy(TF_STATIC_QOS)])
+        self._static_written = False
+        self._last_pq: Optional[np.ndarray] = None
+        self._last_stamp = -1
+        self.count = 0  #: /tf messages written
+
+    def message(self, stamp_ns: int, rows, frames) -> object:
+        """A TFMessage (rosbags dataclass) of transforms ``frames[i] = (parent, child)`` with ``rows[i]`` =
+        (px, py, pz, qx, qy, qz, qw), all stamped ``stamp_ns``."""
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        stamp = self._Time(sec=sec, nanosec=nsec)
+        V, Q, TS, Tr, H = self._Vector3, self._Quaternion, self._TS, self._Transform, self._Header
+        return self._TF(transforms=[
+            TS(header=H(stamp=stamp, frame_id=parent), child_frame_id=child,
+               transform=Tr(translation=V(x=r[0], y=r[1], z=r[2]), rotation=Q(x=r[3], y=r[4], z=r[5], w=r[6])))
+            for (parent, child), r in zip(frames, rows)])
+
+    def write_chain(self, data: bytes, log_time: int, publish_time: Optional[int] = None) -> bool:
+        """The /tf of one state from the distal segment's serialized chain (PoseArray of the N local poses).
+
+        :return: True if written (False: not N poses, a state already written (a lock-step resend), or a gap
+            before any pose of that segment was known).
+        """
+        stamp, _, pq = decode_pose_array(data)
+        pq = np.array(pq, dtype=float)  # a copy: the decoded rows may be a read-only view of the message
+        if pq.shape != (self.N, 7) or stamp <= self._last_stamp:
+            return False
+        gaps = np.all(np.isnan(pq), axis=1)
+        if gaps.any():
+            if self._last_pq is None:
+                return False
+            pq[gaps] = self._last_pq[gaps]
+        self._last_pq, self._last_stamp = pq, stamp
+        if not self._static_written:
+            self.write_static(stamp, log_time, publish_time)
+        rows = [self.base_pq.tolist()] + pq.tolist()
+        cdr = self.store.serialize_cdr(self.message(stamp, rows, self.frames), TF_TYPE)
+        self._writer.write(self._tf, log_time, cdr, publish_time)
+        self.count += 1
+        return True
+
+    def write_static(self, stamp_ns: int, log_time: int, publish_time: Optional[int] = None) -> None:
+        """The fixed frames, once: ``segment_NN -> tip`` (identity)."""
+        rows = [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]]
+        msg = self.message(stamp_ns, rows, [(segment_frame(self.N), TIP_FRAME)])
+        self._writer.write(self._static, log_time, self.store.serialize_cdr(msg, TF_TYPE), publish_time)
+        self._static_written = True
+
+
 class Recorder(Node):
     """Records the topics of a run into a rosbag2 bag (MCAP storage) at ``path``.
 
@@ -168,6 +287,10 @@ class Recorder(Node):
     :param depth: keep-last history of each subscription (messages queued between executor runs).
     :param node_name: the node's name (in ``namespace``).
     :param context: the rclpy Context (default: the global one).
+    :param tf_segments: number of segments N of the run, for ``/tf`` (:class:`TfWriter`); default: learnt
+        from the recorded run_info (``values["arm.segments"]``); no /tf without either.
+    :param tf_base: (4, 4) G_T_0, the base in the world, for /tf's ``world -> base`` (default: the run_info's
+        arm's, else identity).
     :raises BagError: if ``path`` exists and is not an empty directory.
     """
 
@@ -186,6 +309,8 @@ class Recorder(Node):
         depth: int = 200,
         node_name: str = "bag_recorder",
         context=None,
+        tf_segments: Optional[int] = None,
+        tf_base=None,
     ) -> None:
         path = Path(os.fspath(path))
         if path.is_dir() and not any(path.iterdir()):
@@ -214,6 +339,11 @@ class Recorder(Node):
         self._closed = False
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)  # wall receive time, as MCAP publish_time
+        self._run_info = run_info_topic(ns)
+        self.tf: Optional[TfWriter] = None
+        self._tf_chain: Optional[str] = None  # the distal segment's chain topic, once N is known
+        if tf_segments is not None:
+            self._start_tf(int(tf_segments), tf_base)
         for topic, msgtype in (topics or {}).items():
             self._subscribe(topic, msgtype, [])
         self.poll()
@@ -236,6 +366,24 @@ class Recorder(Node):
     @property
     def closed(self) -> bool:
         return self._closed
+
+    def _start_tf(self, N: int, G_T_0=None) -> None:
+        """Write /tf from the chain of segment N from now on (a no-op if started, or if /tf is recorded)."""
+        if self.tf is not None or N < 1 or TF_TOPIC in self._types or TF_STATIC_TOPIC in self._types:
+            return
+        self.tf = TfWriter(self._writer, N, G_T_0, self._store)
+        self._tf_chain = self._prefix + segment_topic(N, "chain")
+
+    def _on_run_info(self, data: bytes) -> None:
+        """Learn N (``arm.segments``) from the recorded run_info, for /tf."""
+        from rclpy.serialization import deserialize_message
+
+        try:
+            values = json.loads(deserialize_message(data, String).data).get("values", {})
+            N = int(values["arm.segments"])
+        except (ValueError, TypeError, KeyError, AttributeError):
+            return  # run_info of another kind: no /tf
+        self._start_tf(N, _base_pose(values))
 
     def wanted(self, topic: str) -> bool:
         """Whether a topic of the graph is to be recorded."""
@@ -343,8 +491,13 @@ class Recorder(Node):
         def callback(data: bytes, conn=conn, topic=topic) -> None:
             if self._closed:
                 return
-            self._writer.write(conn, self.get_clock().now().nanoseconds, data, self._system.now().nanoseconds)
+            log_time, publish_time = self.get_clock().now().nanoseconds, self._system.now().nanoseconds
+            self._writer.write(conn, log_time, data, publish_time)
             self._counts[topic] += 1
+            if topic == self._tf_chain:
+                self.tf.write_chain(data, log_time, publish_time)
+            elif topic == self._run_info and self.tf is None:
+                self._on_run_info(data)
 
         self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos(pubs), raw=True)
 
@@ -372,7 +525,8 @@ class Recorder(Node):
             self.get_logger().debug(f"recorder entities not destroyed: {exc}")
         if self.context.ok():  # after a shutdown the logger's rosout publisher is gone
             total = sum(self._counts.values())
-            self.get_logger().info(f"bag {self.path}: {total} messages on {len(self._counts)} topics")
+            tf = f", and {self.tf.count} states on {TF_TOPIC}" if self.tf is not None else ""
+            self.get_logger().info(f"bag {self.path}: {total} messages on {len(self._counts)} topics{tf}")
         return self.path
 
     def destroy_node(self):
@@ -396,10 +550,16 @@ def add_recorder(executor, path, namespace: str = "/octo", context=None, run_inf
     :param context: the rclpy Context of the run (default: the executor's).
     :param run_info: RunSettings or a mapping: published (latched) by the recorder node on
         ``<namespace>/run_info`` and so recorded, for :mod:`octo_ros.recording.replay`; may carry
-        ``graph`` details as a mapping entry (see :func:`run_info_dict`).
+        ``graph`` details as a mapping entry (see :func:`run_info_dict`). Its ``arm.segments`` value turns
+        on ``/tf`` (:class:`TfWriter`) from the first state on.
     :param kwargs: more :class:`Recorder` options.
     :return: the recorder.
     """
+    if run_info is not None and "tf_segments" not in kwargs:
+        values = run_info.get("values", {}) if isinstance(run_info, Mapping) else getattr(run_info, "values", {})
+        if "arm.segments" in values:
+            kwargs["tf_segments"] = int(values["arm.segments"])
+            kwargs.setdefault("tf_base", _base_pose(values))
     rec = Recorder(namespace, path, context=context or executor.context, **kwargs)
     executor.add_node(rec)
     if run_info is not None:
