@@ -613,3 +613,64 @@ def test_tf_writer_keeps_a_bridged_segment_and_skips_repeats(tmp_path):
     assert len(last) == 4
     assert last[1].transform.translation.z == 0.25 and last[2].transform.translation.z == 0.2  # kept
     assert last[2].header.stamp.nanosec == 2 * MS
+
+
+def test_segment_marks_from_diagnostics():
+    """Held segments from the simulator's reports, lost ones from the controller's, each carried forward from
+    its report until the next; other statuses ignored."""
+    from octo_ros.recording import SegmentMarks
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+
+    dt = 0.01
+    marks = SegmentMarks(4, dt)
+    assert marks.arrays() is None
+
+    def sim(k, held):
+        return diag.array(k * 10 * MS, diag.status("simulator", "simulator", diag.WARN if held else diag.OK,
+                                                   "m", {"step": k, "held": held}))
+
+    def ctrl(k, lost):
+        return diag.array(k * 10 * MS, diag.status("controller", "controller", diag.OK, "m",
+                                                   ControllerReport(step=k, lost=lost).values()))
+
+    for data in (sim(0, []), ctrl(0, []), sim(3, ["segment_02", "segment_04"]), ctrl(5, ["segment_03"]),
+                 diag.array(6 * 10 * MS, diag.status("segment_01", "segment_01", diag.WARN, "m", {"held": "[1]"})),
+                 sim(7, [])):
+        marks.feed(data)
+    t, held, lost = marks.arrays()
+    assert np.allclose(t, [0.0, 0.03, 0.05, 0.07])
+    assert held.tolist() == [[False] * 4, [False, True, False, True], [False, True, False, True], [False] * 4]
+    assert lost.tolist() == [[False] * 4, [False] * 4, [False, False, True, False], [False, False, True, False]]
+
+
+def test_recorder_learns_the_segments_from_run_info(ros_context, tmp_path):
+    """A recorder given no run_info (as ``python -m octo_ros.recording.recorder`` is) learns N from the
+    run_info it records, then writes /tf from segment N's chain: N + 1 transforms per state."""
+    executor = SingleThreadedExecutor(context=ros_context)
+    node = Node("tf_source", namespace=NS, context=ros_context)
+    pub = node.create_publisher(PoseArray, "segment_02/chain", 10)
+    info_pub = publish_run_info(node, {"values": {"arm.segments": 2}})
+    executor.add_node(node)
+    bag = tmp_path / "tf_run"
+    rec = add_recorder(executor, bag, namespace=NS)
+    try:
+        assert rec.wait_until_ready(timeout=5.0)
+        assert _spin_until(executor, lambda: rec.tf is not None), rec.message_counts
+        for k in range(1, 6):
+            msg = PoseArray(poses=[Pose(), Pose()])
+            msg.header.stamp, msg.header.frame_id = _stamp(k), "base"
+            msg.poses[0].position.z = 0.1 * k
+            pub.publish(msg)
+        assert _spin_until(executor, lambda: rec.tf.count == 5), rec.tf.count
+    finally:
+        rec.close()
+        rec.destroy_node()
+        node.destroy_publisher(info_pub)
+        node.destroy_node()
+        executor.shutdown()
+    tf = [m for topic, _, _, m in read_bag(bag, topics=["/tf"])]
+    assert len(tf) == 5 and all(len(m.transforms) == 3 for m in tf)
+    assert [m.transforms[1].transform.translation.z for m in tf] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])
+    assert [(t.header.frame_id, t.child_frame_id) for t in tf[0].transforms] == [
+        ("world", "base"), ("base", "segment_01"), ("segment_01", "segment_02")]
