@@ -60,7 +60,7 @@ def main(argv=None) -> int:
         with Image.open(anim["gif"]) as im:
             k = im.n_frames // 2 if args.frame_index is None else args.frame_index
             if not 0 <= k < im.n_frames:
-                raise SystemExit(f"animate_results: error: --frame-index {k} is not in 0..{im.n_frames - 1}")
+                raise ValueError(f"argument --frame-index: {k} is not in 0..{im.n_frames - 1}")
             im.seek(k)
             os.makedirs(os.path.dirname(os.path.abspath(args.frame)), exist_ok=True)
             im.convert("RGB").save(args.frame, optimize=True)

@@ -138,6 +138,18 @@ def test_a_lost_segment_is_drawn_red(tmp_path):
     assert red[1] > red[0] + 200, red
 
 
+def test_a_long_run_lasts_a_few_seconds(tmp_path):
+    """More snapshots than MAX_FRAMES: MAX_FRAMES frames, MAX_FRAMES / FPS seconds, first and last instants kept."""
+    arm = ArmModel.from_preset("paper", segments=3)
+    snaps, t, tip, target, status = _run_like(arm, 301)          # 61 snapshots over 3 s
+    fr = arm_frames(arm, snaps, t, tip, target, status)
+    assert fr.count == MAX_FRAMES and fr.t[0] == 0.0 and fr.t[-1] == pytest.approx(3.0)
+    out = write_animation(tmp_path / "long.gif", fr, get_trajectory("ellipse").dense(200), title="long", mp4=False)
+    fmt, n, duration, _ = _gif_frames(out["gif"])
+    assert fmt == "GIF" and n == MAX_FRAMES and n * duration == 1000 * MAX_FRAMES // FPS
+    assert out["gif"].stat().st_size < 5e6
+
+
 def test_write_animation_refuses_bad_input(tmp_path):
     arm = ArmModel.from_preset("paper", segments=3)
     snaps, t, tip, target, status = _run_like(arm, 6)
