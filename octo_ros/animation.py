@@ -12,6 +12,10 @@ the backbone, the reference curve (dashed red), the tip's trace so far, the tip 
 the tip error (also as a curve over the run with the current instant marked), and the marks: segments
 near the fold in orange, held segments in purple, lost segments in red.
 
+What does not change (axes, ticks, legend, reference curve, error curve) is drawn once; each frame restores
+it (Agg's ``restore_region``) and draws the arm, the trace and the values over it, and every frame of the
+GIF is mapped onto the first frame's palette: about 15-25 ms a frame on this project's machine.
+
 The frame count depends only on the number of snapshots (``min(snapshots, max_frames)``, first and last
 included), so a run replayed from its bag, whose snapshots are the live run's, gives the live run's count.
 The GIF lasts ``frames / fps`` s: at most MAX_FRAMES / FPS = 4 s whatever the run's length.
@@ -328,11 +332,10 @@ def write_animation(path, frames: ArmFrames, curve, title: str = "", fps: int = 
         a.set_axis_off()
         a.patch.set_visible(False)
     fig.patch.set_visible(False)
-    ring_pts = plate_circles  # (N+1, P, 3) rings of one frame
     step = max(1, len(frames.trace_t) // _TRACE_POINTS)
 
     def draw(k: int) -> None:
-        plates.set_segments(ring_pts(frames.G_T[k], frames.radii[k]))
+        plates.set_segments(plate_circles(frames.G_T[k], frames.radii[k]))   # (N+1, P, 3) rings
         legs.set_segments(frames.legs[k].reshape(-1, 2, 3))
         legs.set_color(np.repeat(_segment_colours(frames, k), 6).tolist())
         o = origins[k]
