@@ -606,6 +606,8 @@ def test_tf_writer_keeps_a_bridged_segment_and_skips_repeats(tmp_path):
     moved[0, 2] = 0.25
     assert tfw.write_chain(encode_pose_array(2 * MS, "base", moved), 3 * MS)
     assert not tfw.write_chain(encode_pose_array(3 * MS, "base", pq[:2]), 4 * MS)  # not N poses
+    with pytest.raises(RuntimeError):  # rclpy's deserializer on bytes that are no PoseArray
+        tfw.write_chain(b"\x00\x01\x00\x00garbage", 5 * MS)  # the recorder counts these, and goes on
     w.close()
     msgs = list(read_bag(tmp_path / "tf_bag"))
     assert [(m[0], m[2]) for m in msgs] == [("/tf_static", 1 * MS), ("/tf", 1 * MS), ("/tf", 3 * MS)]

@@ -341,6 +341,7 @@ class Recorder(Node):
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)  # wall receive time, as MCAP publish_time
         self._run_info = run_info_topic(ns)
         self.tf: Optional[TfWriter] = None
+        self._tf_failed = 0  # chain messages that gave no /tf (unreadable)
         self._tf_chain: Optional[str] = None  # the distal segment's chain topic, once N is known
         if tf_segments is not None:
             self._start_tf(int(tf_segments), tf_base)
@@ -373,6 +374,16 @@ class Recorder(Node):
             return
         self.tf = TfWriter(self._writer, N, G_T_0, self._store)
         self._tf_chain = self._prefix + segment_topic(N, "chain")
+
+    def _write_tf(self, data: bytes, log_time: int, publish_time: int) -> None:
+        """/tf of one state; a chain that cannot be read is recorded as it came, without frames (counted)."""
+        try:
+            self.tf.write_chain(data, log_time, publish_time)
+        except Exception as exc:  # noqa: BLE001 - the bag must go on whatever a publisher sends
+            self._tf_failed += 1
+            if self._tf_failed == 1:
+                self.get_logger().warning(f"{TF_TOPIC}: a {self._tf_chain} message gave no frames "
+                                          f"({type(exc).__name__}: {exc}); the count is given at close")
 
     def _on_run_info(self, data: bytes) -> None:
         """Learn N (``arm.segments``) from the recorded run_info, for /tf."""
@@ -495,7 +506,7 @@ class Recorder(Node):
             self._writer.write(conn, log_time, data, publish_time)
             self._counts[topic] += 1
             if topic == self._tf_chain:
-                self.tf.write_chain(data, log_time, publish_time)
+                self._write_tf(data, log_time, publish_time)
             elif topic == self._run_info and self.tf is None:
                 self._on_run_info(data)
 
@@ -527,6 +538,8 @@ class Recorder(Node):
             total = sum(self._counts.values())
             tf = f", and {self.tf.count} states on {TF_TOPIC}" if self.tf is not None else ""
             self.get_logger().info(f"bag {self.path}: {total} messages on {len(self._counts)} topics{tf}")
+            if self._tf_failed:
+                self.get_logger().warning(f"{TF_TOPIC}: {self._tf_failed} {self._tf_chain} message(s) gave no frames")
         return self.path
 
     def destroy_node(self):
