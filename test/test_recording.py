@@ -36,6 +36,7 @@ from octo_ros.recording import (  # noqa: E402
     bag_info,
     publish_run_info,
     read_bag,
+    read_messages,
     recover_bag,
 )
 from octo_ros.recording.bag import jazzy_typestore  # noqa: E402
@@ -332,12 +333,13 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "replay_plot.py"
 
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory):
-    """A lock-step launcher run (5 segments, 30 steps) recorded with --record: (bag, live output dir)."""
+    """A lock-step launcher run (5 segments, 30 steps) recorded with --record and animated with --animate:
+    (bag, live output dir)."""
     from octo_ros.cli.launch_arm import main
 
     root = tmp_path_factory.mktemp("launch")
     bag, live = root / "run_bag", root / "live"
-    rc = main([*RUN_ARGS, "--record", str(bag), "--output", str(live)])
+    rc = main([*RUN_ARGS, "--record", str(bag), "--output", str(live), "--animate"])
     assert rc in (0, 1)  # 1: not converged within the short time limit
     return bag, live
 
@@ -418,11 +420,33 @@ def test_replay_equals_live_run(recorded_run, tmp_path):
     assert "bag cut short" in part.result.stop_reason and not part.result.converged
 
 
+def _gif_frame_count(path) -> int:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.format == "GIF"
+        return im.n_frames
+
+
+def test_replay_animation_has_the_live_frames(recorded_run, tmp_path):
+    """--animate on the live run and on its replayed bag: the same frames (the same snapshots, the same marks
+    read from the bag), so the same GIF."""
+    from octo_ros.recording import replay_bag
+
+    bag, live = recorded_run
+    rep = replay_bag(bag, tmp_path / "anim", animate=True)
+    n_live = _gif_frame_count(live / "arm.gif")
+    assert n_live == len(rep.result.snapshots) == 7  # 0.3 s, a snapshot every 0.05 s: all kept
+    assert _gif_frame_count(rep.animation["gif"]) == rep.animation["frames"] == n_live
+    assert rep.animation["gif"].read_bytes() == (live / "arm.gif").read_bytes()
+    assert rep.marks is not None and not rep.marks[1].any() and not rep.marks[2].any()  # nothing held or lost
+
+
 def test_replay_plot_cli(recorded_run, tmp_path, ros_subprocess_env):
     bag, live = recorded_run
     out = tmp_path / "cli"
     ok = subprocess.run(
-        [sys.executable, str(SCRIPT), str(bag), "--output", str(out)],
+        [sys.executable, str(SCRIPT), str(bag), "--output", str(out), "--animate"],
         env=ros_subprocess_env,
         capture_output=True,
         text=True,
@@ -431,6 +455,8 @@ def test_replay_plot_cli(recorded_run, tmp_path, ros_subprocess_env):
     assert ok.returncode == 0, ok.stderr
     assert "complete" in ok.stdout
     assert _summary(out / "summary.json") == _summary(live / "summary.json")
+    assert f"animation {out / 'arm.gif'}: 7 frames" in ok.stdout
+    assert _gif_frame_count(out / "arm.gif") == _gif_frame_count(live / "arm.gif")
 
 
 def test_replay_plot_bad_input(tmp_path, ros_subprocess_env):
@@ -492,3 +518,161 @@ def test_replay_keeps_the_last_pose_of_a_bridged_segment():
     rb._record(10_000_000, {"chain": serialize_message(gap), "ctrl": ctrl1, "tip": tip, "target": target})
     assert len(rb.log.t) == 2 and rb.log.vol_drift <= 1e-15 and rb.log.fold_crossings == 0
     assert np.array_equal(rb.last_pq[2], [0, 0, s.arm.home_heights[2], 0, 0, 0, 1])
+
+
+# --------------------------------------------------------------------------- segment frames (/tf)
+
+
+def _pq_matrix(t) -> np.ndarray:
+    """A geometry_msgs Transform (rosbags dataclass) as a 4x4 matrix."""
+    from octo_ros.kinematics.quaternion import pq_to_matrices
+
+    tr, q = t.translation, t.rotation
+    return pq_to_matrices(np.array([[tr.x, tr.y, tr.z, q.x, q.y, q.z, q.w]]))[0]
+
+
+def test_bag_tf_composes_to_the_arm_chain(recorded_run):
+    """/tf, read back through rosbags' own reader: one TFMessage per state with the N + 1 transforms world ->
+    base -> segment_01 -> ... -> segment_05, whose composition is the arm's chain() of that state's local poses
+    (Eq. 8) to 1e-9 m, ends at the simulator's ground-truth tip, and agrees with every segment's local_pose;
+    /tf_static holds segment_05 -> tip once, latched."""
+    from octo_ros.kinematics.quaternion import pq_to_matrices
+    from octo_ros.recording import load_replay
+    from octo_ros.ros.wire import decode_pose_array, decode_pose_stamped, decode_transform_stamped
+
+    bag, _ = recorded_run
+    N = 5
+    arm = load_replay(bag).settings.arm
+    store = jazzy_typestore()
+    tf, static = [], []
+    with Reader(bag) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        assert conns["/tf"].msgtype == conns["/tf_static"].msgtype == "tf2_msgs/msg/TFMessage"
+        for c, _, raw in reader.messages([conns["/tf"], conns["/tf_static"]]):
+            (tf if c.topic == "/tf" else static).append(store.deserialize_cdr(raw, c.msgtype))
+    chains, tips, local = {}, {}, {}
+    for m in read_messages(bag, decode=False):
+        if m.topic == f"/octo/segment_{N:02d}/chain":
+            ns, _, pq = decode_pose_array(m.msg)
+            chains[ns] = pq
+        elif m.topic == "/octo/simulator/tip_pose":
+            ns, _, pq = decode_pose_stamped(m.msg)
+            tips[ns] = pq_to_matrices(np.array([pq]))[0]
+        elif m.topic.endswith("/local_pose"):
+            ns, _, child, pq = decode_transform_stamped(m.msg)
+            local[(ns, child)] = pq_to_matrices(np.array([pq]))[0]
+    assert len(tf) == len(chains) >= 31  # every state 0..30 once
+    frames = [("world", "base")] + [("base" if i == 1 else f"segment_{i - 1:02d}", f"segment_{i:02d}")
+                                    for i in range(1, N + 1)]
+    for msg in tf:
+        assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == frames
+        stamps = {t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec for t in msg.transforms}
+        assert len(stamps) == 1
+        ns = stamps.pop()
+        T = np.stack([_pq_matrix(t.transform) for t in msg.transforms])
+        composed = np.stack([np.linalg.multi_dot([np.eye(4), *T[: i + 1]]) for i in range(N + 1)])
+        G_T = arm.chain(pq_to_matrices(chains[ns]))
+        assert np.max(np.abs(composed - G_T)) < 1e-9
+        assert np.max(np.abs(composed[-1] - tips[ns])) < 1e-9
+        for i in range(1, N + 1):
+            if (ns, f"segment_{i:02d}") in local:
+                assert np.max(np.abs(T[i] - local[(ns, f"segment_{i:02d}")])) < 1e-9
+    assert len(static) == 1
+    (st,) = static[0].transforms
+    assert (st.header.frame_id, st.child_frame_id) == (f"segment_{N:02d}", "tip")
+    assert np.array_equal(_pq_matrix(st.transform), np.eye(4))
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in bag_info(bag).metadata["topics_with_message_count"]}
+    assert qos["/tf_static"][0]["durability"] == "transient_local" and qos["/tf"][0]["durability"] == "volatile"
+
+
+def test_tf_writer_keeps_a_bridged_segment_and_skips_repeats(tmp_path):
+    """A chain with a gap (a segment bridged by its neighbour) keeps that segment's last pose; a state sent
+    again (lock-step resend) is written once; a gap before any pose is known writes nothing. Our reader
+    decodes the TFMessage from the bag's schema (tf2_msgs is not installed)."""
+    from octo_ros.recording.recorder import TfWriter
+    from octo_ros.ros.wire import encode_pose_array
+
+    w = BagWriter(tmp_path / "tf_bag")
+    w.open()
+    tfw = TfWriter(w, 3)
+    pq = np.tile([0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], (3, 1))
+    gap = pq.copy()
+    gap[1] = np.nan
+    assert not tfw.write_chain(encode_pose_array(0, "base", gap), 0)      # nothing known of segment 2 yet
+    assert tfw.write_chain(encode_pose_array(1 * MS, "base", pq), 1 * MS)
+    assert not tfw.write_chain(encode_pose_array(1 * MS, "base", pq), 2 * MS)  # the same state again
+    moved = gap.copy()
+    moved[0, 2] = 0.25
+    assert tfw.write_chain(encode_pose_array(2 * MS, "base", moved), 3 * MS)
+    assert not tfw.write_chain(encode_pose_array(3 * MS, "base", pq[:2]), 4 * MS)  # not N poses
+    with pytest.raises(RuntimeError):  # rclpy's deserializer on bytes that are no PoseArray
+        tfw.write_chain(b"\x00\x01\x00\x00garbage", 5 * MS)  # the recorder counts these, and goes on
+    w.close()
+    msgs = list(read_bag(tmp_path / "tf_bag"))
+    assert [(m[0], m[2]) for m in msgs] == [("/tf_static", 1 * MS), ("/tf", 1 * MS), ("/tf", 3 * MS)]
+    last = msgs[-1][3].transforms
+    assert len(last) == 4
+    assert last[1].transform.translation.z == 0.25 and last[2].transform.translation.z == 0.2  # kept
+    assert last[2].header.stamp.nanosec == 2 * MS
+
+
+def test_segment_marks_from_diagnostics():
+    """Held segments from the simulator's reports, lost ones from the controller's, each carried forward from
+    its report until the next; other statuses ignored."""
+    from octo_ros.recording import SegmentMarks
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+
+    dt = 0.01
+    marks = SegmentMarks(4, dt)
+    assert marks.arrays() is None
+
+    def sim(k, held):
+        return diag.array(k * 10 * MS, diag.status("simulator", "simulator", diag.WARN if held else diag.OK,
+                                                   "m", {"step": k, "held": held}))
+
+    def ctrl(k, lost):
+        return diag.array(k * 10 * MS, diag.status("controller", "controller", diag.OK, "m",
+                                                   ControllerReport(step=k, lost=lost).values()))
+
+    for data in (sim(0, []), ctrl(0, []), sim(3, ["segment_02", "segment_04"]), ctrl(5, ["segment_03"]),
+                 diag.array(6 * 10 * MS, diag.status("segment_01", "segment_01", diag.WARN, "m", {"held": "[1]"})),
+                 sim(7, [])):
+        marks.feed(data)
+    t, held, lost = marks.arrays()
+    assert np.allclose(t, [0.0, 0.03, 0.05, 0.07])
+    assert held.tolist() == [[False] * 4, [False, True, False, True], [False, True, False, True], [False] * 4]
+    assert lost.tolist() == [[False] * 4, [False] * 4, [False, False, True, False], [False, False, True, False]]
+
+
+def test_recorder_learns_the_segments_from_run_info(ros_context, tmp_path):
+    """A recorder given no run_info (as ``python -m octo_ros.recording.recorder`` is) learns N from the
+    run_info it records, then writes /tf from segment N's chain: N + 1 transforms per state."""
+    executor = SingleThreadedExecutor(context=ros_context)
+    node = Node("tf_source", namespace=NS, context=ros_context)
+    pub = node.create_publisher(PoseArray, "segment_02/chain", 10)
+    info_pub = publish_run_info(node, {"values": {"arm.segments": 2}})
+    executor.add_node(node)
+    bag = tmp_path / "tf_run"
+    rec = add_recorder(executor, bag, namespace=NS)
+    try:
+        assert rec.wait_until_ready(timeout=5.0)
+        assert _spin_until(executor, lambda: rec.tf is not None), rec.message_counts
+        for k in range(1, 6):
+            msg = PoseArray(poses=[Pose(), Pose()])
+            msg.header.stamp, msg.header.frame_id = _stamp(k), "base"
+            msg.poses[0].position.z = 0.1 * k
+            pub.publish(msg)
+        assert _spin_until(executor, lambda: rec.tf.count == 5), rec.tf.count
+    finally:
+        rec.close()
+        rec.destroy_node()
+        node.destroy_publisher(info_pub)
+        node.destroy_node()
+        executor.shutdown()
+    tf = [m for topic, _, _, m in read_bag(bag, topics=["/tf"])]
+    assert len(tf) == 5 and all(len(m.transforms) == 3 for m in tf)
+    assert [m.transforms[1].transform.translation.z for m in tf] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])
+    assert [(t.header.frame_id, t.child_frame_id) for t in tf[0].transforms] == [
+        ("world", "base"), ("base", "segment_01"), ("segment_01", "segment_02")]
