@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from octo_ros.animation import arm_frames, write_animation
-from octo_ros.plots import plot_snapshots, plot_tip_xyz
+from octo_ros.plots import plot_snapshots, plot_tip_error_faults, plot_tip_xyz
 
 __all__ = ["write_animation_of", "write_outputs"]
 
@@ -82,6 +82,7 @@ def write_outputs(s, result, outdir) -> dict:
       the step (the active waypoint when switching, p_d(t) when tracking).
     - ``snapshots.png``: the arm at up to 8 instants with the reference curve (the paper's Figs. 3a-6a).
     - ``tip_xyz.png``: x, y, z of the tip and the reference over time, waypoints when reached.
+    - ``tip_error_faults.png`` (a run with ``--fault``): the tip error over time, each fault shaded.
 
     The animation (``--animate``) is :func:`write_animation_of`.
 
@@ -136,4 +137,8 @@ def write_outputs(s, result, outdir) -> dict:
             plot_tip_xyz(paths["tip_xyz"], t, tip, target, wt, wp, title=title)
         else:
             plot_tip_xyz(paths["tip_xyz"], np.zeros(1), np.zeros((1, 3)), title=title)
+        if summary.get("faults") and len(t):
+            paths["faults"] = out / "tip_error_faults.png"
+            plot_tip_error_faults(paths["faults"], t, np.linalg.norm(tip - target, axis=1), summary["faults"],
+                                  title=title)
     return paths

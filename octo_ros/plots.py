@@ -223,3 +223,40 @@ def plot_tip_xyz(path, t, tip, desired=None, waypoint_t=None, waypoints=None, ti
     if title:
         fig.suptitle(title, y=0.985)
     return _save(fig, path)
+
+
+def plot_tip_error_faults(path, t, error, faults, title: str = "") -> Path:
+    """Draw the tip error over time with each injected fault shaded, from its application to its end (or to
+    the resumption of tracking), and labelled.
+
+    :param path: The PNG file to write (parent folders are created)
+    :param t: The sample times, (K,), s
+    :param error: The tip error |tip - reference| per sample, (K,), m (drawn in mm, log scale)
+    :param faults: The rows of summary.json's ``faults`` (``fault``, ``applied_s``, ``ended_s``,
+        ``resumed_s``)
+    :param title: The figure title
+    :return: The path of the written PNG
+    """
+    tt = np.asarray(t, dtype=float).reshape(-1)
+    e = np.asarray(error, dtype=float).reshape(-1)
+    if e.shape != tt.shape:
+        raise ValueError(f"error must have the shape of t {tt.shape}, got {e.shape}")
+    fig = _figure((9.0, 3.6))
+    ax = fig.subplots()
+    ax.semilogy(tt, np.maximum(1e3 * e, 1e-6), color=_TIP_COLOUR, lw=1.4, label="tip error")
+    end_t = float(tt.max()) if tt.size else 1.0
+    for k, f in enumerate(faults):
+        a = float(f["applied_s"])
+        stops = [x for x in (f.get("resumed_s"), f.get("ended_s")) if x is not None]
+        b = max(stops) if stops else end_t
+        ax.axvspan(a, max(b, a + 1e-3), color=f"C{(k + 1) % 10}", alpha=0.25, lw=0)
+        ax.text(a, 0.97, f["fault"], transform=ax.get_xaxis_transform(), rotation=90, va="top", ha="right",
+                fontsize=8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip error [mm]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_xlim(tt.min() if tt.size else 0.0, end_t)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)

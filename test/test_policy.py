@@ -16,6 +16,7 @@ from octo_ros.policy import (
     StampPairing,
     StepCheck,
 )
+from octo_ros.policy.faults import Fault, FaultSchedule, fault_summary, parse_fault
 
 RNG = np.random.default_rng(5)
 
@@ -277,3 +278,54 @@ def test_respawn_off_leaves_it_dead_and_the_simulator_ends_the_run():
         assert on.due(float(k)) == ["tip_vision"]
     with pytest.raises(ValueError, match="delay"):
         RespawnPolicy(delay=-1.0)
+
+
+# --------------------------------------------------------------------------- faults from the command line
+
+def test_parse_fault_and_its_one_line_errors():
+    assert parse_fault("kill:segment_05@2.0", 20) == Fault("kill", "segment_05", 2.0, 0.0)
+    assert parse_fault("freeze:controller@1.5+2", 20) == Fault("freeze", "controller", 1.5, 2.0)
+    assert parse_fault("silence:tip_vision@3+0.5").text() == "silence:tip_vision@3+0.5"
+    for text, words in [("kill:segment_05", "KIND:NODE@T"), ("explode:segment_05@1", "unknown kind"),
+                        ("kill:arm@1", "unknown node"), ("kill:segment_21@1", "segment_01..segment_20"),
+                        ("freeze:segment_02@1", "needs a duration"), ("kill:segment_02@1+2", "takes no duration"),
+                        ("kill:segment_02@-1", ">= 0"), ("kill:segment_02@soon", "numbers of seconds"),
+                        ("silence:controller@1+1", "for the camera")]:
+        with pytest.raises(ValueError, match=words) as info:
+            parse_fault(text, 20)
+        assert "\n" not in str(info.value) and text in str(info.value)
+
+
+def test_fault_schedule_hands_out_each_action_once_in_time_order():
+    sched = FaultSchedule([parse_fault("freeze:segment_03@4+1"), parse_fault("kill:segment_02@2")])
+    assert sched.due(1.99) == []
+    assert [(a.what, a.node) for a in sched.due(2.0)] == [("kill", "segment_02")]
+    assert [(a.what, a.node) for a in sched.due(4.5)] == [("stop", "segment_03")]
+    assert [(a.what, a.node) for a in sched.due(10.0)] == [("cont", "segment_03")]
+    assert sched.due(20.0) == [] and sched.pending == 0
+
+
+def test_fault_summary_names_who_detected_it_when_it_resumed_and_the_errors():
+    sched = FaultSchedule([parse_fault("freeze:segment_03@1+1")])
+    t = np.arange(0, 4.0, 0.01)
+    err = np.where((t >= 1.0) & (t < 2.2), 2e-3, 1e-4)
+    for action in sched.due(1.0):
+        sched.done(action, 1.0, 100.0)
+    statuses = [
+        (100.0, 1.0, "launcher", "WARN", "fault freeze:segment_03@1+1 at t = 1 s: SIGSTOP sent",
+         {"node": "segment_03", "action": "fault stop"}),
+        (100.3, 1.0, "segment_04", "WARN", "neighbour trouble: segment_03 silent for 0.2 s", {}),
+        (100.4, 1.0, "segment_02", "WARN", "neighbour trouble: segment_03 silent for 0.2 s", {}),
+        (101.2, 1.1, "controller", "WARN", "tracking; continuing without segment_03 (held)",
+         {"lost": '["segment_03"]'}),
+        (101.3, 1.1, "tip_vision", "WARN", "something else", {}),
+    ]
+    for action in sched.due(2.0):
+        sched.done(action, 2.0, 102.0)
+    statuses.append((102.5, 2.2, "controller", "OK", "tracking", {"lost": "[]"}))
+    (row,) = fault_summary(sched.applied, statuses, t, err, t0_wall=99.0)
+    assert row["fault"] == "freeze:segment_03@1+1" and row["applied_s"] == 1.0 and row["applied_wall_s"] == 1.0
+    assert [(d["by"], d["after_s"]) for d in row["detected"]] == [("segment_04", 0.3), ("segment_02", 0.4),
+                                                                   ("controller", 1.2)]
+    assert row["ended_s"] == 2.0 and row["resumed_s"] == 2.2
+    assert row["tip_error_during_mm"] == 2.0 and row["tip_error_after_mm"] == 0.1

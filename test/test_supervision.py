@@ -109,3 +109,43 @@ def test_the_simulator_killed_ends_the_run_with_its_record(tmp_path, ros_subproc
     assert code != 0
     assert summary["converged"] is False and line in json.dumps(summary)
     assert summary["steps"] > 0 and (tmp_path / "run" / "tip.csv").is_file()
+
+
+def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_path, ros_subprocess_env):
+    """``--fault`` kill and freeze at simulated times: each is applied at its time, its neighbours report it
+    on /diagnostics, the run resumes and converges, and summary.json says what each fault did."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--processes", "--segments", "4",
+           "--controller", "tracking", "--duration", "7", "--dt", "0.01", "--output", str(out),
+           "--on-segment-loss", "continue", "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.5+1.0"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ros_subprocess_env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "fault kill:segment_02@1.5 at t = " in p.stderr and "segment_02: SIGKILL sent" in p.stderr
+    assert "segment_03: SIGSTOP sent" in p.stderr and "segment_03: SIGCONT sent" in p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True
+    kill, freeze = summary["faults"]
+    assert kill["fault"] == "kill:segment_02@1.5" and 1.5 <= kill["applied_s"] < 1.7
+    assert freeze["fault"] == "freeze:segment_03@3.5+1" and 3.5 <= freeze["applied_s"] < 3.7
+    assert 4.5 <= freeze["ended_s"] < 4.7
+    for row, neighbours in ((kill, {"segment_01", "segment_03"}), (freeze, {"segment_02", "segment_04"})):
+        by = {d["by"]: d["after_s"] for d in row["detected"]}
+        assert neighbours <= set(by), row["detected"]
+        # 0.27-0.37 s seen; a loaded 2-core machine with 7 node processes is given more
+        assert max(by[n] for n in neighbours) < 4.0, row["detected"]
+        assert row["resumed_s"] is not None and row["resumed_s"] >= row["ended_s"]
+        assert row["tip_error_during_mm"] < 50.0      # continue: the other segments keep tracking
+    (ev,) = summary["supervision"]["exits"]
+    assert ev["node"] == "segment_02" and "respawned_wall_s" in ev
+    assert (out / "tip_error_faults.png").stat().st_size > 10_000      # the figure with the faults shaded
+
+
+def test_fault_arguments_are_checked_in_one_line(tmp_path, ros_subprocess_env):
+    base = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--no-output", "--quiet"]
+    for extra, words in ((["--processes", "--fault", "kill:segment_09@1"], "segment_01..segment_04"),
+                         (["--fault", "kill:segment_02@1"], "add --processes"),
+                         (["--processes", "--fault", "freeze:segment_02@1"], "needs a duration")):
+        p = subprocess.run(base + extra, capture_output=True, text=True, timeout=60, env=ros_subprocess_env)
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+        (line,) = p.stderr.splitlines()
+        assert line.startswith("launch_arm: error: argument --fault: ") and words in line, line

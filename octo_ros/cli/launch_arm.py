@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from octo_ros.cli.common import UserError, build_parser, finish_run, progress_printer, run_main, settings_from_args
+from octo_ros.policy.faults import parse_fault
 from octo_ros.ros.names import DEFAULT_NAMESPACE, EXECUTORS
 from octo_ros.spec.settings import config_dir
 
@@ -54,6 +55,10 @@ def _parser():
                      help="wall seconds between a node's exit and its new start (default 0.5)")
     sup.add_argument("--respawn-max-retries", type=int, default=5, metavar="N",
                      help="respawns per node over the run, negative for no limit (default 5)")
+    sup.add_argument("--fault", action="append", default=[], metavar="KIND:NODE@T[+D]",
+                     help="inject a fault at simulated time T (repeatable): kill:segment_05@2.0, "
+                          "restart:segment_05@3.5, freeze:segment_03@2.0+2.0 (SIGSTOP for D s), "
+                          "silence:tip_vision@2.0+1.0 (the camera silent for D s); summary.json lists what each did")
     p.add_argument("--on-segment-loss", choices=("hold", "continue"), dest="on_segment_loss",
                    help="what the controller does while a segment is lost: hold the arm, or continue with the "
                         "segments still heard (the controller's on_segment_loss parameter; default hold)")
@@ -93,12 +98,18 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     if not (args.respawn_delay >= 0 and args.respawn_delay < float("inf")):
         raise UserError(f"argument --respawn-delay: {args.respawn_delay!r} is not a number of seconds >= 0")
     extra = {"controller": {"on_segment_loss": args.on_segment_loss}} if args.on_segment_loss else {}
+    try:
+        faults = [parse_fault(text, s.arm.N) for text in args.fault]
+    except ValueError as exc:
+        raise UserError(f"argument --fault: {exc}") from None
+    if faults and not args.processes:
+        raise UserError("argument --fault: faults act on node processes: add --processes (not yet in one process)")
     progress = None if s.quiet else progress_printer(sys.stderr)
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
     options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
                            record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
-                           respawn_max_retries=args.respawn_max_retries, extra=extra)
+                           respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults)
     try:
         try:
             result = run_graph(s, options)

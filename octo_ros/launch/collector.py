@@ -67,6 +67,11 @@ class Collector(Node):
             ]]
         assert all(sub.topic_name in feeds for sub in self._subs), "collector topics and the record disagree"
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(100))
+        # with faults injected: the reports of the run that are not OK, and the launcher's (fault_summary)
+        self.statuses = []               # (wall s, sim s, name, level, message, values)
+        self._levels = {}                # status name -> its last level
+        if options.faults:
+            self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_status, qos, raw=True)
         self.future = Future()
         self.last_record_wall = None
         self.result = None
@@ -137,6 +142,22 @@ class Collector(Node):
         wall = (self.steady.now().nanoseconds - rec.wall0) * 1e-9 if rec.wall0 is not None else 0.0
         self.result = rec.result(wall=wall)
         self.future.set_result(self.result)
+
+    def _on_status(self, data):
+        """Keep the reports that are not OK, the launcher's, and each node's return to OK."""
+        ns, statuses = diag.decode(data)
+        wall = self.steady.now().nanoseconds * 1e-9
+        for st in statuses:
+            level = diag.level_name(st.level)
+            if level != "OK" or st.name == "launcher" or self._levels.get(st.name, "OK") != "OK":
+                self.statuses.append((wall, ns * 1e-9, st.name, level, st.message, dict(st.values)))
+            self._levels[st.name] = level
+
+    @property
+    def sim_time(self):
+        """Simulated time of the newest recorded state, s (-1 before the first)."""
+        log = self.record.log
+        return log.t[-1] if log.t else -1.0
 
     def report_launcher(self, level, message, values):
         """The launcher's word on a node process (its supervision): logged and on /diagnostics as ``launcher``.

@@ -17,8 +17,11 @@ publisher/subscriber pair of the graph is discovered, then starts it (a direct c
 """
 from __future__ import annotations
 
+import tempfile
+import time
 from typing import Optional
 
+import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.logging import LoggingSeverity
@@ -31,6 +34,7 @@ from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
 from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.spin import spin_until
+from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
 from octo_ros.recording.recorder import add_recorder, run_info_dict
 from octo_ros.ros.executor import StopFlag, make_executor, quiet_gc
@@ -51,6 +55,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     options = options or GraphOptions()
     if not options.namespace.startswith("/"):
         options.namespace = "/" + options.namespace
+    if options.processes and options.log_dir is None:     # one place for every node's log, respawns included
+        options.log_dir = tempfile.mkdtemp(prefix="octo_graph_")
     params = node_parameters(settings, options)
     context = rclpy.Context()
     stop = StopFlag().__enter__()
@@ -99,13 +105,20 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                     RespawnPolicy(options.respawn, options.respawn_delay, options.respawn_max_retries),
                                     collector.report_launcher)
         collector.armed()
+        schedule = FaultSchedule(options.faults)
+        wall0 = time.monotonic()
         while not collector.future.done():
             if stop.flag or not context.ok():
                 raise KeyboardInterrupt
             # many callbacks per call: spin_once returns after every callback, and this loop's own checks
             # (the context, the future, the children) then cost ~5 % of a lock-step cycle
-            executor.spin_until_future_complete(collector.future, timeout_sec=0.1)
+            executor.spin_until_future_complete(collector.future, timeout_sec=0.02 if schedule.pending else 0.1)
             if supervisor is not None:
+                for action in schedule.due(collector.sim_time):
+                    line = supervisor.act(action.what, action.node)
+                    collector.report_launcher("WARN", f"fault {action.fault.text()} at t = {collector.sim_time:g} s: "
+                                              f"{line}", {"node": action.node, "action": f"fault {action.what}"})
+                    schedule.done(action, collector.sim_time, time.monotonic())
                 end = supervisor.poll()
                 procs = supervisor.entries()
                 if end:
@@ -113,7 +126,12 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if bag is not None:
             bag.drain(executor)
         res = collector.result
+        graph_info["unrecorded_states"] = int(collector.record.unrecorded)
         res.summary["graph"] = graph_info      # real time: the figures are in res.summary["realtime"]
+        if schedule.faults:
+            log = collector.record.log
+            err = [float(np.linalg.norm(a - b)) for a, b in zip(log.tip, log.target)]
+            res.summary["faults"] = fault_summary(schedule.applied, collector.statuses, log.t, err, t0_wall=wall0)
         if supervisor is not None:
             res.summary["supervision"] = {"respawn": bool(options.respawn), "respawn_delay_s": options.respawn_delay,
                                           "respawn_max_retries": options.respawn_max_retries,

@@ -33,6 +33,7 @@ class GraphOptions:
         simulator's exit ends the run whatever this says (:class:`~octo_ros.policy.RespawnPolicy`).
     :ivar respawn_delay: wall seconds between the exit and the new start (``respawn_delay``).
     :ivar respawn_max_retries: respawns per node over the run (< 0: no limit).
+    :ivar faults: :class:`~octo_ros.policy.faults.Fault` list injected at their simulated times (processes).
     :ivar fork: processes: fork the node processes from a server that imported the modules once (fast
         start-up, :mod:`octo_ros.launch.child`); False: each is a new ``python -m octo_ros.nodes.X``.
     """
@@ -53,3 +54,4 @@ class GraphOptions:
     respawn_delay: float = 0.5
     respawn_max_retries: int = 5
     fork: bool = True
+    faults: list = field(default_factory=list)

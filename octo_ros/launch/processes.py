@@ -115,6 +115,29 @@ class Supervisor:
         self.down = set()                # nodes whose process has exited and is not running again
         self.events = []                 # the run's supervision record (summary.json)
 
+    def act(self, what: str, node: str) -> str:
+        """A fault on ``node``'s process: "kill" (SIGKILL; the respawn policy then decides), "stop" (SIGSTOP),
+        "cont" (SIGCONT) or "restart" (start it again if it is down); returns one line on what was done."""
+        entry = self.procs.get(node)
+        if entry is None:
+            return f"{node}: no such node process"
+        p = entry[0]
+        if what == "restart":
+            if node not in self.down and p.poll() is None:
+                return f"{node} is running: nothing to restart"
+            self.policy.pending.pop(node, None)
+            (new,) = spawn(self.params, self.options, names=[node])
+            self.procs[node] = (new[1], new[2])
+            self.down.discard(node)
+            self.report("OK", f"node process {node} restarted (pid {new[1].pid})",
+                        {"node": node, "action": "restarted", "pid": new[1].pid})
+            return f"{node} restarted"
+        if p.poll() is not None:
+            return f"{node} is not running: nothing to {what}"
+        sig = {"kill": signal.SIGKILL, "stop": signal.SIGSTOP, "cont": signal.SIGCONT}[what]
+        p.send_signal(sig)
+        return f"{node}: {sig.name} sent"
+
     def entries(self):
         """[(name, Popen, log path)] of the current processes (for :func:`stop_children`)."""
         return [(n, p, log) for n, (p, log) in self.procs.items()]
@@ -176,6 +199,7 @@ def stop_children(procs, quick=False, timeout=10.0):
     for _, p, _ in procs:
         if p.poll() is None:
             try:
+                p.send_signal(signal.SIGCONT)     # a process stopped by a freeze fault must run to end
                 p.send_signal(signal.SIGINT)
             except OSError:
                 pass

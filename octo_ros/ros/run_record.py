@@ -90,6 +90,7 @@ class RunRebuilder:
             f"{base}/controller/path": self.on_path,
         }
         self.pending: dict = {}           # stamp ns -> {"tip", "chain", "target", "ctrl", "sim"}
+        self.unrecorded = 0               # lock-step: states passed over, some part of them never published
         self.sim_fail: dict = {}          # stamp ns -> (reason, segment)
         self.sim_clamped: dict = {}       # stamp ns -> cumulative clamped leg-steps
         self.sim_realtime: dict = {}      # the simulator's newest real-time figures (rt_* of its report)
@@ -190,11 +191,14 @@ class RunRebuilder:
             if not ready:
                 break
             first = min(self.pending)
-            ns = first if self._complete(self.pending[first]) else (min(ready) if self.realtime else None)
-            if ns is None:
-                break
+            # every part of a state comes from one writer each, in order: once a later state is complete, an
+            # earlier incomplete one never will be (real time: a state the controller did not answer; lock-step:
+            # a state whose distal chain was never published, as when segment N was bridged by the controller)
+            ns = first if self._complete(self.pending[first]) else min(ready)
             for old in [s for s in self.pending if s < ns]:
-                del self.pending[old]  # real-time: states the controller did not answer
+                del self.pending[old]
+                if not self.realtime:
+                    self.unrecorded += 1
             self._record(ns, self.pending.pop(ns))
         if not self.finished and self.last_ns in self.sim_fail and self.last_step is not None:
             reason, seg = self.sim_fail[self.last_ns]
