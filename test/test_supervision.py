@@ -143,9 +143,60 @@ def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_pa
 def test_fault_arguments_are_checked_in_one_line(tmp_path, ros_subprocess_env):
     base = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--no-output", "--quiet"]
     for extra, words in ((["--processes", "--fault", "kill:segment_09@1"], "segment_01..segment_04"),
-                         (["--fault", "kill:segment_02@1"], "add --processes"),
+                         (["--fault", "kill:segment_02@1+1"], "takes no duration"),
                          (["--processes", "--fault", "freeze:segment_02@1"], "needs a duration")):
         p = subprocess.run(base + extra, capture_output=True, text=True, timeout=60, env=ros_subprocess_env)
         assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
         (line,) = p.stderr.splitlines()
         assert line.startswith("launch_arm: error: argument --fault: ") and words in line, line
+
+
+# --------------------------------------------------------------------------- in one process
+
+def test_faults_in_one_process(tmp_path, ros_subprocess_env):
+    """The same faults with every node in the launcher's process: kill destroys the node (re-created after the
+    respawn delay), freeze takes it off the executor; each is detected by its neighbours and the run converges."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--controller", "tracking",
+           "--duration", "6", "--dt", "0.01", "--output", str(out), "--on-segment-loss", "continue",
+           "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.0+1.0"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ros_subprocess_env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "segment_02 destroyed" in p.stderr and "node segment_02 respawned (created again in this process)" \
+        in p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    kill, freeze = summary["faults"]
+    assert kill["applied_s"] == 1.5 and freeze["applied_s"] == 3.0 and freeze["ended_s"] == 4.0   # to the step
+    for row, neighbours in ((kill, {"segment_01", "segment_03"}), (freeze, {"segment_02", "segment_04"})):
+        assert neighbours <= {d["by"] for d in row["detected"]}, row["detected"]
+        assert row["resumed_s"] is not None
+    (ev,) = summary["supervision"]["exits"]
+    assert ev["node"] == "segment_02" and ev["action"] == "respawn" and "respawned_wall_s" in ev
+    assert summary["converged"] is True
+
+
+def test_a_node_that_raises_is_destroyed_reported_and_created_again(monkeypatch):
+    """In one process, a callback that raises (here segment 2's joint state at t = 1 s, once) does not end the
+    run: that node is destroyed, reported in one line and created again; the run goes on to the end."""
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.launch import GraphOptions, run_graph
+    from octo_ros.nodes.segment import SegmentNode
+
+    original = SegmentNode._on_joint
+    raised = []
+
+    def flaky(self, data):
+        if self.index == 2 and not raised and self.stamp_ns >= 1_000_000_000:
+            raised.append(self.stamp_ns)
+            raise RuntimeError("a bug in segment 2's callback")
+        return original(self, data)
+
+    monkeypatch.setattr(SegmentNode, "_on_joint", flaky)
+    s = settings_from_args(build_parser("t", "").parse_args(
+        ["--segments", "4", "--controller", "tracking", "--duration", "3", "--dt", "0.01", "--no-output"]))
+    res = run_graph(s, GraphOptions(extra={"controller": {"on_segment_loss": "continue"}}, quiet=True))
+    assert raised
+    (ev,) = res.summary["supervision"]["exits"]
+    assert ev["node"] == "segment_02" and ev["how"] == "raised RuntimeError: a bug in segment 2's callback"
+    assert ev["action"] == "respawn" and "respawned_wall_s" in ev
+    assert res.summary["sim_time_s"] >= 3.0 and res.converged

@@ -47,7 +47,7 @@ def _parser():
                    help="rclpy executor: events (rclpy.experimental.EventsExecutor, measured fastest) or single "
                         "(SingleThreadedExecutor)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node and topic")
-    sup = p.add_argument_group("supervision (--processes)")
+    sup = p.add_argument_group("supervision and faults")
     sup.add_argument("--no-respawn", action="store_false", dest="respawn",
                      help="leave a node process that exits dead (default: respawn it, as ros2 launch's respawn; "
                           "the simulator's exit always ends the run)")
@@ -102,8 +102,6 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         faults = [parse_fault(text, s.arm.N) for text in args.fault]
     except ValueError as exc:
         raise UserError(f"argument --fault: {exc}") from None
-    if faults and not args.processes:
-        raise UserError("argument --fault: faults act on node processes: add --processes (not yet in one process)")
     progress = None if s.quiet else progress_printer(sys.stderr)
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
     options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,

@@ -28,7 +28,7 @@ from rclpy.logging import LoggingSeverity
 from rclpy.signals import SignalHandlerOptions
 
 from octo_ros.launch.collector import make_collector
-from octo_ros.launch.inprocess import build_nodes
+from octo_ros.launch.inprocess import InProcessSupervisor, build_nodes
 from octo_ros.launch.options import GraphError, GraphOptions
 from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
@@ -97,6 +97,12 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         quiet_gc()                  # the graph is up: what was built until now is never collected again
         if sim is not None:
             sim.start()
+            supervisor = InProcessSupervisor({n.get_name(): n for n in made}, executor, params, options, context,
+                                             RespawnPolicy(options.respawn, options.respawn_delay,
+                                                           options.respawn_max_retries),
+                                             collector.report_launcher)
+            if options.quiet:
+                supervisor.on_new_node = lambda n: n.get_logger().set_level(LoggingSeverity.WARN)
         else:
             start_remote(executor, collector, options, stop)
             # from the first step on, a node process that exits is supervised (respawned, left dead, or the
@@ -112,7 +118,22 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                 raise KeyboardInterrupt
             # many callbacks per call: spin_once returns after every callback, and this loop's own checks
             # (the context, the future, the children) then cost ~5 % of a lock-step cycle
-            executor.spin_until_future_complete(collector.future, timeout_sec=0.02 if schedule.pending else 0.1)
+            soon = schedule.next_time is not None and schedule.next_time - collector.sim_time < 0.1
+            try:
+                if schedule.pending and sim is not None:
+                    # in one process the executor is never idle, so its spin timeouts do not come: one callback at
+                    # a time while a fault is to come, which also puts the fault at its very step
+                    executor.spin_once(timeout_sec=0.005)
+                else:
+                    executor.spin_until_future_complete(collector.future, timeout_sec=0.02 if soon else 0.1)
+            except Exception as exc:  # noqa: BLE001 - a node that raised is the supervisor's (in one process)
+                name = supervisor.node_of(exc) if isinstance(supervisor, InProcessSupervisor) else None
+                if name is None:
+                    raise
+                end = supervisor.raised(name, exc)
+                if end:
+                    collector.fail(end)
+                continue
             if supervisor is not None:
                 for action in schedule.due(collector.sim_time):
                     line = supervisor.act(action.what, action.node)

@@ -113,6 +113,11 @@ class FaultSchedule:
         self.applied.append((action, float(sim_t), float(wall_t)))
 
     @property
+    def next_time(self):
+        """Simulated time of the next action, s (None: none left)."""
+        return self._steps[0][0] if self._steps else None
+
+    @property
     def pending(self) -> int:
         """Actions still to come."""
         return len(self._steps)
