@@ -120,9 +120,9 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             # (the context, the future, the children) then cost ~5 % of a lock-step cycle
             soon = schedule.next_time is not None and schedule.next_time - collector.sim_time < 0.1
             try:
-                if schedule.pending and sim is not None:
+                if sim is not None and (schedule.pending or supervisor.policy.pending):
                     # in one process the executor is never idle, so its spin timeouts do not come: one callback at
-                    # a time while a fault is to come, which also puts the fault at its very step
+                    # a time while a fault or a respawn is to come, which also puts a fault at its very step
                     executor.spin_once(timeout_sec=0.005)
                 else:
                     executor.spin_until_future_complete(collector.future, timeout_sec=0.02 if soon else 0.1)
