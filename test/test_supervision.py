@@ -200,3 +200,39 @@ def test_a_node_that_raises_is_destroyed_reported_and_created_again(monkeypatch)
     assert ev["node"] == "segment_02" and ev["how"] == "raised RuntimeError: a bug in segment 2's callback"
     assert ev["action"] == "respawn" and "respawned_wall_s" in ev
     assert res.summary["sim_time_s"] >= 3.0 and res.converged
+
+
+# --------------------------------------------------------------------------- a run split over launchers
+
+def test_a_run_split_over_two_launchers_is_recorded_as_one(tmp_path, ros_subprocess_env):
+    """Two launchers on one machine and one ROS domain, as on two hosts: one runs the segments, the other the
+    simulator, the controller and the camera with the collector; the run starts once every endpoint is
+    matched, is recorded once and converges; the serving launcher ends when the run has ended."""
+    base = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--controller", "tracking",
+            "--duration", "3", "--dt", "0.01"]
+    segs = subprocess.Popen(base + ["--nodes", "segments", "--no-output"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=ros_subprocess_env)
+    try:
+        rest = subprocess.run(base + ["--nodes", "simulator,controller,tip_vision", "--processes", "--output",
+                                      str(tmp_path / "run")], capture_output=True, text=True, timeout=300,
+                              env=ros_subprocess_env)
+        out, err = segs.communicate(timeout=120)
+    finally:
+        if segs.poll() is None:
+            segs.kill()
+    assert rest.returncode == 0, rest.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["converged"] is True and summary["steps"] > 300
+    assert summary["graph"]["hosted"] == ["simulator", "tip_vision", "controller"]
+    assert segs.returncode == 0, err[-2000:]
+    assert err.strip().splitlines()[-1] == ("launch_arm: served segment_01, segment_02, segment_03, segment_04: the "
+                                            "simulator has been silent for 5 s: its run has ended")
+
+
+def test_nodes_argument_is_checked_in_one_line(ros_subprocess_env):
+    p = subprocess.run([sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--nodes",
+                        "segments,segment_07", "--no-output"], capture_output=True, text=True, timeout=60,
+                       env=ros_subprocess_env)
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    (line,) = p.stderr.splitlines()
+    assert line.startswith("launch_arm: error: argument --nodes: 'segment_07' is not a node of this arm")

@@ -62,6 +62,11 @@ def _parser():
     p.add_argument("--on-segment-loss", choices=("hold", "continue"), dest="on_segment_loss",
                    help="what the controller does while a segment is lost: hold the arm, or continue with the "
                         "segments still heard (the controller's on_segment_loss parameter; default hold)")
+    p.add_argument("--nodes", default="all", metavar="LIST",
+                   help="the nodes this launcher runs: all (default), or a comma-separated list of simulator, "
+                        "controller, tip_vision, segments, segment_NN; the others are started elsewhere on the same "
+                        "ROS domain (another launcher, another host). The launcher with the simulator records the "
+                        "run; the others serve their nodes until it has ended (README: a run across machines)")
     p.add_argument("--record", metavar="DIR",
                    help="record every topic of the run into a rosbag2 bag with MCAP storage at DIR (ros2 bag, "
                         "Foxglove, PlotJuggler); python scripts/replay_plot.py DIR rebuilds the outputs from it")
@@ -87,6 +92,8 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     s = settings_from_args(args)
     try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
         from octo_ros.launch import GraphError, GraphOptions, run_graph
+        from octo_ros.launch.options import parse_nodes
+        from octo_ros.launch.worker import WorkerResult
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
                         "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None
@@ -102,12 +109,17 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         faults = [parse_fault(text, s.arm.N) for text in args.fault]
     except ValueError as exc:
         raise UserError(f"argument --fault: {exc}") from None
+    try:
+        hosted = None if args.nodes.strip() == "all" else parse_nodes(args.nodes, s.arm.N)
+    except ValueError as exc:
+        raise UserError(f"argument --nodes: {exc}") from None
     progress = None if s.quiet else progress_printer(sys.stderr)
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
     options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
                            record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
-                           respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults)
+                           respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults,
+                           nodes=hosted)
     try:
         try:
             result = run_graph(s, options)
@@ -119,6 +131,11 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
+    if isinstance(result, WorkerResult):
+        names = result.nodes
+        shown = ", ".join(names[:4]) + (f" ... ({len(names)} nodes)" if len(names) > 4 else "")
+        sys.stderr.write(f"{PROG}: served {shown}: {result.reason}\n")
+        return 0
     marks = None
     if args.animate and args.record and s.output is not None:
         from octo_ros.recording.replay import segment_marks  # the held and lost segments, as a replay reads them

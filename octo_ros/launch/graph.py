@@ -34,6 +34,7 @@ from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
 from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.spin import spin_until
+from octo_ros.launch.worker import serve
 from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
 from octo_ros.recording.recorder import add_recorder, run_info_dict
@@ -48,7 +49,9 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     :param settings: :class:`octo_ros.cli.common.RunSettings` (arm, trajectory, controller_config, limits,
         dt, time_limit, info, values).
     :param options: :class:`GraphOptions`.
-    :return: an :class:`octo_ros.sim.RunResult` (summary of DESIGN.md section 4 plus ``graph`` details).
+    :return: an :class:`octo_ros.sim.RunResult` (summary of DESIGN.md section 4 plus ``graph`` details), or
+        a :class:`~octo_ros.launch.worker.WorkerResult` when ``options.nodes`` leaves the simulator (and the
+        record) to another launcher.
     :raises GraphError: the graph did not come up or a node process died.
     :raises KeyboardInterrupt: on Ctrl-C, after every node was destroyed and every child ended.
     """
@@ -70,16 +73,20 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     graph_info = {"mode": "processes" if options.processes else "in-process",
                   "timing": "realtime" if options.realtime else "lockstep",
                   "executor": options.executor, "namespace": options.namespace, "nodes": len(params)}
+    hosted = [n for n in params if options.nodes is None or n in options.nodes]
+    graph_info["hosted"] = "all" if len(hosted) == len(params) else hosted
     try:
         executor = make_executor(options.executor, context)
+        if "simulator" not in hosted:
+            return serve(params, hosted, options, context, executor, stop)
         collector = make_collector(settings, options, context)
         nodes.append(collector)
         executor.add_node(collector)
         if options.processes:
-            procs = spawn(params, options)
+            procs = spawn(params, options, names=hosted)
             sim = None
         else:
-            made = build_nodes(params, options, context)
+            made = build_nodes(params, options, context, names=hosted)
             sim = made[0]
             for n in made:
                 nodes.append(n)

@@ -24,13 +24,15 @@ def build_node(name, params, options, context):
     return cls(parameter_overrides=to_parameters(vals), **kw)
 
 
-def build_nodes(params, options, context):
-    """Every node of the graph in one context: [simulator, segment_01 .. segment_NN, tip_vision, controller].
+def build_nodes(params, options, context, names=None):
+    """The nodes of the graph in one context, in the order simulator, segment_01 .. segment_NN, tip_vision,
+    controller.
 
     :param params: :func:`node_parameters`.  :param options: :class:`GraphOptions` (namespace).
+    :param names: the nodes to build (default every node).
     """
-    names = ["simulator"] + [n for n in params if n.startswith("segment_")] + ["tip_vision", "controller"]
-    return [build_node(n, params, options, context) for n in names]
+    order = ["simulator"] + [n for n in params if n.startswith("segment_")] + ["tip_vision", "controller"]
+    return [build_node(n, params, options, context) for n in order if names is None or n in names]
 
 
 class InProcessSupervisor:

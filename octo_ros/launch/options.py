@@ -6,7 +6,7 @@ from typing import Callable, Optional
 
 from octo_ros.ros.names import DEFAULT_NAMESPACE
 
-__all__ = ["GraphError", "GraphOptions"]
+__all__ = ["GraphError", "GraphOptions", "parse_nodes"]
 
 
 class GraphError(RuntimeError):
@@ -34,6 +34,9 @@ class GraphOptions:
     :ivar respawn_delay: wall seconds between the exit and the new start (``respawn_delay``).
     :ivar respawn_max_retries: respawns per node over the run (< 0: no limit).
     :ivar faults: :class:`~octo_ros.policy.faults.Fault` list injected at their simulated times (processes).
+    :ivar nodes: the nodes this launcher runs (None: every node); the others are started elsewhere on the same
+        ROS domain (another launcher, ``ros2 run``, another host). The launcher that runs the simulator hosts
+        the collector and records the run; one without it serves its nodes until the run has ended.
     :ivar fork: processes: fork the node processes from a server that imported the modules once (fast
         start-up, :mod:`octo_ros.launch.child`); False: each is a new ``python -m octo_ros.nodes.X``.
     """
@@ -54,4 +57,28 @@ class GraphOptions:
     respawn_delay: float = 0.5
     respawn_max_retries: int = 5
     fork: bool = True
+    nodes: Optional[list] = None
     faults: list = field(default_factory=list)
+
+
+def parse_nodes(text: str, segments: int) -> list:
+    """The node names of a ``--nodes`` list: ``all``, or comma-separated ``simulator``, ``controller``,
+    ``tip_vision``, ``segments`` (every segment) and ``segment_NN``.
+
+    :raises ValueError: one line naming the item that is not a node of this arm.
+    """
+    every = ["simulator"] + [f"segment_{i:02d}" for i in range(1, segments + 1)] + ["tip_vision", "controller"]
+    chosen = set()
+    for item in [x.strip() for x in str(text).split(",") if x.strip()]:
+        if item == "all":
+            chosen.update(every)
+        elif item == "segments":
+            chosen.update(n for n in every if n.startswith("segment_"))
+        elif item in every:
+            chosen.add(item)
+        else:
+            raise ValueError(f"{item!r} is not a node of this arm; valid: all, simulator, controller, tip_vision, "
+                             f"segments, segment_01..segment_{segments:02d}")
+    if not chosen:
+        raise ValueError(f"{text!r} names no node")
+    return [n for n in every if n in chosen]
