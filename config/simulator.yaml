@@ -20,4 +20,5 @@
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)
     diagnostics_period: 0.1  # Simulated seconds between /diagnostics reports (0: every step, as the launcher's run collector needs; warnings and errors are always sent). (>= 0)
+    commander: "controller"  # The node whose leg commands the simulator accepts (its name in the simulator's namespace, or an absolute /ns/name); commands of any other sender are refused and reported. Set at run time to hand over (the node must be publishing the command topics).
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

@@ -392,9 +392,12 @@ def _joint_state(ns, names, position=(), velocity=()):
     return m
 
 
-def _trajectory(ns, names, points, step_ns=5_000_000):
-    """A leg command: JointTrajectory stamped ``ns``, point h (positions, velocities) at (h + 1) step."""
+def _trajectory(ns, names, points, step_ns=5_000_000, sender="/octo/controller"):
+    """A leg command: JointTrajectory stamped ``ns``, point h (positions, velocities) at (h + 1) step, naming
+    ``sender`` in header.frame_id (default the commander, so that the checks behind the simulator's ownership
+    check, octo_ros.policy.commander, see it)."""
     m = JointTrajectory(joint_names=list(names))
+    m.header.frame_id = sender
     m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(ns), 10**9)
     for h, (pos, vel) in enumerate(points):
         pt = JointTrajectoryPoint(positions=[float(v) for v in pos], velocities=[float(v) for v in vel])
@@ -665,12 +668,12 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
     dt, N = 0.01, 4
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
         Parameter(k, value=v) for k, v in {"arm.segments": N, "dt": dt, "autostart": False, "trajectory": "reach",
-                                           "diagnostics_period": 0.0}.items()])
+                                           "diagnostics_period": 0.0, "commander": "rogue_controller"}.items()])
     io = Node("rogue_controller", namespace="/octo", context=ros_context)
     obs = Observer(ros_context, N)
     pubs = [io.create_publisher(JointTrajectory, segment_topic(i, "leg_velocity_cmd"), state_qos())
             for i in range(1, 5)]
-    blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, 5)]
+    blobs = [joint_names_blob(leg_joint_names(i), io.get_fully_qualified_name()) for i in range(1, 5)]
     dt_ns = int(dt * 1e9)
 
     def answer(data):

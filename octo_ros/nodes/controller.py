@@ -47,6 +47,12 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   it answered in its first :data:`DT_CHECK_STATES` were not ``controller.dt`` apart, it says so (one
   warning, ``dt_problem`` in every later report, WARN) and goes on.
 
+Its leg commands carry its fully qualified node name in ``header.frame_id``: the simulator accepts commands
+from one commander only (its ``commander`` parameter, :mod:`octo_ros.policy.commander`). Once a second, every
+``COMMAND_TOPICS_CHECK`` wall s, the controller counts the publishers of its command topics (graph); when
+another node publishes there too it says so, naming it (a warning and ``<node>/commands`` on /diagnostics,
+WARN), and again (OK) when it is gone.
+
 Bad input (:mod:`octo_ros.ros.guard`): a chain of the wrong length or frame, with a NaN (other than a
 gap) or a non-unit quaternion, a tip pose with NaN, a non-unit quaternion or another frame than ``world``,
 a stamp from the past (older than the newest on its stream) or the future (``stamp_tolerance`` ahead of
@@ -120,6 +126,8 @@ __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "main"]
 
 #: States answered before the controller judges whether they come ``controller.dt`` apart.
 DT_CHECK_STATES = 20
+#: Wall seconds between two looks at the publishers of the controller's command topics (graph queries).
+COMMAND_TOPICS_CHECK = 1.0
 
 #: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.spec.settings).
 CONTROLLER_NODE_SPECS = [
@@ -189,7 +197,9 @@ class ControllerNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record)
         self._sub_chain = self.create_subscription(PoseArray, segment_topic(N, "chain"), self._on_chain, qos,
                                                    raw=True)
-        self._blobs = [joint_names_blob(leg_joint_names(i)) for i in range(1, N + 1)]
+        # the commands name their sender (header.frame_id): the simulator obeys its commander only
+        me = self.get_fully_qualified_name()
+        self._blobs = [joint_names_blob(leg_joint_names(i), me) for i in range(1, N + 1)]
         self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos, raw=True)
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
         if self.realtime:   # the simulator's time now, for the tick a command will act at (_act_ns)
@@ -208,6 +218,8 @@ class ControllerNode(Node):
         self._lost_changed = False
         self._hold_why = ""
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
+        self._cmd_publishers = None      # (publisher count per command topic, the other publishers' names)
+        self._cmd_watch = self.create_timer(COMMAND_TOPICS_CHECK, self._watch_command_topics, clock=self._steady)
         self._answered_ns = -1           # stamp of the last state answered
         self._answer = None              # the messages of that answer, for resends
         self._dwell_sent = 0
@@ -486,6 +498,33 @@ class ControllerNode(Node):
                                       f"its for {event[1]:.2f} s; using it with a gap at {segment_name(N)}")
             if event[2] is not None and event[2][0] > self._answered_ns:
                 self._store_chain(event[2][0], *event[2][1])
+
+    def _watch_command_topics(self):
+        """Every COMMAND_TOPICS_CHECK wall s: another node publishing on this controller's command topics is
+        said when it appears and when it is gone (the graph is asked for names only when a count changed)."""
+        counts = tuple(self.count_publishers(pub.topic_name) for pub in self._pub_cmd)
+        if self._cmd_publishers is not None and counts == self._cmd_publishers[0]:
+            return
+        me = self.get_fully_qualified_name()
+        others = sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for pub, n in zip(self._pub_cmd, counts)
+                         if n > 1 for e in self.get_publishers_info_by_topic(pub.topic_name)} - {me})
+        before = self._cmd_publishers[1] if self._cmd_publishers is not None else []
+        self._cmd_publishers = (counts, others)
+        if others == before:
+            return
+        topics = sum(n > 1 for n in counts)
+        if others:
+            text = (f"{', '.join(others)} publish(es) on {topics} of my {len(counts)} command topics "
+                    f"(segment_NN/leg_velocity_cmd) too; the simulator obeys its commander only")
+            self.get_logger().warning(text)
+            level = diag.WARN
+        else:
+            text = f"no other publisher on my command topics any more (before: {', '.join(before)})"
+            self.get_logger().info(text)
+            level = diag.OK
+        st = diag.status(f"{self.get_name()}/commands", self.get_name(), level, text,
+                         {"others": others, "topics": int(topics)})
+        self._pub_diag.publish(diag.array(max(self._answered_ns, 0), st))
 
     # ------------------------------------------------------------------ control
     def control(self, ns, chain, tip):

@@ -39,6 +39,18 @@ fewer than 2 poses, out of reach) are rejected, counted and reported as ``simula
 limits: a step that would is clamped (:class:`~octo_ros.sim.ArmSimulator`), counted in
 ``clamped_leg_steps`` and reported WARN (which leg, which limit) in the next report.
 
+One commander (:class:`~octo_ros.policy.CommandOwnership`): leg commands are accepted from one node, the
+``commander`` parameter (default: the namespace's ``controller``), as ros2_control lets one controller claim a
+command interface. The sender of a command is the node named in its ``header.frame_id`` (the controller writes
+its fully qualified name there; rclpy 7.1 hands a subscription no publisher gid, see the README's security
+section); a command naming another node, or none, is refused before its stamp is looked at (in lock-step it
+changes nothing, not even the stamp bookkeeping), counted, and reported as ``simulator/commands`` on
+/diagnostics (WARN, naming the sender; a sender that names nobody is named from the graph: the command topic's
+other publishers) once when the refusals start and once (OK, with the count) when they stop.
+``ros2 param set /octo/simulator commander controller_b`` hands over from the next command on (the new
+commander must be publishing the command topics, else the set is refused); it is logged and reported, and the
+old commander is refused from then on.
+
 It starts once its own endpoints are matched (``autostart``), or when ``simulator/start``
 (std_srvs/Trigger) is called.
 """
@@ -48,6 +60,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -59,7 +72,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.quaternion import matrix_pq, rotation_to_quaternion
-from octo_ros.policy import Condition, LockStepBarrier
+from octo_ros.policy import CommandOwnership, Condition, LockStepBarrier, resolve_node_name
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, ns_to_time
 from octo_ros.ros.executor import node_main
@@ -79,11 +92,18 @@ from octo_ros.ros.names import (
 from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec, declare
 from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
-from octo_ros.ros.wire import encode_joint_state, encode_pose_stamped, joint_names_blob
+from octo_ros.ros.wire import (
+    encode_joint_state,
+    encode_pose_stamped,
+    frame_id_blob,
+    header_frame_id,
+    joint_names_blob,
+)
 from octo_ros.sim import ArmSimulator, plate_radii
 from octo_ros.sim.realtime import RealTimeStats, TickSchedule
 from octo_ros.spec.settings import (
     ARM_SPECS,
+    COMMANDER_SPEC,
     LIMIT_SPECS,
     TIMING_SPECS,
     arm_from,
@@ -114,9 +134,13 @@ SIMULATOR_SPECS = [
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
+    COMMANDER_SPEC,
     STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
+
+#: Wall seconds without a refused command of a sender before its refusal is reported as ended.
+REFUSAL_QUIET = 1.0
 
 
 def _color(r, g, b, a=1.0):
@@ -201,6 +225,12 @@ class SimulatorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._names = [leg_joint_names(i) for i in range(1, N + 1)]
         self._blobs = [joint_names_blob(n) for n in self._names]
+        try:
+            self.ownership = CommandOwnership(values["commander"], self.get_namespace(), quiet_after=REFUSAL_QUIET)
+        except ValueError as exc:
+            raise ValueError(f"{self.get_fully_qualified_name()}: parameter commander: {exc}") from None
+        self._set_commander_bytes()
+        self._publishers_seen = {}          # command topic -> (publisher count, node names): names unnamed senders
         self._subs = [self.create_subscription(JointTrajectory, segment_topic(i, "leg_velocity_cmd"),
                                                lambda data, i=i: self._on_command(i, data), qos, raw=True)
                       for i in range(1, N + 1)]
@@ -245,9 +275,13 @@ class SimulatorNode(Node):
                 float(values["command_timeout"]) > 0)
             self._watchdog = self.create_timer(max(0.01, 0.25 * min(periods)), self._check_resend,
                                                clock=self._steady)
+        self._own_timer = self.create_timer(0.25, self._watch_refusals, clock=self._steady)
+        self.add_on_set_parameters_callback(self._check_commander)
+        self.add_post_set_parameters_callback(self._apply_commander)
         wait = "waiting for the graph" if values["autostart"] else "waiting for simulator/start"
         self.get_logger().info(f"{N} segments, dt = {self.dt:g} s, "
-                               f"{'real-time' if self.realtime else 'lock-step'}; {wait}")
+                               f"{'real-time' if self.realtime else 'lock-step'}, commands from "
+                               f"{self.ownership.commander}; {wait}")
 
     # ------------------------------------------------------------------ start
     @property
@@ -416,7 +450,13 @@ class SimulatorNode(Node):
     def _on_command(self, i, data):
         """A leg command of segment i (serialized trajectory_msgs/JointTrajectory): H set-points with their
         feed-forward rates, point h for header.stamp + time_from_start_h (m, m/s)."""
-        ns, times_ns, pos, vel, reason = trajectory_values(data, self._blobs[i - 1], self._names[i - 1])
+        ns, times_ns, pos, vel, reason = trajectory_values(data, self._cmd_blobs[i - 1], self._names[i - 1])
+        if reason is None and not data.startswith(self._claim, 12):
+            # not the commander's name after the stamp (or another encoding): who sent it?
+            sender = self._sender_of(i, data)
+            if sender != self.ownership.commander:
+                self._refuse(i, sender)
+                return
         if reason is None:
             verdict = self._stamps.check(i, ns)
             if verdict not in (NEW, SAME):
@@ -438,6 +478,94 @@ class SimulatorNode(Node):
             return                      # an answer to an earlier state
         if self.barrier.offer(i - 1, command):
             self._step_lockstep()
+
+    # ------------------------------------------------------------------ the commander
+    def _set_commander_bytes(self):
+        """The commander's name as it follows the stamp of its commands, and its per-segment decode blobs."""
+        who = self.ownership.commander
+        self._claim = frame_id_blob(who)
+        self._cmd_blobs = [joint_names_blob(n, who) for n in self._names]
+
+    def _publisher_names(self, topic):
+        """Fully qualified names of the nodes publishing ``topic``; the graph is asked again only when the
+        topic's publisher count changed."""
+        n = self.count_publishers(topic)
+        seen = self._publishers_seen.get(topic)
+        if seen is None or seen[0] != n:
+            names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in self.get_publishers_info_by_topic(topic)]
+            seen = self._publishers_seen[topic] = (n, names)
+        return seen[1]
+
+    def _sender_of(self, i, data):
+        """The node that sent a command of segment ``i``: the name in its header.frame_id; for a command that
+        names nobody, the other publishers of the topic (graph) as one text."""
+        try:
+            name = header_frame_id(data, JointTrajectory)
+        except Exception:  # noqa: BLE001 - an undecodable header names nobody
+            name = ""
+        if name:
+            return name
+        others = self.ownership.others(self._publisher_names(self._subs[i - 1].topic_name))
+        which = ("publisher unknown" if not others else others[0] if len(others) == 1
+                 else f"one of {', '.join(others)}")
+        return f"a sender that names no node ({which})"
+
+    def _refuse(self, i, sender):
+        """A command of segment ``i`` from ``sender`` (not the commander): counted; reported when the refusals
+        of that sender start."""
+        topic = self._subs[i - 1].topic_name
+        event = self.ownership.refuse(sender, topic, self._steady.now().nanoseconds * 1e-9)
+        if event is not None:
+            text = event.text(self.ownership.commander)
+            self.get_logger().warning(f"t = {self.sim.t:g} s: {text}")
+            self._report_commands(diag.WARN, f"step {self.sim.k}: {text}", sender)
+
+    def _watch_refusals(self):
+        """Every 0.25 wall s: the senders refused but silent for REFUSAL_QUIET s are reported as ended."""
+        for event in self.ownership.expire(self._steady.now().nanoseconds * 1e-9):
+            text = event.text(self.ownership.commander)
+            self.get_logger().info(f"t = {self.sim.t:g} s: {text}")
+            self._report_commands(diag.OK, f"step {self.sim.k}: {text}", event.sender)
+
+    def _report_commands(self, level, message, sender=""):
+        own = self.ownership
+        st = diag.status("simulator/commands", "simulator", level, message, {
+            "step": self.sim.k, "commander": own.commander, "sender": sender,
+            "refused": int(own.refused.get(sender, 0)), "refused_total": int(own.total),
+            "refusing": own.refusing})
+        self._pub_diag.publish(diag.array(self.state_ns, st))
+
+    def _check_commander(self, params):
+        """On-set: a new commander must be a node name and must be publishing every command topic."""
+        for p in params:
+            if p.name != "commander":
+                continue
+            try:
+                new = resolve_node_name(p.value, self.get_namespace())
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=f"parameter commander: {exc}")
+            if new != self.ownership.commander:
+                silent = [sub.topic_name for sub in self._subs if new not in self._publisher_names(sub.topic_name)]
+                if silent:
+                    return SetParametersResult(successful=False, reason=(
+                        f"parameter commander: {new} does not publish {silent[0]}"
+                        f"{f' (nor {len(silent) - 1} other command topics)' if len(silent) > 1 else ''}; "
+                        "start it first"))
+        return SetParametersResult(successful=True)
+
+    def _apply_commander(self, params):
+        """Post-set: hand over to the new commander (from its next command on), logged and reported."""
+        for p in params:
+            if p.name != "commander":
+                continue
+            old, new = self.ownership.hand_over(p.value)
+            if old == new:
+                continue
+            self._set_commander_bytes()
+            self._stamps.forget()            # the new commander's stream of stamps starts now
+            text = f"step {self.sim.k}: commander handed over from {old} to {new}; {old} is refused from now on"
+            self.get_logger().info(f"t = {self.sim.t:g} s: {text}")
+            self._report_commands(diag.OK, text, new)
 
     def _give(self, commands):
         """Hand commands to the actuators, one call per distinct set of point times (usually one for all).

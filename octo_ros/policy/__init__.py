@@ -6,13 +6,16 @@
 - :mod:`.watchdog`: a target out of reach within the leg limits; states at another step than ``dt``.
 - :mod:`.barrier`: the simulator's lock-step barrier (one command per segment per state, lost segments).
 - :mod:`.conditions`: a condition reported when it starts and when it ends, with a count, never per step.
+- :mod:`.commander`: the simulator's one commander at a time (the other senders refused, counted, reported).
 """
 from octo_ros.policy.barrier import LockStepBarrier
 from octo_ros.policy.bypass import ChainBypass
+from octo_ros.policy.commander import CommandOwnership, RefusalEvent, resolve_node_name
 from octo_ros.policy.conditions import Condition, ConditionEvent
 from octo_ros.policy.pairing import Pairing, StampPairing
 from octo_ros.policy.segment_loss import LossVerdict, SegmentLossPolicy
 from octo_ros.policy.watchdog import LimitWatch, StepCheck
 
-__all__ = ["ChainBypass", "Condition", "ConditionEvent", "LockStepBarrier", "Pairing", "StampPairing", "LossVerdict",
+__all__ = ["ChainBypass", "CommandOwnership", "RefusalEvent", "resolve_node_name",
+           "Condition", "ConditionEvent", "LockStepBarrier", "Pairing", "StampPairing", "LossVerdict",
            "SegmentLossPolicy", "LimitWatch", "StepCheck"]

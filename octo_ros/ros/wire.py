@@ -23,7 +23,8 @@ import numpy as np
 
 __all__ = [
     "decode_clock", "pose_row_problem", "pose_stamped_problem",
-    "joint_names_blob", "encode_joint_state", "decode_joint_state", "decode_leg_values",
+    "joint_names_blob", "frame_id_blob", "header_frame_id", "encode_joint_state", "decode_joint_state",
+    "decode_leg_values",
     "encode_joint_trajectory", "decode_joint_trajectory", "decode_trajectory_values",
     "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
     "encode_pose_array", "decode_pose_array", "chain_append", "chain_header",
@@ -146,14 +147,33 @@ def encode_joint_state(stamp_ns: int, names_blob: bytes, position=None, velocity
     return bytes(out.b)
 
 
-def joint_names_blob(names) -> bytes:
-    """The CDR bytes of an empty frame_id and the name sequence of a JointState (for encode_joint_state)."""
+def joint_names_blob(names, frame_id: str = "") -> bytes:
+    """The CDR bytes of the header's frame_id (default empty) and the name sequence of a JointState or a
+    JointTrajectory (for encode_joint_state, encode_joint_trajectory)."""
     out = _Out(0)
-    out.string("")
+    out.string(frame_id)
     out.u32(len(names))
     for n in names:
         out.string(n)
     return bytes(out.b[12:])
+
+
+def frame_id_blob(frame_id: str) -> bytes:
+    """The CDR bytes of a header's frame_id string as they follow the stamp (offset 12) in a plain
+    little-endian payload: compare with ``data.startswith(blob, 12)`` (no decoding, no padding compared)."""
+    data = frame_id.encode() + b"\0"
+    return _U32.pack(len(data)) + data
+
+
+def header_frame_id(data: bytes, msg_type=None) -> str:
+    """The header.frame_id of a serialized message that starts with a std_msgs/Header (plain CDR read at
+    offset 12; another encoding is deserialized as ``msg_type``).
+
+    :raises Exception: on an undecodable payload.
+    """
+    if _plain_cdr(data):
+        return _In(data).string()
+    return _deserialize(data, msg_type).header.frame_id
 
 
 def decode_joint_state(data: bytes):

@@ -39,6 +39,8 @@ from octo_ros.spec.params import ParamSpec, load_params_file
 __all__ = [
     "ARM_SPECS",
     "ALL_SPECS",
+    "COMMANDER_SPEC",
+    "DEFAULT_COMMANDER",
     "CONFIG_FILES",
     "CONTROLLER_SPECS",
     "LIMIT_SPECS",
@@ -110,6 +112,14 @@ TIMING_SPECS: list[ParamSpec] = [
               "came, and the controller predicts the tick its command acts at; false: lock-step (the simulator "
               "waits for every command; deterministic, equal to the ROS-free run).", read_only=True),
 ]
+
+#: The simulator's commander when none is given: the controller of the simulator's namespace.
+DEFAULT_COMMANDER = "controller"
+#: The one node whose leg commands the simulator accepts (octo_ros.policy.commander); set at run time to hand over.
+COMMANDER_SPEC = ParamSpec("commander", DEFAULT_COMMANDER, "The node whose leg commands the simulator accepts "
+                           "(its name in the simulator's namespace, or an absolute /ns/name); commands of any other "
+                           "sender are refused and reported. Set at run time to hand over (the node must be "
+                           "publishing the command topics).")
 
 LIMIT_SPECS: list[ParamSpec] = [
     ParamSpec("limits.l_min", _L.l_min, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
