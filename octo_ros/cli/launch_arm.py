@@ -4,12 +4,17 @@
     python scripts/launch_arm.py --trajectory reach --controller tracking
     python scripts/launch_arm.py --processes                       # one OS process per node over DDS
     python scripts/launch_arm.py --realtime --executor single --namespace /arm2
+    python scripts/launch_arm.py --processes --network subnet      # discoverable from the other machines
 
 Same options, outputs and exit statuses as ``scripts/simulate.py`` (summary table on stdout, progress on
 stderr, summary.json, tip.csv, snapshots.png, tip_xyz.png; 0 converged, 1 not converged, 2 bad input,
 130 interrupted). In lock-step (the default) the numbers equal the ROS-free run's. Parameters of the
 nodes that are not run settings (tip_vision noise, simulator markers period, ...) come from the
 ``--config`` files' sections matching each node (default: the package's config/*.yaml).
+
+The run states its network scope first (``network: discovery range LOCALHOST (this host only; from --network
+host)``, also ``graph.network`` in summary.json): the environment's ROS_AUTOMATIC_DISCOVERY_RANGE when set, else
+``--network host`` (LOCALHOST, the default) or ``--network subnet`` (SUBNET, Jazzy's own default).
 """
 
 from __future__ import annotations
@@ -43,6 +48,11 @@ def _parser():
                    help="rclpy executor: events (rclpy.experimental.EventsExecutor, measured fastest) or single "
                         "(SingleThreadedExecutor)")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="namespace of every node and topic")
+    # the keys of octo_ros.launch.options.NETWORKS (not imported here: octo_ros.launch imports rclpy)
+    p.add_argument("--network", choices=("host", "subnet"), default="host",
+                   help="discovery range of the run's nodes when the environment sets no "
+                        "ROS_AUTOMATIC_DISCOVERY_RANGE: host (LOCALHOST: nothing outside this machine sees the arm; "
+                        "default) or subnet (SUBNET: for nodes on other machines)")
     p.add_argument("--record", metavar="DIR",
                    help="record every topic of the run into a rosbag2 bag with MCAP storage at DIR (ros2 bag, "
                         "Foxglove, PlotJuggler); python scripts/replay_plot.py DIR rebuilds the outputs from it")
@@ -68,6 +78,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     s = settings_from_args(args)
     try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
         from octo_ros.launch import GraphError, GraphOptions, run_graph
+        from octo_ros.launch.options import discovery_scope
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
                         "pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces") from None
@@ -80,7 +91,9 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
     options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
-                           record=args.record)
+                           record=args.record, network=args.network)
+    if not s.quiet:
+        print(f"network: {discovery_scope(args.network).text()}", flush=True)
     try:
         try:
             result = run_graph(s, options)

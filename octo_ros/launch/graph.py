@@ -11,12 +11,19 @@ crossings) with :class:`~octo_ros.ros.run_record.RunRebuilder`, the code a bag r
 :func:`octo_ros.sim.summarize` gives the same summary. In lock-step mode the numbers
 equal the ROS-free run's (to round-off of the quaternions on the wire, far below 1e-9 m).
 
+Network scope: the nodes (this process's and the children) discover within the range of
+:func:`~octo_ros.launch.options.discovery_scope`: the environment's ROS_AUTOMATIC_DISCOVERY_RANGE when set,
+else LOCALHOST (``network="host"``, the default: a single-host run stays on the host) or SUBNET
+(``network="subnet"``, a run across machines); it is in ``summary["graph"]["network"]``.
+
 Start-up: the simulator is created with ``autostart: false``; the collector waits until every expected
 publisher/subscriber pair of the graph is discovered, then starts it (a direct call in-process, the
 ``simulator/start`` std_srvs/Trigger service across processes).
 """
 from __future__ import annotations
 
+import os
+from contextlib import contextmanager
 from typing import Optional
 
 import rclpy
@@ -26,7 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from octo_ros.launch.collector import make_collector
 from octo_ros.launch.inprocess import build_nodes
-from octo_ros.launch.options import GraphError, GraphOptions
+from octo_ros.launch.options import GraphError, GraphOptions, discovery_scope
 from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.processes import spawn, start_remote, stop_children
@@ -35,6 +42,21 @@ from octo_ros.recording.recorder import add_recorder, run_info_dict
 from octo_ros.ros.executor import StopFlag, make_executor, quiet_gc
 
 __all__ = ["run_graph"]
+
+
+@contextmanager
+def _environment(values):
+    """``os.environ`` with ``values`` set, restored afterwards (the launcher's own process is not changed)."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def run_graph(settings, options: Optional[GraphOptions] = None):
@@ -51,18 +73,21 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     if not options.namespace.startswith("/"):
         options.namespace = "/" + options.namespace
     params = node_parameters(settings, options)
+    scope = discovery_scope(options.network)     # raises ValueError on an unknown network
     context = rclpy.Context()
     stop = StopFlag().__enter__()
     # quiet: every logger of this process (nodes, collector, recorder) from its first line on, as
     # `--ros-args --log-level warn` does for a node run alone; the children get the same argument
     args = ["launch_arm"] + (["--ros-args", "--log-level", "warn"] if options.quiet else [])
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    with _environment(scope.env):       # rcl reads the discovery range when the context is initialised
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes, procs, executor = [], [], None
     interrupted = False
     bag = None
     graph_info = {"mode": "processes" if options.processes else "in-process",
                   "timing": "realtime" if options.realtime else "lockstep",
-                  "executor": options.executor, "namespace": options.namespace, "nodes": len(params)}
+                  "executor": options.executor, "namespace": options.namespace, "nodes": len(params),
+                  "network": scope.as_dict()}
     try:
         executor = make_executor(options.executor, context)
         collector = make_collector(settings, options, context)

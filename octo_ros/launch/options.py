@@ -1,12 +1,60 @@
-"""How a run of the node graph is asked for (:class:`GraphOptions`) and how it fails (:class:`GraphError`)."""
+"""How a run of the node graph is asked for (:class:`GraphOptions`), how far its discovery reaches
+(:func:`discovery_scope`) and how it fails (:class:`GraphError`)."""
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Callable, Mapping, NamedTuple, Optional
 
 from octo_ros.ros.names import DEFAULT_NAMESPACE
 
-__all__ = ["GraphError", "GraphOptions"]
+__all__ = ["DiscoveryScope", "GraphError", "GraphOptions", "NETWORKS", "discovery_scope"]
+
+#: ``--network``: ``host`` (discovery on this machine only, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) or
+#: ``subnet`` (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: Jazzy's default, for a graph split across machines).
+NETWORKS = {"host": "LOCALHOST", "subnet": "SUBNET"}
+_RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+class DiscoveryScope(NamedTuple):
+    """How far the run's nodes discover (DDS participants they can see and be seen by)."""
+
+    range: str      #: ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes: LOCALHOST, SUBNET, OFF or SYSTEM_DEFAULT
+    source: str     #: where it comes from: ``environment`` or ``--network host|subnet``
+    peers: str      #: ROS_STATIC_PEERS from the environment ("" if none)
+    env: dict       #: variables the launcher sets for its nodes (empty when the environment decides)
+
+    def text(self) -> str:
+        """One line for the run's header."""
+        where = {"LOCALHOST": "this host only", "SUBNET": "the local subnet", "OFF": "no automatic discovery",
+                 "SYSTEM_DEFAULT": "the middleware's default"}.get(self.range, "as the middleware reads it")
+        peers = f"; static peers {self.peers}" if self.peers else ""
+        return f"discovery range {self.range} ({where}; from {self.source}){peers}"
+
+    def as_dict(self) -> dict:
+        """The figures for summary.json."""
+        return {"discovery_range": self.range, "from": self.source, "static_peers": self.peers}
+
+
+def discovery_scope(network: str = "host", environ: Optional[Mapping[str, str]] = None) -> DiscoveryScope:
+    """The discovery range of a run: the environment's ROS_AUTOMATIC_DISCOVERY_RANGE when set (it wins; so does
+    the deprecated ROS_LOCALHOST_ONLY=1 when the range is not set), else the one ``network`` asks for:
+    ``host`` -> LOCALHOST (a single-host run stays on the host), ``subnet`` -> SUBNET.
+
+    :param network: a key of :data:`NETWORKS`.  :param environ: the environment (default ``os.environ``).
+    :raises ValueError: an unknown ``network``.
+    """
+    if network not in NETWORKS:
+        raise ValueError(f"network {network!r} is not one of {', '.join(NETWORKS)}")
+    env = os.environ if environ is None else environ
+    peers = env.get("ROS_STATIC_PEERS", "").strip()
+    given = env.get(_RANGE, "").strip()
+    if given:
+        return DiscoveryScope(given.upper(), f"the environment ({_RANGE})", peers, {})
+    if env.get("ROS_LOCALHOST_ONLY", "").strip() == "1":
+        return DiscoveryScope("LOCALHOST", "the environment (ROS_LOCALHOST_ONLY=1, deprecated)", peers, {})
+    value = NETWORKS[network]
+    return DiscoveryScope(value, f"--network {network}", peers, {_RANGE: value})
 
 
 class GraphError(RuntimeError):
@@ -29,6 +77,8 @@ class GraphOptions:
     :ivar log_dir: where child processes write their output (default: a temporary directory).
     :ivar quiet: in-process nodes log warnings and errors only.
     :ivar record: directory of a rosbag2 (MCAP) bag recording every topic of the run (None: no bag).
+    :ivar network: discovery range when the environment sets none (:func:`discovery_scope`): ``host`` or
+        ``subnet``.
     """
 
     processes: bool = False
@@ -43,3 +93,4 @@ class GraphOptions:
     log_dir: Optional[str] = None
     quiet: bool = False
     record: Optional[str] = None
+    network: str = "host"

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from std_srvs.srv import Trigger
 
-from octo_ros.launch.options import GraphError
+from octo_ros.launch.options import GraphError, discovery_scope
 from octo_ros.launch.parameters import params_file
 from octo_ros.launch.spin import spin_until
 
@@ -45,6 +45,8 @@ def spawn(params, options, names=None):
     # port health check (seen here: a run stalled at t = 0 with every endpoint discovered); UDP on the
     # loopback does not. A value given by the user wins.
     env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    # the run's discovery range (launch.options.discovery_scope): the environment's when set, else --network's
+    env.update(discovery_scope(getattr(options, "network", "host"), env).env)
     procs = []
     try:
         for name in params if names is None else names:
