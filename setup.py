@@ -13,8 +13,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/sros2", glob("config/sros2/*.xml")),   # the SROS2 policy (README)
     ],
-    package_data={package_name: ["../config/*.yaml"]},
+    package_data={package_name: ["../config/*.yaml", "../config/sros2/*.xml"]},
     python_requires=">=3.10",
     # Inside a ROS workspace rclpy and the message packages come from the ROS install (package.xml);
     # outside one, the `ros` extra brings the PyPI wheels of ROS 2 Jazzy.
