@@ -7,7 +7,7 @@
 # scripts/launch_arm.py reads this file too; its --dt, --time-limit, --trajectory and --realtime win.
 # The section is /** (every node), as in arm.yaml: a node-specific section (/**/simulator) would not be
 # overridden by a later `-p name:=value` in rcl once a /** file came first. The controller declares
-# trajectory, diagnostics_period and qos_depth too and shares these values; no other node declares the rest.
+# trajectory, diagnostics_period, commander and qos_depth too and shares these values; no other node declares the rest.
 /**:
   ros__parameters:
     trajectory: "ellipse"  # Reference curve published on simulator/reference: a builtin name (line, ellipse, sinusoid, reach, fetch) or a CSV path. [read-only]
@@ -20,5 +20,5 @@
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)
     diagnostics_period: 0.1  # Simulated seconds between /diagnostics reports (0: every step, as the launcher's run collector needs; warnings and errors are always sent). (>= 0)
-    commander: "controller"  # The node whose leg commands the simulator accepts (its name in the simulator's namespace, or an absolute /ns/name); commands of any other sender are refused and reported. Set at run time to hand over (the node must be publishing the command topics).
+    commander: "controller"  # The node whose leg commands the simulator accepts (a name in the namespace, or an absolute /ns/name); other senders are refused and reported, and a controller that is not it stands by. Set the simulator's at run time to hand over (the node must be publishing the command topics); the controllers follow.
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

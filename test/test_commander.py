@@ -217,15 +217,6 @@ class _Graph:
             assert time.monotonic() < t_end, f"timed out waiting for {what}"
             self.ex.spin_once(timeout_sec=0.02)
 
-    def crawl_until(self, predicate, timeout, what):
-        """Spin the graph slowly (a callback every 20 ms: a few steps per second, as on a loaded machine) until
-        predicate(): the run goes on while nodes started into it are discovered."""
-        t_end = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < t_end, f"timed out waiting for {what}"
-            self.ex.spin_once(timeout_sec=0.01)
-            time.sleep(0.02)
-
     def start(self):
         self.spin_until(lambda: self.sim.graph_ready() and self.obs.count_publishers("/octo/simulator/tip_pose"),
                         30, "the graph")
@@ -240,7 +231,7 @@ class _Graph:
             n.destroy_node()
 
 
-def _intruder(side, legs_of, names, period=0.02):
+def _intruder(side, legs_of, names, period=0.02, sent=None):
     """A plain rclpy node publishing valid leg commands for segment 2 (set-points 5 cm longer, stamped with the
     simulator's newest state) with no sender name, every ``period`` s."""
     from rclpy.node import Node
@@ -265,6 +256,8 @@ def _intruder(side, legs_of, names, period=0.02):
         cmd.points = [pt]
         pub.publish(cmd)
         node.sent += 1
+        if sent is not None:
+            sent.setdefault("(unnamed)", time.monotonic())
 
     node.sent = 0
     node.create_timer(period, tick)
@@ -284,7 +277,7 @@ def test_a_second_controller_and_a_foreign_publisher_are_refused_and_change_noth
     from octo_ros.ros.conversions import leg_joint_names
     from octo_ros.sim import run
 
-    s = _settings()
+    s = _settings("--duration", "20.0")     # long enough for the intruders to join the running run
     ref = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt, time_limit=s.time_limit,
               info=s.info)
     assert ref.converged
@@ -297,18 +290,26 @@ def test_a_second_controller_and_a_foreign_publisher_are_refused_and_change_noth
                                                                                    "__node:=controller_b"],
                                     parameter_overrides=[Parameter(k, value=v)
                                                          for k, v in g.params["controller"].items()]))
-        intruder = _intruder(side, g.sim.sim.legs, leg_joint_names(2))
-        g.crawl_until(lambda: b._answered_ns >= 0 and intruder.sent >= 3, 30, "the intruders' first commands")
+        sent = {}                               # sender -> wall time of its first command (monotonic, this process)
+        publish = b._publish_cmds
+
+        def publish_and_note(*args):
+            sent.setdefault("/octo/controller_b", time.monotonic())
+            return publish(*args)
+
+        b._publish_cmds = publish_and_note
+        intruder = _intruder(side, g.sim.sim.legs, leg_joint_names(2), sent=sent)
         g.spin_until(lambda: {"/octo/controller_b", "(unnamed)"} <= set(g.first_cmd), 30, "the intruders' commands")
+        assert g.sim.sim.t < ref.t[-1] - 1.0, "the intruders came after the run's end"
         g.spin_until(lambda: len(g.reports("simulator/commands", "WARN")) >= 2
                      and g.reports("controller/commands", "WARN", "/octo/controller_b"), 10, "the reports")
         for sender, text in (("/octo/controller_b", "/octo/controller_b"), ("(unnamed)", "/octo/intruder")):
             rep = [d for d in g.reports("simulator/commands", "WARN", "refusing leg commands from ")
                    if text in d[3] and (sender[0] == "(" or f"from {sender}" in d[3])]
             assert rep, (sender, g.reports("simulator/commands"))
-            delay = rep[0][0] - g.first_cmd[sender]
+            delay = rep[0][0] - sent[sender]
             assert delay <= 0.5, (sender, delay)
-            print(f"\n{sender}: reported {1e3 * delay:.0f} ms after its first command: {rep[0][3]}")
+            print(f"\n{sender}: reported {1e3 * delay:.0f} ms after it published its first command: {rep[0][3]}")
         g.spin_until(lambda: any("/octo/intruder" in d[3] for d in g.reports("controller/commands", "WARN")), 5,
                      "the controller naming the intruder")
         # the run goes on to its end with both still publishing, then they stop
@@ -340,15 +341,16 @@ def test_a_second_controller_and_a_foreign_publisher_are_refused_and_change_noth
 
 
 def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_id):
-    """``commander`` set at run time: from the next state on the simulator steps on controller_b's commands and
-    refuses the old controller's; the hand-over is reported. A name that is not a node, or a node that publishes
-    no commands, is refused and changes nothing."""
+    """``commander`` set at run time: from the current state on the simulator steps on controller_b's commands
+    (no state waits for a resend) and refuses the old controller's; the hand-over is reported; controller_b stops
+    standing by and the old controller stands by. A name that is not a node, or a node that publishes no commands,
+    is refused and changes nothing."""
     rclpy = pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
 
     from octo_ros.nodes.controller import ControllerNode
 
-    s = _settings()
+    s = _settings("--duration", "20.0")     # long enough for controller_b to join the running run
     g = _Graph(s, ros_context)
     side = _Side(rclpy, ros_domain_id)
     try:
@@ -358,7 +360,7 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
                                                                                    "__node:=controller_b"],
                                     parameter_overrides=[Parameter(k, value=v)
                                                          for k, v in g.params["controller"].items()]))
-        g.crawl_until(lambda: b._answered_ns >= 0, 30, "controller_b's first commands")
+        g.spin_until(lambda: b._answered_ns >= 0, 30, "controller_b's first commands")
         g.spin_until(lambda: "/octo/controller_b" in g.first_cmd and g.sim.ownership.refused.get("/octo/controller_b"),
                      30, "controller_b's commands")
         bad = g.sim.set_parameters([Parameter("commander", value="9b")])[0]
@@ -369,13 +371,17 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
         assert g.sim.get_parameter("commander").value == "controller"
         k_h = g.sim.sim.k
         w_h = time.monotonic()
+        resends = g.sim._resends
         ok = g.sim.set_parameters([Parameter("commander", value="controller_b")])[0]
         assert ok.successful, ok.reason
         assert g.sim.ownership.commander == "/octo/controller_b"
         b_refused = g.sim.ownership.refused["/octo/controller_b"]
         g.spin_until(lambda: g.sim.sim.k >= k_h + 2, 5, "the steps after the hand-over")
         w_2 = time.monotonic()
+        assert g.sim._resends == resends        # no state had to be published again: no step waited for commands
         g.spin_until(lambda: g.sim.sim.k >= k_h + 30, 60, "30 steps on controller_b")
+        # each controller learns who commands (the simulator's parameter) and stands by, or stops standing by
+        g.spin_until(lambda: not b.standby and g.ctrl.standby, 5, "the controllers following the hand-over")
         # give the old controller's refusal report time to arrive
         g.spin_until(lambda: g.reports("simulator/commands", "WARN", "from /octo/controller:"), 5, "the report")
     finally:
@@ -389,5 +395,62 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
     started = g.reports("simulator/commands", "WARN", "refusing leg commands from /octo/controller:")[0]
     assert int(started[4]["step"]) <= k_h + 1, (started, k_h)
     assert not g.sim.barrier.lost.any()                              # no segment waited out command_timeout
-    assert w_2 - w_h < float(g.params["simulator"].get("command_timeout", 1.5))
+    assert w_2 - w_h < float(g.params["simulator"].get("resend_period", 1.0))
     print(f"\nhanded over at step {k_h}; two steps later after {1e3 * (w_2 - w_h):.0f} ms; {started[3]}")
+
+
+def test_a_second_controller_process_into_a_processes_run_changes_nothing(tmp_path, ros_subprocess_env):
+    """The issue's scenario: a --processes run going, a second controller started by hand into its namespace
+    under another name with the run's parameter file. The simulator refuses it (its log names it), the controller
+    says so, and the run's record equals the ROS-free run at every step (tip and target to 1e-9 m, statuses)
+    and converges."""
+    pytest.importorskip("rclpy")
+    import subprocess
+    import sys
+
+    from octo_ros.control import ArmController
+    from octo_ros.launch import GraphOptions, run_graph
+    from octo_ros.sim import run
+
+    s = _settings("--duration", "8.0")
+    ref = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt, time_limit=s.time_limit,
+              info=s.info)
+    assert ref.converged
+    import yaml
+
+    pfile, sim_log = tmp_path / "graph_params.yaml", tmp_path / "simulator.log"
+    bfile = tmp_path / "controller_b_params.yaml"
+    second = {}
+
+    def start_second(sim_t, text):
+        """The run's progress callback: at 1 s of simulated time, start controller_b (once)."""
+        if sim_t < 1.0 or "p" in second:
+            return
+        # the run's parameter file, its controller section for controller_b (sections go by node name)
+        doc = yaml.safe_load(pfile.read_text())
+        bfile.write_text(yaml.safe_dump({"/octo/controller_b": doc["/octo/controller"]}))
+        with open(tmp_path / "controller_b.log", "w") as log:
+            second["p"] = subprocess.Popen(
+                [sys.executable, "-m", "octo_ros.nodes.controller", "--ros-args", "-r", "__ns:=/octo", "-r",
+                 "__node:=controller_b", "--params-file", str(bfile)], stdout=log, stderr=subprocess.STDOUT,
+                env=ros_subprocess_env)
+
+    try:
+        res = run_graph(s, GraphOptions(processes=True, log_dir=str(tmp_path), progress=start_second))
+    finally:
+        p = second.get("p")
+        if p is not None:
+            p.terminate()
+            p.wait(timeout=10)
+    assert p is not None, "the second controller was never started"
+    sim_text = sim_log.read_text()
+    assert "refusing leg commands from /octo/controller_b" in sim_text, sim_text[-2000:]
+    ctrl_text = (tmp_path / "controller.log").read_text()
+    assert "another node publishes on 6 of my 6 command topics (segment_NN/leg_velocity_cmd): /octo/controller_b" \
+        in ctrl_text, ctrl_text[-2000:]
+    assert len(res.t) == len(ref.t) and np.array_equal(res.t, ref.t)
+    assert np.abs(res.tip - ref.tip).max() <= 1e-9
+    assert np.abs(res.target - ref.target).max() <= 1e-9
+    assert list(res.status) == list(ref.status) and res.converged
+    print(f"\n{len(res.t)} steps, max |tip - ROS-free| = {np.abs(res.tip - ref.tip).max():.3g} m, converged; "
+          f"{[ln for ln in sim_text.splitlines() if 'controller_b' in ln][0]}")

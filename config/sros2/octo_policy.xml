@@ -795,6 +795,9 @@
             <service>~/set_parameters</service>
             <service>~/set_parameters_atomically</service>
           </services>
+          <services request="ALLOW">
+            <service>simulator/get_parameters</service>
+          </services>
         </profile>
       </profiles>
     </enclave>

@@ -48,10 +48,19 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   warning, ``dt_problem`` in every later report, WARN) and goes on.
 
 Its leg commands carry its fully qualified node name in ``header.frame_id``: the simulator accepts commands
-from one commander only (its ``commander`` parameter, :mod:`octo_ros.policy.commander`). Once a second, every
-``COMMAND_TOPICS_CHECK`` wall s, the controller counts the publishers of its command topics (graph); when
+from one commander only (its ``commander`` parameter, :mod:`octo_ros.policy.commander`). Every
+``COMMAND_TOPICS_CHECK`` wall s the controller counts the publishers of its command topics (graph); when
 another node publishes there too it says so, naming it (a warning and ``<node>/commands`` on /diagnostics,
 WARN), and again (OK) when it is gone.
+
+A controller that is not the commander *stands by*, as a ros2_control controller that cannot claim its
+interfaces stays inactive: it keeps answering every state with its commands (refused by the simulator, but
+ready: a hand-over takes effect from its next command), and publishes no ``controller/target``,
+``controller/tip_error`` or ``controller`` report, so that observers (the launcher's run record) hear the
+commander's only. It knows the commander from the ``commander`` parameter it shares with the simulator at
+start-up (default ``controller``: a controller started under another name stands by), and then, while another
+node publishes on its command topics or it stands by, from the simulator's own parameter
+(``simulator/get_parameters``, asked every ``COMMAND_TOPICS_CHECK`` s; a hand-over reaches it within that).
 
 Bad input (:mod:`octo_ros.ros.guard`): a chain of the wrong length or frame, with a NaN (other than a
 gap) or a non-unit quaternion, a tip pose with NaN, a non-unit quaternion or another frame than ``world``,
@@ -65,6 +74,8 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
 from nav_msgs.msg import Path
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -73,7 +84,7 @@ from trajectory_msgs.msg import JointTrajectory
 from octo_ros.control import ArmController
 from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
-from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck
+from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck, resolve_node_name
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
@@ -112,6 +123,7 @@ from octo_ros.ros.wire import (
 )
 from octo_ros.spec.settings import (
     ARM_SPECS,
+    COMMANDER_SPEC,
     CONTROLLER_SPECS,
     LIMIT_SPECS,
     TIMING_SPECS,
@@ -156,8 +168,21 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
+    COMMANDER_SPEC,
     QOS_DEPTH_SPEC,
 ]
+
+
+class _Muted:
+    """A publisher stand-in that publishes nothing: the target, error and report of a controller standing by."""
+
+    __slots__ = ()
+
+    def publish(self, msg):
+        pass
+
+
+_MUTED = _Muted()
 
 
 class ControllerNode(Node):
@@ -226,6 +251,17 @@ class ControllerNode(Node):
         self._last_status = None
         self._next_diag = 0.0
         self.last_output = None
+        # not the commander: stand by (see the module docstring)
+        self._diag_out = self._pub_diag
+        self._observer_pubs = (self._pub_target, self._pub_error, self._pub_diag)
+        self._commander_client = self.create_client(GetParameters, "simulator/get_parameters")
+        self._commander_query = None
+        self.standby = False
+        try:
+            commander = resolve_node_name(values["commander"], self.get_namespace())
+        except ValueError as exc:
+            raise ValueError(f"{self.get_fully_qualified_name()}: parameter commander: {exc}") from None
+        self._set_standby(commander)
 
     @property
     def policy(self) -> str:
@@ -503,28 +539,78 @@ class ControllerNode(Node):
         """Every COMMAND_TOPICS_CHECK wall s: another node publishing on this controller's command topics is
         said when it appears and when it is gone (the graph is asked for names only when a count changed)."""
         counts = tuple(self.count_publishers(pub.topic_name) for pub in self._pub_cmd)
+        if self.standby or (self._cmd_publishers is not None and self._cmd_publishers[1]):
+            self._ask_commander()
         if self._cmd_publishers is not None and counts == self._cmd_publishers[0]:
             return
         me = self.get_fully_qualified_name()
-        others = sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for pub, n in zip(self._pub_cmd, counts)
-                         if n > 1 for e in self.get_publishers_info_by_topic(pub.topic_name)} - {me})
+        infos = [e for pub, n in zip(self._pub_cmd, counts) if n > 1
+                 for e in self.get_publishers_info_by_topic(pub.topic_name)]
+        if any(e.node_name == "_NODE_NAME_UNKNOWN_" for e in infos):
+            return                       # an endpoint whose node is not discovered yet: look again next time
+        others = sorted({f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in infos} - {me})
         before = self._cmd_publishers[1] if self._cmd_publishers is not None else []
         self._cmd_publishers = (counts, others)
         if others == before:
             return
         topics = sum(n > 1 for n in counts)
         if others:
-            text = (f"{', '.join(others)} publish(es) on {topics} of my {len(counts)} command topics "
-                    f"(segment_NN/leg_velocity_cmd) too; the simulator obeys its commander only")
+            text = (f"another node publishes on {topics} of my {len(counts)} command topics "
+                    f"(segment_NN/leg_velocity_cmd): {', '.join(others)}; the simulator obeys its commander only")
             self.get_logger().warning(text)
             level = diag.WARN
         else:
             text = f"no other publisher on my command topics any more (before: {', '.join(before)})"
             self.get_logger().info(text)
             level = diag.OK
+        self._report_commands(level, text, others)
+        if others:
+            self._ask_commander()
+
+    def _report_commands(self, level, text, others=None):
+        others = self._cmd_publishers[1] if others is None and self._cmd_publishers is not None else others or []
         st = diag.status(f"{self.get_name()}/commands", self.get_name(), level, text,
-                         {"others": others, "topics": int(topics)})
-        self._pub_diag.publish(diag.array(max(self._answered_ns, 0), st))
+                         {"others": list(others), "standby": bool(self.standby)})
+        self._diag_out.publish(diag.array(max(self._answered_ns, 0), st))
+
+    def _ask_commander(self):
+        """Ask the simulator for its ``commander`` (one request at a time; the answer comes to _on_commander)."""
+        if self._commander_query is not None and not self._commander_query.done():
+            return
+        if not self._commander_client.service_is_ready():
+            return
+        self._commander_query = self._commander_client.call_async(GetParameters.Request(names=["commander"]))
+        self._commander_query.add_done_callback(self._on_commander)
+
+    def _on_commander(self, future):
+        try:
+            values = future.result().values
+        except Exception:  # noqa: BLE001 - no answer: ask again at the next check
+            return
+        if values and values[0].type == ParameterType.PARAMETER_STRING:
+            try:
+                self._set_standby(resolve_node_name(values[0].string_value, self.get_namespace()))
+            except ValueError:
+                pass
+
+    def _set_standby(self, commander):
+        """Stand by (publish no target, error or report) unless ``commander`` (fully qualified) is this node."""
+        on = commander != self.get_fully_qualified_name()
+        if on == self.standby:
+            return
+        self.standby = on
+        self._pub_target, self._pub_error, self._pub_diag = (_MUTED,) * 3 if on else self._observer_pubs
+        if on:
+            text = (f"standing by: the commander is {commander}; my leg commands are refused, and I publish no "
+                    "target, tip error or report until the simulator names me")
+            self.get_logger().warning(text)
+            self._report_commands(diag.WARN, text)
+        else:
+            self._lost_changed = True         # the next answer is reported
+            self._next_diag = 0.0
+            text = "the simulator names me its commander: commanding the arm"
+            self.get_logger().info(text)
+            self._report_commands(diag.OK, text)
 
     # ------------------------------------------------------------------ control
     def control(self, ns, chain, tip):

@@ -47,9 +47,10 @@ section); a command naming another node, or none, is refused before its stamp is
 changes nothing, not even the stamp bookkeeping), counted, and reported as ``simulator/commands`` on
 /diagnostics (WARN, naming the sender; a sender that names nobody is named from the graph: the command topic's
 other publishers) once when the refusals start and once (OK, with the count) when they stop.
-``ros2 param set /octo/simulator commander controller_b`` hands over from the next command on (the new
-commander must be publishing the command topics, else the set is refused); it is logged and reported, and the
-old commander is refused from then on.
+``ros2 param set /octo/simulator commander controller_b`` hands over at once (the new commander must be
+publishing the command topics, else the set is refused): its newest commands, refused a moment before, are
+given to the arm (lock-step: no state waits for a resend); it is logged and reported, and the old commander
+is refused from then on.
 
 It starts once its own endpoints are matched (``autostart``), or when ``simulator/start``
 (std_srvs/Trigger) is called.
@@ -141,6 +142,8 @@ SIMULATOR_SPECS = [
 
 #: Wall seconds without a refused command of a sender before its refusal is reported as ended.
 REFUSAL_QUIET = 1.0
+#: The node name rmw reports for an endpoint whose node is not discovered yet.
+_UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 def _color(r, g, b, a=1.0):
@@ -231,6 +234,7 @@ class SimulatorNode(Node):
             raise ValueError(f"{self.get_fully_qualified_name()}: parameter commander: {exc}") from None
         self._set_commander_bytes()
         self._publishers_seen = {}          # command topic -> (publisher count, node names): names unnamed senders
+        self._last_refused = {}             # sender -> {segment: its newest refused command} (for a hand-over)
         self._subs = [self.create_subscription(JointTrajectory, segment_topic(i, "leg_velocity_cmd"),
                                                lambda data, i=i: self._on_command(i, data), qos, raw=True)
                       for i in range(1, N + 1)]
@@ -455,7 +459,7 @@ class SimulatorNode(Node):
             # not the commander's name after the stamp (or another encoding): who sent it?
             sender = self._sender_of(i, data)
             if sender != self.ownership.commander:
-                self._refuse(i, sender)
+                self._refuse(i, sender, data)
                 return
         if reason is None:
             verdict = self._stamps.check(i, ns)
@@ -492,8 +496,11 @@ class SimulatorNode(Node):
         n = self.count_publishers(topic)
         seen = self._publishers_seen.get(topic)
         if seen is None or seen[0] != n:
-            names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in self.get_publishers_info_by_topic(topic)]
-            seen = self._publishers_seen[topic] = (n, names)
+            infos = self.get_publishers_info_by_topic(topic)
+            names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in infos]
+            seen = (n, names)
+            if not any(e.node_name == _UNKNOWN_NODE for e in infos):   # else ask again: names come after endpoints
+                self._publishers_seen[topic] = seen
         return seen[1]
 
     def _sender_of(self, i, data):
@@ -510,9 +517,15 @@ class SimulatorNode(Node):
                  else f"one of {', '.join(others)}")
         return f"a sender that names no node ({which})"
 
-    def _refuse(self, i, sender):
+    def _refuse(self, i, sender, data):
         """A command of segment ``i`` from ``sender`` (not the commander): counted; reported when the refusals
-        of that sender start."""
+        of that sender start. The newest one per segment is kept (a few senders at most): a hand-over to that
+        sender gives it to the arm at once, as the new commander's answer to the current state may have come
+        (and been refused) just before."""
+        keep = self._last_refused.setdefault(sender, {})
+        keep[i] = data
+        if len(self._last_refused) > 8:
+            self._last_refused.pop(next(iter(self._last_refused)))
         topic = self._subs[i - 1].topic_name
         event = self.ownership.refuse(sender, topic, self._steady.now().nanoseconds * 1e-9)
         if event is not None:
@@ -566,6 +579,8 @@ class SimulatorNode(Node):
             text = f"step {self.sim.k}: commander handed over from {old} to {new}; {old} is refused from now on"
             self.get_logger().info(f"t = {self.sim.t:g} s: {text}")
             self._report_commands(diag.OK, text, new)
+            for i, data in sorted(self._last_refused.pop(new, {}).items()):
+                self._on_command(i, data)    # its newest commands, refused a moment ago: the current state's
 
     def _give(self, commands):
         """Hand commands to the actuators, one call per distinct set of point times (usually one for all).

@@ -12,7 +12,8 @@ Per node (names in ``namespace``, default ``/octo``; N segments):
 - ``tip_vision``: publishes ``tip_vision/tip_pose``, ``/diagnostics``; subscribes ``simulator/tip_pose``, ``/clock``.
 - ``controller``: publishes ``segment_NN/leg_velocity_cmd`` (all N), ``controller/target``, ``controller/tip_error``,
   ``/diagnostics``; subscribes ``segment_N/chain``, ``tip_vision/tip_pose``, ``controller/path``, ``/clock``; for a
-  fault, ``segment_{N-1}/chain`` (the bypass of a silent last segment).
+  fault, ``segment_{N-1}/chain`` (the bypass of a silent last segment); calls ``simulator/get_parameters`` (who
+  the commander is, :mod:`octo_ros.nodes.controller`).
 
 What every rclpy node has, decided here:
 
@@ -22,7 +23,7 @@ What every rclpy node has, decided here:
   ``~/get_parameter_types``, ``~/get_parameters``, ``~/get_type_description``, ``~/list_parameters``,
   ``~/set_parameters``, ``~/set_parameters_atomically``): reply, so that ``ros2 param`` works with an enclave
   allowed to call them (the ``/octo/operator`` enclave: ``ros2 param set /octo/simulator commander ...``);
-  no node of the graph calls a service;
+  the controller may request the simulator's ``get_parameters`` (the commander), no other request is allowed;
 - ``ros_discovery_info`` (rmw_dds_common's graph topic, not a ROS topic): not in the policy: SROS2's
   permission template grants it to every enclave (the graph queries need it), and rclpy does not list it.
 
@@ -103,6 +104,7 @@ def policy_endpoints(N: int, namespace: str = DEFAULT_NAMESPACE, faults: bool = 
     ctrl["publish"] |= {a(segment_topic(i, "leg_velocity_cmd")) for i in range(1, N + 1)}
     ctrl["publish"] |= {a(CONTROLLER_TARGET), a(CONTROLLER_ERROR), DIAGNOSTICS}
     ctrl["subscribe"] |= {a(segment_topic(N, "chain")), a(VISION_TIP), a(CONTROLLER_PATH), CLOCK}
+    ctrl["request"].add(a("simulator/get_parameters"))
     out["controller"] = ctrl
     if faults:
         for node, kinds in fault_endpoints(N, ns).items():

@@ -117,9 +117,9 @@ TIMING_SPECS: list[ParamSpec] = [
 DEFAULT_COMMANDER = "controller"
 #: The one node whose leg commands the simulator accepts (octo_ros.policy.commander); set at run time to hand over.
 COMMANDER_SPEC = ParamSpec("commander", DEFAULT_COMMANDER, "The node whose leg commands the simulator accepts "
-                           "(its name in the simulator's namespace, or an absolute /ns/name); commands of any other "
-                           "sender are refused and reported. Set at run time to hand over (the node must be "
-                           "publishing the command topics).")
+                           "(a name in the namespace, or an absolute /ns/name); other senders are refused and "
+                           "reported, and a controller that is not it stands by. Set the simulator's at run time "
+                           "to hand over (the node must be publishing the command topics); the controllers follow.")
 
 LIMIT_SPECS: list[ParamSpec] = [
     ParamSpec("limits.l_min", _L.l_min, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
