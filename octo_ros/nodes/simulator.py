@@ -49,8 +49,8 @@ changes nothing, not even the stamp bookkeeping), counted, and reported as ``sim
 other publishers) once when the refusals start and once (OK, with the count) when they stop.
 ``ros2 param set /octo/simulator commander controller_b`` hands over at once (the new commander must be
 publishing the command topics, else the set is refused): its newest commands, refused a moment before, are
-given to the arm (lock-step: no state waits for a resend); it is logged and reported, and the old commander
-is refused from then on.
+given to the arm in lock-step (no state waits for a resend); it is logged and reported, and the old
+commander is refused from then on.
 
 It starts once its own endpoints are matched (``autostart``), or when ``simulator/start``
 (std_srvs/Trigger) is called.
@@ -567,7 +567,9 @@ class SimulatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_commander(self, params):
-        """Post-set: hand over to the new commander (from its next command on), logged and reported."""
+        """Post-set: hand over to the new commander at once, logged and reported. Lock-step: its newest refused
+        commands are offered to the barrier (an answer to the current state may have come, and been refused, just
+        before the set); real time: its next command, a tick later, is taken (an old one is not replayed)."""
         for p in params:
             if p.name != "commander":
                 continue
@@ -579,8 +581,10 @@ class SimulatorNode(Node):
             text = f"step {self.sim.k}: commander handed over from {old} to {new}; {old} is refused from now on"
             self.get_logger().info(f"t = {self.sim.t:g} s: {text}")
             self._report_commands(diag.OK, text, new)
-            for i, data in sorted(self._last_refused.pop(new, {}).items()):
-                self._on_command(i, data)    # its newest commands, refused a moment ago: the current state's
+            replay = self._last_refused.pop(new, {})
+            if not self.realtime:
+                for i, data in sorted(replay.items()):
+                    self._on_command(i, data)    # the current state's answers are among them, if they came
 
     def _give(self, commands):
         """Hand commands to the actuators, one call per distinct set of point times (usually one for all).
