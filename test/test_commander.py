@@ -363,19 +363,34 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
         g.spin_until(lambda: b._answered_ns >= 0, 30, "controller_b's first commands")
         g.spin_until(lambda: "/octo/controller_b" in g.first_cmd and g.sim.ownership.refused.get("/octo/controller_b"),
                      30, "controller_b's commands")
-        bad = g.sim.set_parameters([Parameter("commander", value="9b")])[0]
+        # as `ros2 param set /octo/simulator commander ...` does: the simulator's set_parameters service, from
+        # another participant
+        from rclpy.node import Node
+        from rclpy.parameter_client import AsyncParameterClient
+
+        operator = side.add(Node("operator", namespace="/octo", context=side.ctx))
+        params = AsyncParameterClient(operator, "/octo/simulator")
+        g.spin_until(lambda: params.services_are_ready(), 10, "the simulator's parameter services")
+
+        def param_set(value):
+            future = params.set_parameters([Parameter("commander", value=value)])
+            g.spin_until(future.done, 10, "the parameter set")
+            return future.result().results[0]
+
+        bad = param_set("9b")
         assert not bad.successful and "not a node name" in bad.reason
-        absent = g.sim.set_parameters([Parameter("commander", value="controller_c")])[0]
+        absent = param_set("controller_c")
         assert not absent.successful and "/octo/controller_c does not publish" in absent.reason
         assert g.sim.ownership.commander == "/octo/controller"
         assert g.sim.get_parameter("commander").value == "controller"
-        k_h = g.sim.sim.k
-        w_h = time.monotonic()
-        resends = g.sim._resends
-        ok = g.sim.set_parameters([Parameter("commander", value="controller_b")])[0]
+        mark = {}       # the step and the wall time of the hand-over, and the refusals of controller_b until then
+        g.sim.add_post_set_parameters_callback(lambda ps: mark.update(
+            k=g.sim.sim.k, w=time.monotonic(), resends=g.sim._resends,
+            b=g.sim.ownership.refused.get("/octo/controller_b", 0)))
+        ok = param_set("controller_b")
         assert ok.successful, ok.reason
         assert g.sim.ownership.commander == "/octo/controller_b"
-        b_refused = g.sim.ownership.refused["/octo/controller_b"]
+        k_h, w_h, resends, b_refused = mark["k"], mark["w"], mark["resends"], mark["b"]
         g.spin_until(lambda: g.sim.sim.k >= k_h + 2, 5, "the steps after the hand-over")
         w_2 = time.monotonic()
         assert g.sim._resends == resends        # no state had to be published again: no step waited for commands
