@@ -4,6 +4,7 @@
     python scripts/launch_arm.py --trajectory reach --controller tracking
     python scripts/launch_arm.py --processes                       # one OS process per node over DDS
     python scripts/launch_arm.py --realtime --executor single --namespace /arm2
+    python scripts/launch_arm.py --processes --network subnet      # discoverable from the other machines
 
 Same options, outputs and exit statuses as ``scripts/simulate.py`` (summary table on stdout, progress on
 stderr, summary.json, tip.csv, snapshots.png, tip_xyz.png, with ``--animate`` arm.gif; 0 converged, 1 not
@@ -13,6 +14,10 @@ controller's ``holding`` status marks segments held. In lock-step (the default) 
 ROS-free run's. Parameters of the nodes that are not run settings (tip_vision noise, simulator markers
 period, ...) come from the ``--config`` files' sections matching each node (default: the package's
 config/*.yaml).
+
+The run states its network scope first (``network: discovery range LOCALHOST (this host only; from --network
+host)``, also ``graph.network`` in summary.json): the environment's ROS_AUTOMATIC_DISCOVERY_RANGE when set, else
+``--network host`` (LOCALHOST, the default) or ``--network subnet`` (SUBNET, Jazzy's own default).
 """
 
 from __future__ import annotations
@@ -67,6 +72,11 @@ def _parser():
                         "controller, tip_vision, segments, segment_NN; the others are started elsewhere on the same "
                         "ROS domain (another launcher, another host). The launcher with the simulator records the "
                         "run; the others serve their nodes until it has ended (README: a run across machines)")
+    # the keys of octo_ros.launch.options.NETWORKS (not imported here: octo_ros.launch imports rclpy)
+    p.add_argument("--network", choices=("host", "subnet"), default="host",
+                   help="discovery range of the run's nodes when the environment sets no "
+                        "ROS_AUTOMATIC_DISCOVERY_RANGE: host (LOCALHOST: nothing outside this machine sees the arm; "
+                        "default) or subnet (SUBNET: for nodes on other machines)")
     p.add_argument("--record", metavar="DIR",
                    help="record every topic of the run into a rosbag2 bag with MCAP storage at DIR (ros2 bag, "
                         "Foxglove, PlotJuggler); python scripts/replay_plot.py DIR rebuilds the outputs from it")
@@ -92,7 +102,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     s = settings_from_args(args)
     try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
         from octo_ros.launch import GraphError, GraphOptions, run_graph
-        from octo_ros.launch.options import parse_nodes
+        from octo_ros.launch.options import discovery_scope, parse_nodes
         from octo_ros.launch.worker import WorkerResult
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
@@ -119,7 +129,9 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
                            record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
                            respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults,
-                           nodes=hosted)
+                           nodes=hosted, network=args.network)
+    if not s.quiet:
+        print(f"network: {discovery_scope(args.network).text()}", flush=True)
     try:
         try:
             result = run_graph(s, options)
