@@ -61,7 +61,10 @@ def test_node_processes_get_the_range(tmp_path, monkeypatch, given, network, exp
     else:
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", given)
     s = settings_from_args(build_parser("t", "").parse_args(RUN + ["--no-output"]))
-    opts = GraphOptions(processes=True, network=network, log_dir=str(tmp_path))
+    # a new interpreter per node (fork=False): /proc/<pid>/environ shows the environment a process was exec'd
+    # with; a node forked from the launcher's server gets the same variables set in its os.environ before
+    # rclpy.init (octo_ros.launch.child), which that file does not show
+    opts = GraphOptions(processes=True, network=network, log_dir=str(tmp_path), fork=False)
     procs = processes.spawn(node_parameters(s, opts), opts, names=["tip_vision"])
     try:
         env = _environ(procs[0][1].pid)
