@@ -20,9 +20,9 @@ import sys
 
 __all__ = ["PRELOAD", "ForkedChild", "available", "start"]
 
-#: imported once by the fork server: every node module (and with them numpy, scipy, rclpy, the messages)
-PRELOAD = ["octo_ros.nodes.segment", "octo_ros.nodes.simulator", "octo_ros.nodes.controller",
-           "octo_ros.nodes.tip_vision"]
+#: imported once by the fork server: every node module (and with them numpy, scipy, rclpy, the messages and
+#: their C type support)
+PRELOAD = ["octo_ros.launch.preload"]
 
 _CTX = None
 
