@@ -180,7 +180,61 @@ def bench_graph(duration):
         import octo_ros.launch  # noqa: F401
     except ImportError as exc:   # the ROS extra not installed
         return {"skipped": f"octo_ros.launch unavailable: {exc}"}
-    return graph_benchmark(duration=duration, processes=True)
+    out = graph_benchmark(duration=duration, processes=True)
+    out["cycle_breakdown"] = cycle_breakdown()
+    return out
+
+
+#: the callbacks a lock-step cycle runs, by who runs them: (module file suffix, function name) -> part
+_CALLBACKS = {
+    ("nodes/segment.py", "_on_joint"): "segments: own joint state (FK, local_pose, chain)",
+    ("nodes/segment.py", "_on_chain"): "segments: chain from below",
+    ("nodes/segment.py", "_on_neighbour"): "segments: neighbour local_pose",
+    ("nodes/segment.py", "_watch_tick"): "segments: neighbour watch",
+    ("nodes/simulator.py", "_on_command"): "simulator: commands and the step",
+    ("nodes/simulator.py", "_on_tick"): "simulator: commands and the step",
+    ("nodes/controller.py", "_on_chain"): "controller: chain, control step, commands",
+    ("nodes/controller.py", "_on_tip"): "controller: chain, control step, commands",
+    ("nodes/tip_vision.py", "_on_truth"): "tip_vision",
+    ("launch/collector.py", "_feed"): "collector (the run record)",
+    ("rclpy/time_source.py", "clock_callback"): "every node's /clock",
+}
+
+
+def cycle_breakdown(segments=20, dt=0.01, duration=2.0):
+    """Where a lock-step cycle goes (N = ``segments``, tracking, dt, in one process): the graph run under
+    cProfile, each top-level callback's cumulative time as a share of the executor's spin, per part of the
+    graph; the rest is the executor and rclpy between callbacks. cProfile slows Python calls, so the shares
+    are the figure (the absolute per-cycle cost is the unprofiled ``in-process/events`` rate).
+
+    :return: ``{"steps": K, "shares": {part: fraction}, "profiled_ms_per_cycle": ...}``.
+    """
+    import cProfile
+    import pstats
+
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.launch import GraphOptions, run_graph
+
+    argv = ["--segments", str(segments), "--dt", str(dt), "--controller", "tracking", "--duration", str(duration),
+            "--no-output"]
+    s = settings_from_args(build_parser("benchmark", "").parse_args(argv))
+    prof = cProfile.Profile()
+    prof.enable()
+    sm = run_graph(s, GraphOptions(quiet=True)).summary
+    prof.disable()
+    stats = pstats.Stats(prof).stats
+    spin = max((ct for (f, _, name), (_, _, _, ct, _) in stats.items() if name.startswith("<built-in method rclpy")
+                and "spin" in name), default=0.0)
+    parts = {}
+    for (f, _, name), (_, _, _, ct, _) in stats.items():
+        for (suffix, fn), part in _CALLBACKS.items():
+            if name == fn and f.replace("\\", "/").endswith(suffix):
+                parts[part] = parts.get(part, 0.0) + ct
+    total = spin or sum(parts.values())
+    shares = {k: v / total for k, v in sorted(parts.items(), key=lambda kv: -kv[1])}
+    shares["executor and rclpy between callbacks"] = max(0.0, 1.0 - sum(shares.values()))
+    return {"segments": segments, "dt_s": dt, "steps": sm["steps"], "shares": shares,
+            "profiled_ms_per_cycle": 1e3 * total / max(sm["steps"], 1)}
 
 
 def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), processes=False, dt=1e-3,
@@ -286,7 +340,16 @@ def print_tables(res, out):
                   f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
     if "graph" in res:
         out.write("\nNode graph, lock-step\n")
-        out.write(json.dumps(res["graph"], indent=2) + "\n")
+        g = dict(res["graph"])
+        cb = g.pop("cycle_breakdown", None)
+        out.write(json.dumps(g, indent=2) + "\n")
+        if cb:
+            ms = 1e3 / g["in-process/events"]["cycles_per_s"] if g.get("in-process/events") else None
+            out.write(f"\nWhere a lock-step cycle goes (N = {cb['segments']}, tracking, dt = {1e3 * cb['dt_s']:g} ms, "
+                      f"one process, shares of the executor's spin under cProfile)\n")
+            for part, share in cb["shares"].items():
+                est = f"  ~{share * ms:.2f} ms" if ms else ""
+                out.write(f"  {100 * share:5.1f} %  {part}{est}\n")
     rt = res.get("realtime")
     if rt and "skipped" not in rt:
         out.write(f"\nReal time, N = {rt['segments']}, ellipse, tracking, T = {rt['duration_s']:g} s\n")
