@@ -185,7 +185,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             log = collector.record.log
             err = [float(np.linalg.norm(a - b)) for a, b in zip(log.tip, log.target)]
             res.summary["faults"] = fault_summary(schedule.applied, collector.statuses, log.t, err, t0_wall=wall0)
-        if supervisor is not None:
+        if supervisor is not None and supervisor.events:     # the launcher's record (not in a bag's replay)
             res.summary["supervision"] = {"respawn": bool(options.respawn), "respawn_delay_s": options.respawn_delay,
                                           "respawn_max_retries": options.respawn_max_retries,
                                           "exits": supervisor.events}

@@ -234,6 +234,7 @@ def load_replay(path) -> Replay:
         raise ReplayError(f"{info.path}: no complete control step in the bag ({info.message_count} messages)")
     result = rebuilder.result()
     if graph:
+        graph["unrecorded_states"] = int(rebuilder.unrecorded)     # as the live collector counts them
         result.summary["graph"] = graph
     return Replay(settings=settings, result=result, run_info=run_info, bag=info, marks=marks.arrays())
 
