@@ -161,11 +161,13 @@ def test_standalone_node_with_a_bad_parameter_exits_2(ros_subprocess_env):
 
 
 def test_simulator_and_controller_refuse_an_arm_that_starts_outside_its_leg_limits(ros_context):
-    """The paper preset at N = 50 has home legs of 0.0792 m, under l_min = 0.08 m: it could never move."""
+    """The paper preset at N = 50 has home legs of 0.0792 m, under an absolute l_min = 0.08 m: it could never move
+    (the default limits scale with the arm and let it start)."""
     from octo_ros.nodes.controller import ControllerNode
     from octo_ros.nodes.simulator import SimulatorNode
 
-    params = [Parameter("arm.segments", value=50), Parameter("arm.preset", value="paper")]
+    params = [Parameter("arm.segments", value=50), Parameter("arm.preset", value="paper"),
+              Parameter("limits.l_min", value=0.08)]
     for make, name in ((SimulatorNode, "/simulator"), (ControllerNode, "/controller")):
         with pytest.raises(ValueError, match=f"^{name}: limits.l_min = 0.08 m excludes the home pose: segments "
                                              r"26..28 \(3\) of the 'paper' arm \(N = 50\)"):

@@ -158,6 +158,7 @@ _YAML = {
     "typo.yaml": "/**:\n  ros__parameters:\n    controller:\n      gian: 3.0\n",
     "bad_type.yaml": "/**:\n  ros__parameters:\n    arm:\n      segments: many\n",
     "crossed.yaml": "/**:\n  ros__parameters:\n    limits:\n      l_min: 0.9\n      l_max: 0.5\n",
+    "absolute_l_min.yaml": "/**:\n  ros__parameters:\n    limits:\n      l_min: 0.08\n",
     "syntax.yaml": "/**:\n  ros__parameters:\n    controller: [gain\n",
 }
 
@@ -190,8 +191,10 @@ BAD = [
     (["--trajectory", "{tmp}/onepoint.csv"], ["onepoint.csv", "only 1 data row", "at least 2"]),
     (["--trajectory", "{tmp}/far.csv"], ["argument --trajectory", "waypoint ", "(0, 0,", "from the base",
                                          "beyond the arm's reach", "limits.l_max"]),
-    (["--segments", "50"], ["limits.l_min = 0.08 m excludes the home pose", "segments 26..28", "N = 50",
-                            "0.07925 m", "lower limits.l_min", "arm.segments from --segments"]),
+    # the default limits scale with the arm (N = 50 runs); an absolute l_min that excludes the home is refused
+    (["--segments", "50", "--config", "{tmp}/absolute_l_min.yaml"],
+     ["limits.l_min = 0.08 m excludes the home pose", "segments 26..28", "N = 50", "0.07925 m", "lower limits.l_min",
+      "arm.segments from --segments"]),
     (["--config", "{tmp}/missing.yaml"], ["argument --config", "missing.yaml", "not found"]),
     (["--config", "{tmp}/bad_gain.yaml"], ["bad_gain.yaml", "controller.gain", "-1.0", "out of range [0.001,"]),
     (["--config", "{tmp}/typo.yaml"], ["typo.yaml", "unknown parameter controller.gian", "gain"]),

@@ -69,8 +69,8 @@ def _limit_reason(limits, legs, legs_next, rates):
         s, k = np.unravel_index(np.argmax(np.abs(rates)), rates.shape)
         return f"speed seg {s + 1} leg {k + 1}"
     # a leg already outside may not move further out; one inside may not leave
-    low = (legs_next < limits.l_min) & (legs_next < legs)
-    high = (legs_next > limits.l_max) & (legs_next > legs)
+    low = (legs_next < limits.lo) & (legs_next < legs)
+    high = (legs_next > limits.hi) & (legs_next > legs)
     if np.any(low | high):
         s, k = np.argwhere(low | high)[0]
         return f"{'l_min' if low[s, k] else 'l_max'} seg {s + 1} leg {k + 1}"

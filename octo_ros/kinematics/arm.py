@@ -239,11 +239,11 @@ class ArmModel:
 
         Solves l^2 = h^2 + rho^2(h), rho^2 = c (1 - alpha + alpha^2) / h, for h above the fold.
 
-        :param leg_length: leg length, m.
+        :param leg_length: leg length, m: one for every segment, or (N,) one per segment.
         :return: (N,) heights, m; NaN where the length is shorter than the fold allows.
         """
         k = self.c * (1.0 - self.alpha + self.alpha ** 2)
-        p = -float(leg_length) ** 2
+        p = -np.asarray(leg_length, dtype=float) ** 2
         # depressed cubic h^3 + p h + k = 0: three real roots when 4 p^3 + 27 k^2 < 0; the largest
         # (trigonometric form, m = 0) is the tall branch
         arg = (3.0 * k / (2.0 * p)) * np.sqrt(-3.0 / p)
@@ -252,8 +252,9 @@ class ArmModel:
         return np.where(np.abs(arg) <= 1.0, h, np.nan)
 
     def max_length(self, l_max):
-        """Length of the straight arm with every leg at ``l_max``: no tip point farther from the base
-        than this is reachable (a bent segment is shorter than its straight height), m."""
+        """Length of the straight arm with every leg at ``l_max`` (m, one for all or (N,) one per segment): no
+        tip point farther from the base than this is reachable (a bent segment is shorter than its straight
+        height), m."""
         h = self.straight_height(l_max)
         return float(np.nansum(h))
 

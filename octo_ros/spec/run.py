@@ -60,14 +60,17 @@ def _where(name: str, sources: dict) -> str:
     return f"{name} from {src}" if src else f"{name} (default)"
 
 
-def check_reach(arm: ArmModel, trajectory: Trajectory, waypoints: int, l_max: float, mode: str = "switching",
+def check_reach(arm: ArmModel, trajectory: Trajectory, waypoints: int, l_max, mode: str = "switching",
                 duration: Optional[float] = None) -> None:
     """Raise :class:`UserError` naming the first reference point farther from the base than the arm reaches.
 
-    The reach is :meth:`ArmModel.max_length` (the straight arm with every leg at ``l_max``). The
-    waypoints of Eq. 20 are checked first, then (tracking mode) the densely sampled curve.
+    The reach is :meth:`ArmModel.max_length` (the straight arm with every leg at ``l_max``: m, one for every
+    segment, or (N,) one per segment). The waypoints of Eq. 20 are checked first, then (tracking mode) the
+    densely sampled curve.
     """
     reach = arm.max_length(l_max)
+    l_max_text = (f"limits.l_max = {float(l_max):g} m" if np.ndim(l_max) == 0 else
+                  f"each segment's l_max, {float(np.min(l_max)):.3g}-{float(np.max(l_max)):.3g} m")
     base = np.asarray(arm.G_T_0, dtype=float)[:3, 3]
     P = trajectory.waypoints(int(waypoints))
     d = np.linalg.norm(P - base, axis=1)
@@ -90,7 +93,7 @@ def check_reach(arm: ArmModel, trajectory: Trajectory, waypoints: int, l_max: fl
         raise UserError(
             f"argument --trajectory: trajectory '{trajectory.name}' {label} at ({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}) m "
             f"is {dist:.4g} m from the base, beyond the arm's reach of {reach:.4g} m (N = {arm.N}, every leg at "
-            f"limits.l_max = {l_max:g} m); move the point closer or raise limits.l_max")
+            f"{l_max_text}); move the point closer or raise limits.l_max (or limits.l_max_ratio)")
 
 
 def build_run_settings(trajectory_source: str, values: dict, sources: dict, paths: Sequence[Path],
@@ -113,14 +116,18 @@ def build_run_settings(trajectory_source: str, values: dict, sources: dict, path
             f"({_where('controller.gain', sources)}, {_where('dt', sources)}); lower --gain or --dt")
 
     try:
-        limits = settings.leg_limits_from(values)
+        arm = settings.arm_from(values)
     except ValueError as exc:
-        names = [n for n in ("limits.l_min", "limits.l_max", "limits.margin") if n in sources]
+        raise UserError(str(exc)) from None
+    try:
+        limits = settings.leg_limits_from(values, arm)
+    except ValueError as exc:
+        names = [n for n in ("limits.l_min", "limits.l_max", "limits.margin", "limits.l_min_ratio",
+                             "limits.l_max_ratio", "limits.margin_ratio") if n in sources]
         where = ", ".join(_where(n, sources) for n in names) or "defaults"
         raise UserError(f"{exc} ({where})") from None
     try:
         config = settings.controller_config_from(values, limits)
-        arm = settings.arm_from(values)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     try:
@@ -135,7 +142,8 @@ def build_run_settings(trajectory_source: str, values: dict, sources: dict, path
         trajectory = get_trajectory(trajectory_source)
     except TrajectoryError as exc:
         raise UserError(f"argument --trajectory: {exc}") from None
-    check_reach(arm, trajectory, config.waypoints, limits.l_max, config.mode, config.duration)
+    check_reach(arm, trajectory, config.waypoints, limits.l_max_of_segments(arm.N) if limits.per_segment else
+                limits.l_max, config.mode, config.duration)
 
     if time_limit is None:
         time_limit = 60.0

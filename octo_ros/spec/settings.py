@@ -14,12 +14,13 @@ tools read those files with :func:`load_config` and build the objects with the b
 Names are stable: ``controller.*``, ``limits.*``, ``arm.*`` (nested YAML keys ``controller: {gain: ...}``), and
 ``dt``, the one step of the loop (the controller's control period and the simulator's step).
 
-Leg-limit defaults: measured over the 20 acceptance runs (five trajectories x two presets x two
-modes, N = 20, K = 20, dt = 1 ms, no limits): legs spanned 0.140-1.133 m and moved at most
-132.9 m/s (the first 40 ms of ``reach`` from ``paper``: the tip starts 4.5 m from the first
-waypoint, so K |E| = 90 m/s; every other run stays below 3.7 m/s). l_min = 0.08 m, l_max = 1.5 m and margin
-0.02 m leave every run untouched; v_max = 10 m/s slows only that first approach of ``reach`` (the controller
-scales the step and reports it; see README, "Limits").
+Leg-limit defaults scale with the arm: limits.l_min, limits.l_max and limits.margin are 0 (relative), so each
+segment's range is limits.l_min_ratio / limits.l_max_ratio times its own home legs
+(:meth:`~octo_ros.control.LegLimits.for_arm`; the values and the runs they come from are in
+:mod:`octo_ros.control.limits`), and every N from 1 to 100 starts inside its limits from both presets. A value
+> 0 is absolute and wins for every segment; an arm whose home pose it excludes is refused in one line
+(:func:`check_home_within_limits`). v_max = 10 m/s is absolute and slows only the first 40 ms of ``reach`` from
+``paper`` at N = 20 (the controller scales the step and reports it; see README, "Limits").
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
+from octo_ros.control.limits import L_MAX_RATIO, L_MIN_RATIO, MARGIN_RATIO
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
 from octo_ros.spec.params import ParamSpec, load_params_file
@@ -112,13 +114,20 @@ TIMING_SPECS: list[ParamSpec] = [
 ]
 
 LIMIT_SPECS: list[ParamSpec] = [
-    ParamSpec("limits.l_min", _L.l_min, "Shortest leg length, m (must be < l_max).", min=1e-4, max=100.0),
-    ParamSpec("limits.l_max", _L.l_max, "Longest leg length, m; also bounds the reach checked before a run.",
-              min=1e-4, max=100.0),
-    ParamSpec("limits.v_max", _L.v_max, "Largest leg speed |dl/dt|, m/s.", min=1e-6, max=1e6),
-    ParamSpec("limits.margin", _L.margin,
-              "Band inside each length limit where the null-space task acts, m (2 margin < l_max - l_min).",
-              min=0.0, max=10.0),
+    ParamSpec("limits.l_min", 0.0, "Shortest leg length, m, for every segment (0: relative, l_min_ratio x each "
+              "segment's shortest home leg).", min=0.0, max=100.0),
+    ParamSpec("limits.l_max", 0.0, "Longest leg length, m, for every segment (0: relative, l_max_ratio x each "
+              "segment's longest home leg); also bounds the reach checked before a run.", min=0.0, max=100.0),
+    ParamSpec("limits.v_max", _L.v_max, "Largest leg speed |dl/dt|, m/s (absolute, every leg).", min=1e-6, max=1e6),
+    ParamSpec("limits.margin", 0.0,
+              "Band inside each length limit where the null-space task acts, m (0: relative, margin_ratio x "
+              "(l_max - l_min) of each segment; 2 margin < l_max - l_min).", min=0.0, max=10.0),
+    ParamSpec("limits.l_min_ratio", L_MIN_RATIO, "Relative l_min (when limits.l_min is 0): this times each "
+              "segment's shortest home leg.", min=1e-6, max=1.0),
+    ParamSpec("limits.l_max_ratio", L_MAX_RATIO, "Relative l_max (when limits.l_max is 0): this times each "
+              "segment's longest home leg.", min=1.0, max=1e6),
+    ParamSpec("limits.margin_ratio", MARGIN_RATIO, "Relative margin (when limits.margin is 0): this times each "
+              "segment's l_max - l_min.", min=0.0, max=0.49),
 ]
 
 ARM_SPECS: list[ParamSpec] = [
@@ -256,17 +265,26 @@ def arm_from(values: Mapping[str, Any]) -> ArmModel:
     )
 
 
-def leg_limits_from(values: Mapping[str, Any]) -> LegLimits:
+def leg_limits_from(values: Mapping[str, Any], arm: Optional[ArmModel] = None) -> LegLimits:
     """The :class:`~octo_ros.control.LegLimits` of ``limits.*`` values (defaults for missing ones).
+
+    A length limit or margin of 0 is relative to each segment's home legs (:meth:`LegLimits.for_arm`, with the
+    ``limits.*_ratio`` values), of ``arm`` (default: the arm of the ``arm.*`` values); a value > 0 is absolute and
+    holds for every segment. With all three absolute the limits are plain scalars.
 
     :raises ValueError: the limits contradict each other (l_min >= l_max, margin too wide).
     """
-    return LegLimits(
-        l_min=float(_get(values, "limits.l_min")),
-        l_max=float(_get(values, "limits.l_max")),
-        v_max=float(_get(values, "limits.v_max")),
-        margin=float(_get(values, "limits.margin")),
-    )
+    absolute = {n: float(_get(values, f"limits.{n}")) for n in ("l_min", "l_max", "margin")}
+    given = {n: (v if v > 0 else None) for n, v in absolute.items()}
+    if given["margin"] is None and absolute["margin"] == 0.0 and given["l_min"] and given["l_max"]:
+        given["margin"] = float(_get(values, "limits.margin_ratio")) * (given["l_max"] - given["l_min"])
+    if all(v is not None for v in given.values()):
+        return LegLimits(given["l_min"], given["l_max"], float(_get(values, "limits.v_max")), given["margin"])
+    return LegLimits.for_arm(
+        arm if arm is not None else arm_from(values), l_min=given["l_min"], l_max=given["l_max"],
+        v_max=float(_get(values, "limits.v_max")), margin=given["margin"],
+        l_min_ratio=float(_get(values, "limits.l_min_ratio")), l_max_ratio=float(_get(values, "limits.l_max_ratio")),
+        margin_ratio=float(_get(values, "limits.margin_ratio")))
 
 
 def check_home_within_limits(arm, limits: LegLimits) -> None:
@@ -281,9 +299,9 @@ def check_home_within_limits(arm, limits: LegLimits) -> None:
     """
     legs = arm.home_legs()
     for name, bad, worst, fix in (
-            ("limits.l_min", legs < limits.l_min, float(legs.min()), "lower limits.l_min below {:.4g} m, or use "
+            ("limits.l_min", legs < limits.lo, float(legs.min()), "lower limits.l_min below {:.4g} m, or use "
                                                                      "fewer segments or another preset"),
-            ("limits.l_max", legs > limits.l_max, float(legs.max()), "raise limits.l_max above {:.4g} m, or use "
+            ("limits.l_max", legs > limits.hi, float(legs.max()), "raise limits.l_max above {:.4g} m, or use "
                                                                      "more segments or another preset")):
         if bad.any():
             segs = [int(arm.index[i]) for i in np.flatnonzero(bad.any(axis=1))]
@@ -293,6 +311,7 @@ def check_home_within_limits(arm, limits: LegLimits) -> None:
                 which = f"segments {segs[0]}..{segs[-1]} ({len(segs)})"
             else:
                 which = f"segments {', '.join(map(str, segs[:5]))}{' ...' if len(segs) > 5 else ''} ({len(segs)})"
+            worst = float(legs[bad].min() if name == "limits.l_min" else legs[bad].max())
             raise ValueError(
                 f"{name} = {getattr(limits, name.split('.')[1]):g} m excludes the home pose: {which} of the "
                 f"'{arm.preset}' arm (N = {arm.N}) start with legs of {worst:.4g} m, outside the leg limits "
