@@ -28,6 +28,10 @@
       nullspace_gain: 5.0      # pushes legs back inside [l_min + margin, l_max - margin], 1/s, [0, 10000]; 0 = off
       fold_gain: 0.0           # pushes segment heights away from the fold height h*, m/s, [0, 100]; 0 = off
 
+      ## Second-order step (twist resolution)
+      second_order: true       # correct each step by the tip of the predicted chain: the tip moves by v dt to
+                               # O(dt^3) and the tracking error is O(dt^2); false: first order, true | false
+
       ## Paper's law options and damped least squares
       frozen_radii: false      # leg_pinv with the paper's frozen-radius Jacobian (Eq. 11), true | false
       epsilon: 0.001           # smallest singular value below which damping starts, m, [0, 1]

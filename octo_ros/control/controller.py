@@ -9,8 +9,12 @@ and resolves it into leg rates (:mod:`octo_ros.control.resolution`):
 - ``switching``: v = -K (p_tip - p_d^(i)), i advancing when ||p_tip - p_d^(i)|| < gamma   (Eq. 21)
 - ``tracking``:  first regulate to p_d(0) until within ``start_tolerance``, then
   v = (p_d(tau + dt) - p_d(tau)) / dt - K (p_tip - p_d(tau)) for tau in [0, T]. The feed-forward is the
-  exact displacement of the reference over the coming step (the discrete form of pdot_d), which removes
-  the O(dt) lag the sampled derivative would leave.
+  exact displacement of the reference over the coming step, pdot_d + (dt / 2) pddot_d + O(dt^2): the
+  reference's velocity and acceleration together (the sampled derivative pdot_d alone would leave an O(dt) lag).
+
+With ``second_order`` (default) the twist resolution then makes the tip move by exactly v dt to O(dt^3)
+over the step (the predicted chain, :mod:`octo_ros.control.resolution`), so that the discrete tip error obeys
+e_{k+1} = (1 - K dt) e_k + O(dt^3) in every mode: second order in dt while tracking.
 
 A controller that cannot continue (unreachable legs, singular, diverging, non-finite input) returns a
 ``stopped`` output with zero rates, the reason, the segment and the step. No NaN leaves the controller.
@@ -43,6 +47,8 @@ class ControllerConfig:
     :ivar limits: leg limits (None: unlimited).
     :ivar nullspace_gain: 1/s, secondary task keeping legs inside the limits (twist resolution).
     :ivar fold_gain: m/s, secondary task keeping segments off the fold (twist resolution; 0 = off).
+    :ivar second_order: twist resolution: correct each step so that the whole chain of predicted poses moves the
+        tip by v dt to O(dt^3) (:mod:`octo_ros.control.resolution`), making the tracking error O(dt^2).
     :ivar frozen_radii: leg_pinv with the paper's frozen-radius Jacobian.
     :ivar epsilon, lambda_max: damped least squares (see :mod:`octo_ros.control.dls`).
     :ivar error_limit: tip error beyond which the controller stops as diverging, m.
@@ -63,6 +69,7 @@ class ControllerConfig:
     limits: Optional[LegLimits] = field(default_factory=LegLimits)
     nullspace_gain: float = 5.0
     fold_gain: float = 0.0
+    second_order: bool = True
     frozen_radii: bool = False
     epsilon: float = 1e-3
     lambda_max: float = 0.05
@@ -255,7 +262,8 @@ class ArmController:
         try:
             if cfg.resolution == "twist":
                 res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
-                                    cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)
+                                    cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked,
+                                    second_order=cfg.second_order)
             else:
                 res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
                                        epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)

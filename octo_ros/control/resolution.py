@@ -13,6 +13,15 @@ Two resolutions, chosen by name:
 
 Both scale the whole step down, keeping its direction, so that leg speeds and lengths stay inside
 :class:`~octo_ros.control.limits.LegLimits`, and report the scale.
+
+**Second order** (``twist``, ``second_order=True``, the default). Lambda xi = v holds for the velocities, but a
+step of finite length dt moves the tip by the whole chain of moved poses, p_tip(pose (+) xi dt) = p_tip +
+Lambda xi dt + O(dt^2) (a lower segment's rotation swings every segment above it along an arc). The
+resolution predicts that tip exactly, from the predicted local poses and the base frame of Eq. 15
+(:func:`predicted_tip`), and corrects the twists once by the minimum-norm solution of the residual,
+xi += Lambda^+ (p_tip + v dt - p_tip(pose (+) xi dt)) / dt, with the same (Lambda Lambda^T)^-1. The tip then
+lands on p_tip + v dt to O(dt^3) per step: the discrete loop is e_{k+1} = (1 - K dt) e_k + O(dt^3) and a
+tracking error of O(dt^2) (it was O(dt): 0.14-0.30 mm at T = 1.5 s, README "Second-order tracking").
 """
 from typing import NamedTuple, Optional
 
@@ -60,6 +69,27 @@ def apply_twists(local_T, twists, dt):
     return make_T(R, local_T[:, :3, 3] + twists[:, :3] * dt)
 
 
+def chain_product(T):
+    """The product T_1 T_2 ... T_N of a stack of transforms (a pairwise tree: 2N small products, log N passes).
+
+    :param T: (N, 4, 4).  :return: (4, 4).
+    """
+    P = np.asarray(T, dtype=float)
+    while len(P) > 1:
+        head = P[0:len(P) - 1:2] @ P[1::2]
+        P = np.concatenate([head, P[-1:]]) if len(P) % 2 else head
+    return P[0]
+
+
+def predicted_tip(G_T_0, local_T_next):
+    """Tip position of the predicted poses, Eq. 8 from the base frame: (G_T_0 prod_i i-1_T_i)[:3, 3], m.
+
+    :param G_T_0: (4, 4) base frame (as Eq. 15 recovers it).  :param local_T_next: (N, 4, 4) predicted poses.
+    :return: (3,) tip position.
+    """
+    return (G_T_0 @ chain_product(local_T_next))[:3, 3]
+
+
 def _limit_reason(limits, legs, legs_next, rates):
     """Empty string when a step respects the limits, else which limit it breaks first."""
     if limits is None:
@@ -86,7 +116,7 @@ def _lock(A, locked, width):
 
 
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
-                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None):
+                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -101,6 +131,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     :param epsilon: singular value where damping starts, m.  :param lambda_max: damping at 0, m.
     :param locked: (N,) bool, segments held still (their twists and leg rates are zero; the others share the
         tip task), or None.
+    :param second_order: correct the twists once so that the predicted tip (the whole chain of predicted
+        poses) moves by v_des dt to O(dt^3) (module docstring).
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
@@ -126,6 +158,10 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
+    if second_order:
+        p_tip = G_T[-1, :3, 3]
+        miss = p_tip + v_des * dt - predicted_tip(G_T[0], apply_twists(local_T, twists, dt))
+        twists = twists + (Lam.T @ (sol.AAt_inv @ (miss / dt))).reshape(arm.N, 6)
     scale = 1.0
     limited = ""
     for _ in range(12):

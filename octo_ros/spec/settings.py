@@ -90,6 +90,9 @@ CONTROLLER_SPECS: list[ParamSpec] = [
     ParamSpec("controller.fold_gain", _C.fold_gain,
               "Gain of the null-space task keeping segments off the fold (twist resolution; 0 = off), m/s.",
               min=0.0, max=100.0),
+    ParamSpec("controller.second_order", _C.second_order,
+              "Twist resolution: correct each step by the tip of the predicted chain so the tip moves by v dt to "
+              "O(dt^3) (tracking error O(dt^2)); false: first order (Lambda xi = v only)."),
     ParamSpec("controller.frozen_radii", _C.frozen_radii,
               "leg_pinv with the paper's frozen-radius Jacobian (Eq. 11) instead of the exact one."),
     ParamSpec("controller.epsilon", _C.epsilon,
@@ -338,6 +341,7 @@ def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits
         limits=limits,
         nullspace_gain=float(_get(values, "controller.nullspace_gain")),
         fold_gain=float(_get(values, "controller.fold_gain")),
+        second_order=bool(_get(values, "controller.second_order")),
         frozen_radii=bool(_get(values, "controller.frozen_radii")),
         epsilon=float(_get(values, "controller.epsilon")),
         lambda_max=float(_get(values, "controller.lambda_max")),
