@@ -28,7 +28,10 @@
       nullspace_gain: 5.0      # pushes legs back inside [l_min + margin, l_max - margin], 1/s, [0, 10000]; 0 = off
       fold_gain: 0.0           # pushes segment heights away from the fold height h*, m/s, [0, 100]; 0 = off
 
-      ## Second-order step (twist resolution)
+      ## Leg limits and the second-order step (twist resolution)
+      limit_mode: saturate     # saturate (a step that would break a leg limit is redistributed over the other
+                               # degrees of freedom, saturation in the null space; the task is scaled only when
+                               # nothing fits, reported as infeasible) | scale (the whole step scaled down at once)
       second_order: true       # correct each step by the tip of the predicted chain: the tip moves by v dt to
                                # O(dt^3) and the tracking error is O(dt^2); false: first order, true | false
 

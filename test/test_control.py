@@ -56,8 +56,9 @@ def _no_nan(result):
 
 def _check_default_limits(preset, name, s):
     """The default leg limits (v_max = 10 m/s) touch only the first ~0.4 s of reach from the paper home,
-    where K |E| = 90 m/s asks segment 1 for 133 m/s: the controller scales those steps, the actuators
-    never clamp, and every other run is untouched."""
+    where K |E| = 90 m/s asks segment 1 for 133 m/s: the controller redistributes those steps over the other
+    legs and scales the ones nothing fits (infeasible, reported), the actuators never clamp, and every other run
+    is untouched."""
     assert s["clamped_leg_steps"] == 0
     if (preset, name) == ("paper", "reach"):
         assert 0 < s["limited_steps"] < 600
@@ -296,24 +297,33 @@ def test_leg_limits_scale_a_step_and_keep_its_direction():
     np.testing.assert_allclose(res.twists, res.scale * free.twists, rtol=1e-12, atol=1e-15)
 
 
-def test_a_slow_actuator_is_scaled_not_broken():
-    """reach from paper needs 133 m/s legs in its first 40 ms; with v_max = 10 m/s it still arrives."""
+@pytest.mark.parametrize("limit_mode", ["saturate", "scale"])
+def test_a_slow_actuator_is_respected_not_broken(limit_mode):
+    """reach from paper needs 133 m/s legs in its first 40 ms; with v_max = 10 m/s it still arrives. The default
+    (saturate) redistributes those steps over the other legs and scales only the ones nothing fits (reported as
+    infeasible); the former resolution (scale) scales every such step."""
     arm = ArmModel.from_preset("paper", 20)
     lim = LegLimits(l_min=0.08, l_max=1.5, v_max=10.0, margin=0.02)
-    cfg = ControllerConfig(mode="switching", limits=lim)
+    cfg = ControllerConfig(mode="switching", limits=lim, limit_mode=limit_mode)
     sim = ArmSimulator(arm, cfg.dt, limits=lim)
     peak = [0.0]
-    step = sim.step
+    step = sim.step_command
 
-    def recording_step(rates, hold=None):
-        peak[0] = max(peak[0], float(np.max(np.abs(rates))))
-        return step(rates, hold)
+    def recording_step(*a, **k):
+        legs = sim.legs.copy()
+        rep = step(*a, **k)
+        peak[0] = max(peak[0], float(np.max(np.abs(sim.legs - legs))) / cfg.dt)
+        return rep
 
-    sim.step = recording_step
+    sim.step_command = recording_step
     res = run(arm, ArmController(arm, get_trajectory("reach"), cfg), sim=sim, time_limit=10.0)
     s = res.summary
     assert res.converged and s["waypoints_reached"] == 21, res.stop_reason
-    assert s["limited_steps"] > 100  # the approach was slowed down ...
-    assert s["clamped_leg_steps"] == 0  # ... by the controller, so the actuators never had to clamp
+    assert s["infeasible_steps"] == s["limited_steps"]
+    if limit_mode == "scale":
+        assert s["limited_steps"] > 300 and s["saturated_steps"] == 0  # the approach was slowed down ...
+    else:
+        assert s["saturated_steps"] > 100 and 0 < s["limited_steps"] < 150   # ... or mostly redistributed
+    assert s["clamped_leg_steps"] == 0  # by the controller, so the actuators never had to clamp
     assert peak[0] <= lim.v_max * (1 + 1e-9)
     assert s["rmse_curve_m"] <= 0.020

@@ -114,6 +114,6 @@ def test_arms_the_former_limits_refused_or_never_ran_now_move(preset, n):
     res = run(s.arm, ctrl, sim=sim, time_limit=0.1)
     e = np.linalg.norm(res.tip - ctrl.P[0], axis=1)
     assert res.stop_reason.startswith("time limit"), res.stop_reason
-    assert e[-1] < e[0]
+    assert e[-1] < 0.9 * e[0]
     assert res.summary["clamped_leg_steps"] == 0
     assert not s.limits.violations(sim.legs).any()

@@ -35,7 +35,19 @@ def _simulate(argv: Optional[Sequence[str]]) -> int:
     finally:
         if progress is not None:
             progress.done()
-    return finish_run(s, result, PROG)
+    rc = finish_run(s, result, PROG)
+    if not s.quiet:
+        print(_feasibility_line(result.summary))
+    return rc
+
+
+def _feasibility_line(summary: dict) -> str:
+    """One line on the leg limits as constraints: infeasible (scaled) steps, saturated steps, the error over the
+    feasible steps."""
+    e, m = summary.get("rmse_feasible_m"), summary.get("max_error_feasible_m")
+    err = "-" if e is None else f"{1e3 * e:.4g} mm rms, {1e3 * m:.4g} mm max"
+    return (f"  feasibility: {summary.get('infeasible_steps', 0)} infeasible steps (task scaled), "
+            f"{summary.get('saturated_steps', 0)} with legs saturated; tip error over the feasible steps {err}")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

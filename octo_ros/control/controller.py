@@ -29,7 +29,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from octo_ros.control.limits import LegLimits
-from octo_ros.control.resolution import RESOLUTIONS, ResolutionError, resolve_leg_pinv, resolve_twist
+from octo_ros.control.resolution import LIMIT_MODES, RESOLUTIONS, ResolutionError, resolve_leg_pinv, resolve_twist
 
 MODES = ("switching", "tracking", "regulate")
 
@@ -45,6 +45,9 @@ class ControllerConfig:
     :ivar start_tolerance: tracking starts once the tip is this close to p_d(0), m.
     :ivar regulate_timeout: give up regulating to the start after this long, s.
     :ivar limits: leg limits (None: unlimited).
+    :ivar limit_mode: "saturate" (twist resolution: a step that would break a limit is redistributed over the
+        other degrees of freedom, saturation in the null space, and the task scaled only when nothing fits) |
+        "scale" (the whole step scaled down at once, keeping its direction).
     :ivar nullspace_gain: 1/s, secondary task keeping legs inside the limits (twist resolution).
     :ivar fold_gain: m/s, secondary task keeping segments off the fold (twist resolution; 0 = off).
     :ivar second_order: twist resolution: correct each step so that the whole chain of predicted poses moves the
@@ -67,6 +70,7 @@ class ControllerConfig:
     start_tolerance: float = 1e-5
     regulate_timeout: float = 10.0
     limits: Optional[LegLimits] = field(default_factory=LegLimits)
+    limit_mode: str = "saturate"
     nullspace_gain: float = 5.0
     fold_gain: float = 0.0
     second_order: bool = True
@@ -80,6 +84,8 @@ class ControllerConfig:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"controller mode {self.mode!r} unknown; valid: {', '.join(MODES)}")
+        if self.limit_mode not in LIMIT_MODES:
+            raise ValueError(f"limit mode {self.limit_mode!r} unknown; valid: {', '.join(LIMIT_MODES)}")
         if self.resolution not in RESOLUTIONS:
             raise ValueError(f"resolution {self.resolution!r} unknown; valid: {', '.join(RESOLUTIONS)}")
         for name in ("gain", "gamma", "duration", "dt", "start_tolerance", "regulate_timeout", "error_limit",
@@ -114,6 +120,8 @@ class ControlOutput(NamedTuple):
                                                 #: stopped or done; None if the input had no finite poses
     twists: Optional[np.ndarray] = None         #: (N, 6) local segment twists xi of the step (v, w), m/s, rad/s
     local_T_next: Optional[np.ndarray] = None   #: (N, 4, 4) predicted local poses at t + dt (pose (+) xi dt)
+    feasible: bool = True                       #: the task was realised within the leg limits (no scaling)
+    saturated: int = 0                          #: legs held at a limit while the others did the task (SNS)
 
     @property
     def done(self):
@@ -263,7 +271,7 @@ class ArmController:
             if cfg.resolution == "twist":
                 res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
                                     cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked,
-                                    second_order=cfg.second_order)
+                                    second_order=cfg.second_order, limit_mode=cfg.limit_mode)
             else:
                 res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
                                        epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)
@@ -273,7 +281,8 @@ class ArmController:
             return self._stop(f"step {k}: leg-rate command is not finite", 0, k, zero, target, err, hold)
         status = self.phase if cfg.mode == "tracking" else "tracking"
         return ControlOutput(res.leg_rates, target, err, status, mode_wp, res.condition, res.damping, res.scale,
-                             res.limited_by, "", 0, k, res.setpoints, res.twists, res.poses)
+                             res.limited_by, "", 0, k, res.setpoints, res.twists, res.poses, res.feasible,
+                             res.saturated)
 
     def _hold_values(self, local_T):
         """(leg_setpoints, twists, local_T_next) of a command that holds the arm at ``local_T``: its legs, zero

@@ -28,12 +28,15 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from octo_ros.control.dls import damped_solve
+from octo_ros.control.saturation import project_correction, rate_bounds, saturate_in_null_space
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
 
 RESOLUTIONS = ("twist", "leg_pinv")
+#: How the twist resolution meets the leg limits: redistribute (SNS, :mod:`octo_ros.control.saturation`) or scale.
+LIMIT_MODES = ("saturate", "scale")
 
 
 class ResolutionError(RuntimeError):
@@ -57,6 +60,8 @@ class Resolution(NamedTuple):
     setpoints: Optional[np.ndarray] = None   #: (N, 6) leg set-points Q* for t + dt, m (legs + rates dt)
     poses: Optional[np.ndarray] = None       #: (N, 4, 4) local poses whose inverse kinematics is Q* (None if
                                              #: not known: leg_pinv without check_reachable)
+    feasible: bool = True                    #: the whole task was realised within the limits (scale 1)
+    saturated: int = 0                       #: legs held at a limit by the redistribution (SNS)
 
 
 def apply_twists(local_T, twists, dt):
@@ -116,7 +121,8 @@ def _lock(A, locked, width):
 
 
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
-                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False):
+                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False,
+                  limit_mode="scale"):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -133,6 +139,9 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         tip task), or None.
     :param second_order: correct the twists once so that the predicted tip (the whole chain of predicted
         poses) moves by v_des dt to O(dt^3) (module docstring).
+    :param limit_mode: "saturate": a step that would break a limit is redistributed over the other degrees of
+        freedom (SNS, :func:`~octo_ros.control.saturation.saturate_in_null_space`) and the task scaled only
+        when no combination fits; "scale": the whole step is scaled down at once.
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
@@ -140,6 +149,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     sol = damped_solve(Lam, v_des, epsilon, lambda_max)
     xi = sol.x
     xi0 = None
+    M = None
     if limits is not None and nullspace_gain > 0:
         q0 = limits.band_rates(legs, nullspace_gain)
         if np.any(q0):
@@ -158,28 +168,68 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
+    p_tip = G_T[-1, :3, 3]
     if second_order:
-        p_tip = G_T[-1, :3, 3]
         miss = p_tip + v_des * dt - predicted_tip(G_T[0], apply_twists(local_T, twists, dt))
         twists = twists + (Lam.T @ (sol.AAt_inv @ (miss / dt))).reshape(arm.N, 6)
     scale = 1.0
     limited = ""
+    feasible = True
+    saturated = 0
+    damping = sol.damping
+    if limits is not None and limit_mode == "saturate":
+        pred = apply_twists(local_T, twists, dt)
+        legs_next = arm.leg_lengths(pred)
+        if _limit_reason(limits, legs, legs_next, (legs_next - legs) / dt):
+            M = arm.segment_inverse_jacobian(local_T) if M is None else M
+            lo, hi = rate_bounds(limits, legs, dt)
+            speed_bound = np.abs(hi) == limits.v_max * 0.99, np.abs(lo) == limits.v_max * 0.99
+            lam_blocks = blocks
+            if locked is not None and np.any(locked):
+                lam_blocks = blocks * (~np.asarray(locked, dtype=bool))[:, None, None]
+            for _ in range(3):
+                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max)
+                twists = sat.twists
+                if second_order:
+                    miss = (p_tip + sat.task_scale * v_des * dt
+                            - predicted_tip(G_T[0], apply_twists(local_T, twists, dt)))
+                    twists = twists + project_correction(sat, miss, dt)
+                # the bounds hold for M xi; the exact step (inverse kinematics of the predicted poses) differs by
+                # O(dt^2): tighten the bounds of the legs it still pushes past a limit, and solve again
+                legs_next = arm.leg_lengths(apply_twists(local_T, twists, dt))
+                exact = (legs_next - legs) / dt
+                if not _limit_reason(limits, legs, legs_next, exact):
+                    break
+                lo_x, hi_x = rate_bounds(limits, legs, dt, shrink=1.0)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    hi = np.where(exact > hi_x, hi * np.clip(hi_x / exact, 0.0, 1.0) * 0.99, hi)
+                    lo = np.where(exact < lo_x, lo * np.clip(lo_x / exact, 0.0, 1.0) * 0.99, lo)
+            scale, feasible, saturated, damping = sat.task_scale, sat.feasible, int(sat.saturated.sum()), sat.damping
+            if not feasible:
+                i, k, upper = sat.critical
+                kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
+                limited = f"{kind} seg {i + 1} leg {k + 1}"
+    net = 1.0
     for _ in range(12):
-        pred = apply_twists(local_T, twists * scale, dt)
+        pred = apply_twists(local_T, twists * net, dt)
         legs_next = arm.leg_lengths(pred)
         rates = (legs_next - legs) / dt
         reason = _limit_reason(limits, legs, legs_next, rates)
         if not reason:
             break
-        limited = reason
+        limited = limited or reason
         peak = np.max(np.abs(rates))
-        scale *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") else 0.5
+        net *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") and limit_mode == "scale" else (
+            min(0.999, 0.999 * limits.v_max / peak) if reason.startswith("speed") else 0.5)
     else:
         twists = np.zeros_like(twists)
         rates = np.zeros_like(legs)
-        scale = 0.0
+        net = 0.0
         pred, legs_next = local_T, legs
-    return Resolution(rates, twists * scale, sol.damping, sol.condition, scale, limited, legs_next, pred)
+    scale *= net
+    feasible = feasible and net == 1.0
+    return Resolution(rates, twists * net, damping, sol.condition, scale, limited, legs_next, pred, feasible,
+                      saturated)
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
@@ -228,4 +278,4 @@ def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_rad
                 f"commanded legs unreachable: {str(exc).split(': ', 1)[1]} (the leg_pinv law cannot pass "
                 "the fold of the isovolumetric model; use the 'twist' resolution)", exc.segments[0]) from None
     twists = np.linalg.solve(M, rates[..., None])[..., 0]
-    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited, setpoints, poses)
+    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited, setpoints, poses, scale == 1.0)

@@ -28,7 +28,9 @@ class RunLog:
     waypoint: list = field(default_factory=list)   #: active waypoint per step
     snapshots: list = field(default_factory=list)  #: (t, G_T (N+1, 4, 4), radii (N+1,)) a few instants
     clamped: int = 0                               #: leg-steps clamped by the simulator's limits
-    limited: int = 0                               #: control steps scaled by the controller's limits
+    limited: int = 0                               #: control steps scaled by the controller's limits (infeasible)
+    saturated: int = 0                             #: control steps with legs held at a limit (task done; ROS-free)
+    feasible: list = field(default_factory=list)   #: per step: its command realised the task (ROS-free run)
     vol_drift: float = 0.0                         #: largest relative change of any segment volume so far
     fold_crossings: int = 0                        #: segment-steps that changed branch about the fold
     snapshot_every: float = 0.05                   #: simulated seconds between snapshots
@@ -124,6 +126,8 @@ def run(arm, controller, sim=None, dt=None, time_limit=60.0, snapshot_every=0.05
             break
         if out.limited_by:
             log.limited += 1
+        log.saturated += int(out.saturated > 0)
+        log.feasible.append(bool(out.feasible))
         try:
             if out.leg_setpoints is None:
                 rep = sim.step(out.leg_rates)
@@ -162,6 +166,13 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
     - rmse_time_m: rms of ||p_tip(t) - p_d(t)|| over the tracking phase (tracking mode only).
     - max_error_m: largest of those distances (curve for switching, time for tracking).
     - paper_metric_m: mean over control steps of ||p_tip - p_d^(i)|| to the active waypoint / target.
+    - infeasible_steps: control steps whose task did not fit within the leg limits, scaled and reported (the
+      controller scales a step only then, so it equals limited_steps; steps whose legs were saturated while the
+      others did the task are feasible); saturated_steps: those feasible steps with legs held at a limit (SNS;
+      recorded by the ROS-free run only).
+    - rmse_feasible_m / max_error_feasible_m: the rms / largest tip error (in time when tracking, to the curve
+      otherwise) over the steps of the phase whose command was feasible: every step when none was infeasible,
+      else from the ROS-free run's per-step record (None for a log without one, e.g. the graph's collector).
 
     ``converged`` means the trajectory was completed (the controller reached ``done``) with the rms tip error
     above (rmse_time_m when tracking, rmse_curve_m when switching) within ``controller.error_bound``; a run that
@@ -218,7 +229,27 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
         "length0_m": L0,
         "clamped_leg_steps": log.clamped if log else 0,
         "limited_steps": log.limited if log else 0,
+        "infeasible_steps": log.limited if log else 0,
+        "saturated_steps": log.saturated if log else 0,
+        "rmse_feasible_m": None,
+        "max_error_feasible_m": None,
     }
+    ok = None
+    if log is not None and len(tip):
+        if log.limited == 0:
+            ok = np.ones(len(tip), dtype=bool)
+        elif log.feasible:
+            ok = np.zeros(len(res.t), dtype=bool)
+            ok[:len(log.feasible)] = log.feasible
+            ok = ok[phase]
+    if ok is not None:
+        if np.any(ok):
+            if cfg.mode == "tracking":
+                s["rmse_feasible_m"] = metrics.rmse_time(tip[ok], res.target[phase][ok])
+                s["max_error_feasible_m"] = metrics.max_error_time(tip[ok], res.target[phase][ok])
+            else:
+                s["rmse_feasible_m"] = metrics.rmse_curve(tip[ok], curve)
+                s["max_error_feasible_m"] = metrics.max_error(tip[ok], curve)
     bound = float(getattr(cfg, "error_bound", math.inf))
     s["error_bound_m"] = bound if math.isfinite(bound) else None
     err = {"tracking": rmse_time, "switching": rmse_curve}.get(cfg.mode)   # regulate: the end point is the task

@@ -34,6 +34,7 @@ import numpy as np
 
 from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.control.limits import L_MAX_RATIO, L_MIN_RATIO, MARGIN_RATIO
+from octo_ros.control.resolution import LIMIT_MODES
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.arm import PRESETS
 from octo_ros.spec.params import ParamSpec, load_params_file
@@ -90,6 +91,10 @@ CONTROLLER_SPECS: list[ParamSpec] = [
     ParamSpec("controller.fold_gain", _C.fold_gain,
               "Gain of the null-space task keeping segments off the fold (twist resolution; 0 = off), m/s.",
               min=0.0, max=100.0),
+    ParamSpec("controller.limit_mode", _C.limit_mode,
+              "How the twist resolution meets the leg limits: saturate (redistribute the step over the other "
+              "degrees of freedom, saturation in the null space; scale the task only when nothing fits) or scale "
+              "(scale the whole step down at once).", choices=LIMIT_MODES),
     ParamSpec("controller.second_order", _C.second_order,
               "Twist resolution: correct each step by the tip of the predicted chain so the tip moves by v dt to "
               "O(dt^3) (tracking error O(dt^2)); false: first order (Lambda xi = v only)."),
@@ -342,6 +347,7 @@ def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits
         nullspace_gain=float(_get(values, "controller.nullspace_gain")),
         fold_gain=float(_get(values, "controller.fold_gain")),
         second_order=bool(_get(values, "controller.second_order")),
+        limit_mode=_get(values, "controller.limit_mode"),
         frozen_radii=bool(_get(values, "controller.frozen_radii")),
         epsilon=float(_get(values, "controller.epsilon")),
         lambda_max=float(_get(values, "controller.lambda_max")),
