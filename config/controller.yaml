@@ -29,11 +29,11 @@
       fold_gain: 0.0           # pushes segment heights away from the fold height h*, m/s, [0, 100]; 0 = off
 
       ## Leg limits and the second-order step (twist resolution)
-      limit_mode: saturate     # saturate (a step that would break a leg limit is redistributed over the other
-                               # degrees of freedom, saturation in the null space; the task is scaled only when
-                               # nothing fits, reported as infeasible) | scale (the whole step scaled down at once)
-      second_order: true       # correct each step by the tip of the predicted chain: the tip moves by v dt to
-                               # O(dt^3) and the tracking error is O(dt^2); false: first order, true | false
+      limit_mode: saturate     # saturate | scale: a step that would break a leg limit is redistributed over the
+                               # other degrees of freedom (saturation in the null space; the task is scaled only
+                               # when nothing fits, reported as infeasible), or the whole step scaled at once
+      second_order: true       # true | false: correct each step by the tip of the predicted chain, so the tip moves
+                               # by v dt to O(dt^3) and the tracking error is O(dt^2); false: first order
 
       ## Paper's law options and damped least squares
       frozen_radii: false      # leg_pinv with the paper's frozen-radius Jacobian (Eq. 11), true | false
