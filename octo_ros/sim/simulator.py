@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.sim.actuator import PositionActuators, clamp_lengths
 from octo_ros.sim.warm_start import SMOOTH_RATIO, PoseHistory, extrapolate  # noqa: F401 - part of this module's API
 
@@ -116,8 +117,15 @@ class ArmSimulator:
         the clock."""
         arm = self.arm
         if guess is None:
-            guess = self.history.guess()
-        local_T = arm.forward_local(legs, guess=guess)
+            try:
+                local_T = arm.forward_local(legs, guess=self.history.guess())
+            except UnreachableLegsError:
+                # a tiny segment turning about the fold within one step (N = 100 from the paper preset: segments
+                # 19 um tall) can leave the constant-acceleration guess outside Newton's basin; its last pose is
+                # the other guess the solve has
+                local_T = arm.forward_local(legs, guess=self.local_T)
+        else:
+            local_T = arm.forward_local(legs, guess=guess)
         self.history.push(local_T)
         self.legs = legs
         self.G_T = arm.chain(local_T)
