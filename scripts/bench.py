@@ -9,7 +9,10 @@ Sections (each can be skipped):
   motion, beside the paper's Table I.
 - ``control``: one full controller step at N = 20 (Eq. 15 back-propagation, Jacobian, resolution,
   command), one whole simulated step (controller + integration + forward kinematics), and one segment's
-  own forward kinematics with the Newton iterations it takes from each warm-start guess.
+  own forward kinematics with the Newton iterations it takes from each warm-start guess; then the controller
+  step with the leg limits as constraints (the default: saturation in the null space and the second-order
+  step) at N = 20 and N = 1000 (limits relative to the arm), once with v_max = 10 m/s and once with a v_max
+  that makes legs saturate (the share of timed steps with saturated legs and with an infeasible task is printed).
 - ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.launch.graph), and the
   milliseconds a cycle costs.
 - ``realtime``: the graph in real time (N = 20, ellipse, tracking, T = 5 s) at dt = 10 ms and 20 ms, in one
@@ -37,7 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from octo_ros.control import ArmController, ControllerConfig  # noqa: E402
+from octo_ros.control import ArmController, ControllerConfig, LegLimits  # noqa: E402
 from octo_ros.control.dls import damped_solve  # noqa: E402
 from octo_ros.control.resolution import resolve_twist  # noqa: E402
 from octo_ros.kinematics import ArmModel, exp_so3, make_T  # noqa: E402
@@ -133,9 +136,40 @@ def bench_control(repeat):
         "segments": 20,
         "controller_step_ms": 1e3 * float(np.median(step_times)),
         "simulated_step_ms": 1e3 * float(np.median(sim_times)),
-        "targets_ms": {"controller_step": 0.2, "simulated_step": 1.0},
+        "targets_ms": {"controller_step": 0.2, "simulated_step": 1.0, "constrained_step_20": 0.3,
+                       "constrained_step_1000": 5.0},
         **bench_segment_fk(repeat),
+        "constrained": [bench_constrained_step(n, v_max, repeat if n <= 100 else max(20, repeat // 10))
+                        for n in (20, 1000) for v_max in (10.0, 0.5 if n == 20 else 0.05)],
     }
+
+
+def bench_constrained_step(n, v_max, repeat, warmup=200):
+    """Median controller step of the tracking controller on the ellipse with the default resolution (saturation in
+    the null space, second order) and limits relative to the arm with the given v_max, after ``warmup`` steps.
+
+    :return: dict(segments, v_max, controller_step_ms, saturated_share, infeasible_share).
+    """
+    arm = bench_arm(n)
+    lim = LegLimits.for_arm(arm, v_max=v_max)
+    cfg = ControllerConfig(mode="tracking", dt=1e-3, limits=lim)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=lim)
+    for _ in range(warmup):
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        sim.command(sim.t + sim.dt, out.leg_setpoints, out.leg_rates)
+        sim.step_command()
+    times, saturated, infeasible = [], 0, 0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        times.append(time.perf_counter() - t0)
+        saturated += out.saturated > 0
+        infeasible += not out.feasible
+        sim.command(sim.t + sim.dt, out.leg_setpoints, out.leg_rates)
+        sim.step_command()
+    return {"segments": n, "v_max": v_max, "controller_step_ms": 1e3 * float(np.median(times)),
+            "saturated_share": saturated / repeat, "infeasible_share": infeasible / repeat}
 
 
 def bench_segment_fk(repeat, steps=1500):
@@ -278,6 +312,12 @@ def print_tables(res, out):
         out.write(f"one segment's FK (a segment node's solve) {1e3 * c['segment_fk_ms']:.0f} us; Newton iterations "
                   f"per segment solve {it['constant_acceleration']:.2f} from the constant-acceleration guess, "
                   f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
+        for r in c.get("constrained", []):
+            target = 0.3 if r["segments"] <= 20 else 5.0
+            out.write(f"controller step with the limits as constraints, N = {r['segments']}, "
+                      f"v_max = {r['v_max']:g} m/s: {r['controller_step_ms']:.3f} ms (target <= {target:g} ms); "
+                      f"{100 * r['saturated_share']:.0f} % of the timed steps with saturated legs, "
+                      f"{100 * r['infeasible_share']:.0f} % infeasible\n")
     if "graph" in res:
         out.write("\nNode graph, lock-step\n")
         out.write(json.dumps(res["graph"], indent=2) + "\n")

@@ -196,9 +196,10 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                     twists = twists + project_correction(sat, miss, dt)
                 # the bounds hold for M xi; the exact step (inverse kinematics of the predicted poses) differs by
                 # O(dt^2): tighten the bounds of the legs it still pushes past a limit, and solve again
-                legs_next = arm.leg_lengths(apply_twists(local_T, twists, dt))
+                pred = apply_twists(local_T, twists, dt)
+                legs_next = arm.leg_lengths(pred)
                 exact = (legs_next - legs) / dt
-                if not _limit_reason(limits, legs, legs_next, exact):
+                if not sat.feasible or not _limit_reason(limits, legs, legs_next, exact):
                     break
                 lo_x, hi_x = rate_bounds(limits, legs, dt, shrink=1.0)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -210,9 +211,12 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
                 limited = f"{kind} seg {i + 1} leg {k + 1}"
     net = 1.0
+    known = limits is not None and limit_mode == "saturate"     # pred, legs_next of the twists at net = 1
     for _ in range(12):
-        pred = apply_twists(local_T, twists * net, dt)
-        legs_next = arm.leg_lengths(pred)
+        if not known:
+            pred = apply_twists(local_T, twists * net, dt)
+            legs_next = arm.leg_lengths(pred)
+        known = False
         rates = (legs_next - legs) / dt
         reason = _limit_reason(limits, legs, legs_next, rates)
         if not reason:

@@ -32,6 +32,14 @@ import numpy as np
 
 from octo_ros.control.dls import damping_for
 
+#: Most passes of one solve: beyond, the best scale seen is taken (and the step reported infeasible). Measured: 2.4
+#: passes on average (at most 6) on reach from paper at N = 20, 9.7 (at most 88) on the ellipse at N = 100; the cap
+#: bounds the one-leg fallback (N = 1000 with a v_max that saturates thousands of legs: 1.1 s a step without it).
+MAX_PASSES = 48
+#: The one-leg passes run after infeasible bulk passes only when those reached this task scale: a step far from
+#: feasible (the approach to a distant start, K |E| >> what the legs give) is scaled at once.
+FALLBACK_SCALE = 0.8
+
 
 class Saturation(NamedTuple):
     """A constrained twist solution."""
@@ -109,17 +117,20 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     :param xi0: (N, 6) preferred twists (secondary tasks), or None (minimum norm).
     :param locked: (N,) bool, segments held still, or None.
     :param epsilon, lambda_max: damping of G (as :func:`~octo_ros.control.dls.damped_solve`), m.
-    :param max_iter: passes before the best scale so far is taken (default 6N + 1: every leg may saturate).
+    :param max_iter: passes before the best scale so far is taken (default: 6N + 1, every leg may saturate,
+        at most :data:`MAX_PASSES`).
     :param rank_tol: sigma_min(Lambda P) below which the saturated set leaves the task no room, m.
     :param bulk: each pass saturates every free leg that the full task would push past a bound (fewer passes);
-        when that ends infeasible, the one-leg-per-pass SNS runs from the start (it may find room the bulk
-        passes gave away).
+        when that ends infeasible with a scale of at least :data:`FALLBACK_SCALE`, the one-leg-per-pass SNS runs
+        from the start (it may find room the bulk passes gave away) and the better of the two is taken.
     :return: a :class:`Saturation`.
     """
     if bulk:
         sat = _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, True)
-        if sat.feasible:
+        if sat.feasible or sat.task_scale < FALLBACK_SCALE:
             return sat
+        one = _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, False)
+        return one if one.task_scale >= sat.task_scale else sat
     return _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, False)
 
 
@@ -145,7 +156,7 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     S = np.zeros((N, 6), dtype=bool)
     cS = np.zeros((N, 6))
     best = None
-    max_iter = 6 * N + 1 if max_iter is None else int(max_iter)
+    max_iter = min(6 * N + 1, MAX_PASSES) if max_iter is None else int(max_iter)
     it = 0
     for it in range(1, max_iter + 1):
         G_inv, lam, sigma_min = _damped_inverse(G, epsilon, lambda_max)
