@@ -140,7 +140,7 @@ def bench_control(repeat):
                        "constrained_step_1000": 5.0},
         **bench_segment_fk(repeat),
         "constrained": [bench_constrained_step(n, v_max, repeat if n <= 100 else max(20, repeat // 10))
-                        for n in (20, 1000) for v_max in (10.0, 0.5 if n == 20 else 0.05)],
+                        for n in (20, 1000) for v_max in (10.0, 0.1 if n == 20 else 0.05)],
     }
 
 

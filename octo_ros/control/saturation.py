@@ -90,15 +90,26 @@ def _damped_inverse(G, epsilon, lambda_max):
     return inv, lam, sigma_min
 
 
-def _row_pinv(C, min_ratio=1e-2):
-    """Pseudo-inverse C^T (C C^T)^-1 of the k x 6 rows C of a segment's M, or None when the rows are nearly
-    dependent (sigma_min / sigma_max < ``min_ratio``: near the fold, where inverting them is the trap of
-    ``leg_pinv``)."""
-    A = C @ C.T
+def _rows_pinv(M, S, min_ratio=1e-2):
+    """Pseudo-inverses of the saturated rows of segments' M, batched: C_i = the rows S_i of M_i (the others zero),
+    C_i^+ = C_i^T (C_i C_i^T)^-1 on those rows (6 x 6, zero columns elsewhere).
+
+    :param M: (n, 6, 6).  :param S: (n, 6) bool, saturated legs.
+    :param min_ratio: rows with sigma_min / sigma_max below this are nearly dependent (near the fold, where
+        inverting them is the trap of ``leg_pinv``): ``ok`` is False there and the pseudo-inverse is not used.
+    :return: (Cp (n, 6, 6), ok (n,) bool).
+    """
+    C = M * S[:, :, None]
+    A = C @ C.transpose(0, 2, 1)
+    # the free rows are padded with the largest saturated diagonal entry, which leaves the extreme eigenvalues
+    pad = np.max(np.where(S, np.einsum("nii->ni", A), 0.0), axis=1)
+    A = A + (~S)[:, :, None] * np.eye(6) * pad[:, None, None]
     ev = np.linalg.eigvalsh(A)
-    if not ev[0] > (min_ratio ** 2) * ev[-1]:
-        return None
-    return C.T @ np.linalg.inv(A)
+    ok = ev[:, 0] > (min_ratio ** 2) * ev[:, -1]
+    Cp = np.zeros_like(C)
+    if np.any(ok):
+        Cp[ok] = C[ok].transpose(0, 2, 1) @ np.linalg.inv(A[ok]) * S[ok][:, None, :]
+    return Cp, ok
 
 
 def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=1e-3, lambda_max=0.05,
@@ -119,7 +130,8 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     :param epsilon, lambda_max: damping of G (as :func:`~octo_ros.control.dls.damped_solve`), m.
     :param max_iter: passes before the best scale so far is taken (default: 6N + 1, every leg may saturate,
         at most :data:`MAX_PASSES`).
-    :param rank_tol: sigma_min(Lambda P) below which the saturated set leaves the task no room, m.
+    :param rank_tol: sigma_min(Lambda P) below which the saturated set leaves the task no room, m (at least 1e-6
+        of the free problem's sqrt(trace Lambda Lambda^T)).
     :param bulk: each pass saturates every free leg that the full task would push past a bound (fewer passes);
         when that ends infeasible with a scale of at least :data:`FALLBACK_SCALE`, the one-leg-per-pass SNS runs
         from the start (it may find room the bulk passes gave away) and the better of the two is taken.
@@ -156,6 +168,7 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     S = np.zeros((N, 6), dtype=bool)
     cS = np.zeros((N, 6))
     best = None
+    rank_tol = max(rank_tol, 1e-6 * float(np.sqrt(max(np.trace(G), 0.0))))   # relative to the free task
     max_iter = min(6 * N + 1, MAX_PASSES) if max_iter is None else int(max_iter)
     it = 0
     for it in range(1, max_iter + 1):
@@ -196,28 +209,22 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
                 S |= over
                 segments = np.flatnonzero(over.any(axis=1) | (np.arange(N) == i))
         s_now = min(max(s_max, 0.0), 1.0)
-        for i in segments:
-            rows = S[i]
-            C = M[i][rows]
-            Cp = _row_pinv(C)
-            if Cp is None:
-                # near the fold: hold the whole segment on the twist it has now (inside its bounds at s_now, and
-                # the minimum-norm motion's direction), never inverting its nearly dependent rows
-                xi_i = z[i] + LP[i].T @ (s_now * gv - gr)
-                S[i] = True
-                xp[i] = xi_i
-                P[i] = 0.0
-            else:
-                xp[i] = Cp @ cS[i, rows]
-                P[i] = eye - Cp @ C
-            z_i = xp[i] + P[i] @ z0[i]
-            r += blocks[i] @ (z_i - z[i])
-            z[i] = z_i
-            LP_i = blocks[i] @ P[i]
-            G += (LP_i - LP[i]) @ blocks[i].T
-            LP[i] = LP_i
-            K[i] = M[i] @ LP_i.T
-            Mz[i] = M[i] @ z_i
+        idx = np.asarray(segments)
+        Cp, ok = _rows_pinv(M[idx], S[idx])
+        # near the fold: hold the whole segment on the twist it has now (inside its bounds at s_now, along the
+        # minimum-norm motion), never inverting its nearly dependent rows
+        xi_now = z[idx] + np.einsum("nji,j->ni", LP[idx], s_now * gv - gr)
+        Cm = M[idx] * S[idx][:, :, None]
+        P_new = np.where(ok[:, None, None], eye - Cp @ Cm, 0.0)
+        xp_new = np.where(ok[:, None], np.einsum("nij,nj->ni", Cp, np.where(S[idx], cS[idx], 0.0)), xi_now)
+        S[idx[~ok]] = True
+        z_new = xp_new + np.einsum("nij,nj->ni", P_new, z0[idx])
+        r += np.einsum("nij,nj->i", blocks[idx], z_new - z[idx])
+        LP_new = np.einsum("nij,njk->nik", blocks[idx], P_new)
+        G += np.einsum("nij,nkj->ik", LP_new - LP[idx], blocks[idx])
+        P[idx], xp[idx], z[idx], LP[idx] = P_new, xp_new, z_new, LP_new
+        K[idx] = np.einsum("nij,nkj->nik", M[idx], LP_new)
+        Mz[idx] = np.einsum("nij,nj->ni", M[idx], z_new)
     if best is None:                     # not even the free problem has room: hold still
         return Saturation(np.zeros((N, 6)), 0.0, False, S, P, LP, np.zeros((3, 3)), 0.0, it, ())
     s_best, twists, S_b, P_b, LP_b, G_inv_b, lam_b, critical = best
