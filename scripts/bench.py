@@ -141,7 +141,33 @@ def bench_control(repeat):
         **bench_segment_fk(repeat),
         "constrained": [bench_constrained_step(n, v_max, repeat if n <= 100 else max(20, repeat // 10))
                         for n in (20, 1000) for v_max in (10.0, 0.1 if n == 20 else 0.05)],
+        "constrained_run": bench_constrained_run(),
     }
+
+
+def bench_constrained_run(n=20, v_max=0.5, duration=2.5):
+    """Every controller step of a whole run (the ellipse, tracking, T = 2.5 s, v_max = 0.5 m/s: issue 13's
+    benchmark), timed and grouped: free steps, feasible steps with saturated legs, infeasible (scaled) steps.
+
+    :return: dict(segments, v_max, steps, and per group the count and the median step, ms).
+    """
+    arm = bench_arm(n)
+    lim = LegLimits.for_arm(arm, v_max=v_max)
+    cfg = ControllerConfig(mode="tracking", dt=1e-3, duration=duration, limits=lim)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=lim)
+    groups = {"free": [], "saturated": [], "infeasible": []}
+    while True:
+        t0 = time.perf_counter()
+        out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        dt_step = time.perf_counter() - t0
+        if out.done or out.stopped or sim.t > 20.0:
+            break
+        groups["infeasible" if not out.feasible else "saturated" if out.saturated else "free"].append(dt_step)
+        sim.command(sim.t + sim.dt, out.leg_setpoints, out.leg_rates)
+        sim.step_command()
+    return {"segments": n, "v_max": v_max, **{f"{k}_steps": len(v) for k, v in groups.items()},
+            **{f"{k}_step_ms": 1e3 * float(np.median(v)) if v else None for k, v in groups.items()}}
 
 
 def bench_constrained_step(n, v_max, repeat, warmup=200):
@@ -318,6 +344,15 @@ def print_tables(res, out):
                       f"v_max = {r['v_max']:g} m/s: {r['controller_step_ms']:.3f} ms (target <= {target:g} ms); "
                       f"{100 * r['saturated_share']:.0f} % of the timed steps with saturated legs, "
                       f"{100 * r['infeasible_share']:.0f} % infeasible\n")
+        r = c.get("constrained_run")
+        if r:
+            def ms(key):
+                return "-" if r[key] is None else f"{r[key]:.3f} ms"
+
+            out.write(f"a whole run, N = {r['segments']}, ellipse, tracking, T = 2.5 s, v_max = {r['v_max']:g} m/s: "
+                      f"{r['free_steps']} free steps {ms('free_step_ms')}, {r['saturated_steps']} with saturated legs "
+                      f"{ms('saturated_step_ms')}, {r['infeasible_steps']} infeasible {ms('infeasible_step_ms')} "
+                      f"(medians)\n")
     if "graph" in res:
         out.write("\nNode graph, lock-step\n")
         out.write(json.dumps(res["graph"], indent=2) + "\n")
