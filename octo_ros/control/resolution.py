@@ -13,18 +13,30 @@ Two resolutions, chosen by name:
 
 Both scale the whole step down, keeping its direction, so that leg speeds and lengths stay inside
 :class:`~octo_ros.control.limits.LegLimits`, and report the scale.
+
+**Second order** (``twist``, ``second_order=True``, the default). Lambda xi = v holds for the velocities, but a
+step of finite length dt moves the tip by the whole chain of moved poses, p_tip(pose (+) xi dt) = p_tip +
+Lambda xi dt + O(dt^2) (a lower segment's rotation swings every segment above it along an arc). The
+resolution predicts that tip exactly, from the predicted local poses and the base frame of Eq. 15
+(:func:`predicted_tip`), and corrects the twists once by the minimum-norm solution of the residual,
+xi += Lambda^+ (p_tip + v dt - p_tip(pose (+) xi dt)) / dt, with the same (Lambda Lambda^T)^-1. The tip then
+lands on p_tip + v dt to O(dt^3) per step: the discrete loop is e_{k+1} = (1 - K dt) e_k + O(dt^3) and a
+tracking error of O(dt^2) (it was O(dt): 0.14-0.30 mm at T = 1.5 s, README "Second-order tracking").
 """
 from typing import NamedTuple, Optional
 
 import numpy as np
 
 from octo_ros.control.dls import damped_solve
+from octo_ros.control.saturation import project_correction, rate_bounds, saturate_in_null_space
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
 
 RESOLUTIONS = ("twist", "leg_pinv")
+#: How the twist resolution meets the leg limits: redistribute (SNS, :mod:`octo_ros.control.saturation`) or scale.
+LIMIT_MODES = ("saturate", "scale")
 
 
 class ResolutionError(RuntimeError):
@@ -48,6 +60,8 @@ class Resolution(NamedTuple):
     setpoints: Optional[np.ndarray] = None   #: (N, 6) leg set-points Q* for t + dt, m (legs + rates dt)
     poses: Optional[np.ndarray] = None       #: (N, 4, 4) local poses whose inverse kinematics is Q* (None if
                                              #: not known: leg_pinv without check_reachable)
+    feasible: bool = True                    #: the whole task was realised within the limits (scale 1)
+    saturated: int = 0                       #: legs held at a limit by the redistribution (SNS)
 
 
 def apply_twists(local_T, twists, dt):
@@ -60,6 +74,27 @@ def apply_twists(local_T, twists, dt):
     return make_T(R, local_T[:, :3, 3] + twists[:, :3] * dt)
 
 
+def chain_product(T):
+    """The product T_1 T_2 ... T_N of a stack of transforms (a pairwise tree: 2N small products, log N passes).
+
+    :param T: (N, 4, 4).  :return: (4, 4).
+    """
+    P = np.asarray(T, dtype=float)
+    while len(P) > 1:
+        head = P[0:len(P) - 1:2] @ P[1::2]
+        P = np.concatenate([head, P[-1:]]) if len(P) % 2 else head
+    return P[0]
+
+
+def predicted_tip(G_T_0, local_T_next):
+    """Tip position of the predicted poses, Eq. 8 from the base frame: (G_T_0 prod_i i-1_T_i)[:3, 3], m.
+
+    :param G_T_0: (4, 4) base frame (as Eq. 15 recovers it).  :param local_T_next: (N, 4, 4) predicted poses.
+    :return: (3,) tip position.
+    """
+    return (G_T_0 @ chain_product(local_T_next))[:3, 3]
+
+
 def _limit_reason(limits, legs, legs_next, rates):
     """Empty string when a step respects the limits, else which limit it breaks first."""
     if limits is None:
@@ -69,8 +104,8 @@ def _limit_reason(limits, legs, legs_next, rates):
         s, k = np.unravel_index(np.argmax(np.abs(rates)), rates.shape)
         return f"speed seg {s + 1} leg {k + 1}"
     # a leg already outside may not move further out; one inside may not leave
-    low = (legs_next < limits.l_min) & (legs_next < legs)
-    high = (legs_next > limits.l_max) & (legs_next > legs)
+    low = (legs_next < limits.lo) & (legs_next < legs)
+    high = (legs_next > limits.hi) & (legs_next > legs)
     if np.any(low | high):
         s, k = np.argwhere(low | high)[0]
         return f"{'l_min' if low[s, k] else 'l_max'} seg {s + 1} leg {k + 1}"
@@ -86,7 +121,8 @@ def _lock(A, locked, width):
 
 
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
-                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None):
+                  fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False,
+                  limit_mode="scale"):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -101,6 +137,11 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     :param epsilon: singular value where damping starts, m.  :param lambda_max: damping at 0, m.
     :param locked: (N,) bool, segments held still (their twists and leg rates are zero; the others share the
         tip task), or None.
+    :param second_order: correct the twists once so that the predicted tip (the whole chain of predicted
+        poses) moves by v_des dt to O(dt^3) (module docstring).
+    :param limit_mode: "saturate": a step that would break a limit is redistributed over the other degrees of
+        freedom (SNS, :func:`~octo_ros.control.saturation.saturate_in_null_space`) and the task scaled only
+        when no combination fits; "scale": the whole step is scaled down at once.
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
@@ -108,6 +149,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     sol = damped_solve(Lam, v_des, epsilon, lambda_max)
     xi = sol.x
     xi0 = None
+    M = None
     if limits is not None and nullspace_gain > 0:
         q0 = limits.band_rates(legs, nullspace_gain)
         if np.any(q0):
@@ -126,24 +168,72 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
+    p_tip = G_T[-1, :3, 3]
+    if second_order:
+        miss = p_tip + v_des * dt - predicted_tip(G_T[0], apply_twists(local_T, twists, dt))
+        twists = twists + (Lam.T @ (sol.AAt_inv @ (miss / dt))).reshape(arm.N, 6)
     scale = 1.0
     limited = ""
-    for _ in range(12):
-        pred = apply_twists(local_T, twists * scale, dt)
+    feasible = True
+    saturated = 0
+    damping = sol.damping
+    if limits is not None and limit_mode == "saturate":
+        pred = apply_twists(local_T, twists, dt)
         legs_next = arm.leg_lengths(pred)
+        if _limit_reason(limits, legs, legs_next, (legs_next - legs) / dt):
+            M = arm.segment_inverse_jacobian(local_T) if M is None else M
+            lo, hi = rate_bounds(limits, legs, dt)
+            speed_bound = np.abs(hi) == limits.v_max * 0.99, np.abs(lo) == limits.v_max * 0.99
+            lam_blocks = blocks
+            if locked is not None and np.any(locked):
+                lam_blocks = blocks * (~np.asarray(locked, dtype=bool))[:, None, None]
+            for _ in range(3):
+                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max)
+                twists = sat.twists
+                if second_order:
+                    miss = (p_tip + sat.task_scale * v_des * dt
+                            - predicted_tip(G_T[0], apply_twists(local_T, twists, dt)))
+                    twists = twists + project_correction(sat, miss, dt)
+                # the bounds hold for M xi; the exact step (inverse kinematics of the predicted poses) differs by
+                # O(dt^2): tighten the bounds of the legs it still pushes past a limit, and solve again
+                pred = apply_twists(local_T, twists, dt)
+                legs_next = arm.leg_lengths(pred)
+                exact = (legs_next - legs) / dt
+                if not sat.feasible or not _limit_reason(limits, legs, legs_next, exact):
+                    break
+                lo_x, hi_x = rate_bounds(limits, legs, dt, shrink=1.0)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    hi = np.where(exact > hi_x, hi * np.clip(hi_x / exact, 0.0, 1.0) * 0.99, hi)
+                    lo = np.where(exact < lo_x, lo * np.clip(lo_x / exact, 0.0, 1.0) * 0.99, lo)
+            scale, feasible, saturated, damping = sat.task_scale, sat.feasible, int(sat.saturated.sum()), sat.damping
+            if not feasible:
+                i, k, upper = sat.critical
+                kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
+                limited = f"{kind} seg {i + 1} leg {k + 1}"
+    net = 1.0
+    known = limits is not None and limit_mode == "saturate"     # pred, legs_next of the twists at net = 1
+    for _ in range(12):
+        if not known:
+            pred = apply_twists(local_T, twists * net, dt)
+            legs_next = arm.leg_lengths(pred)
+        known = False
         rates = (legs_next - legs) / dt
         reason = _limit_reason(limits, legs, legs_next, rates)
         if not reason:
             break
-        limited = reason
+        limited = limited or reason
         peak = np.max(np.abs(rates))
-        scale *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") else 0.5
+        net *= min(0.5, 0.98 * limits.v_max / peak) if reason.startswith("speed") and limit_mode == "scale" else (
+            min(0.999, 0.999 * limits.v_max / peak) if reason.startswith("speed") else 0.5)
     else:
         twists = np.zeros_like(twists)
         rates = np.zeros_like(legs)
-        scale = 0.0
+        net = 0.0
         pred, legs_next = local_T, legs
-    return Resolution(rates, twists * scale, sol.damping, sol.condition, scale, limited, legs_next, pred)
+    scale *= net
+    feasible = feasible and net == 1.0
+    return Resolution(rates, twists * net, damping, sol.condition, scale, limited, legs_next, pred, feasible,
+                      saturated)
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
@@ -192,4 +282,4 @@ def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_rad
                 f"commanded legs unreachable: {str(exc).split(': ', 1)[1]} (the leg_pinv law cannot pass "
                 "the fold of the isovolumetric model; use the 'twist' resolution)", exc.segments[0]) from None
     twists = np.linalg.solve(M, rates[..., None])[..., 0]
-    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited, setpoints, poses)
+    return Resolution(rates, twists, sol.damping, sol.condition, scale, limited, setpoints, poses, scale == 1.0)

@@ -176,8 +176,16 @@ class ArmSimulator:
         the clock."""
         arm = self.arm
         if guess is None:
-            guess = self.history.guess()
-        self._store(legs, arm.forward_local(legs, guess=guess))
+            try:
+                local_T = arm.forward_local(legs, guess=self.history.guess())
+            except UnreachableLegsError:
+                # a tiny segment turning about the fold within one step (N = 100 from the paper preset: segments
+                # 19 um tall) can leave the constant-acceleration guess outside Newton's basin; its last pose is
+                # the other guess the solve has
+                local_T = arm.forward_local(legs, guess=self.local_T)
+        else:
+            local_T = arm.forward_local(legs, guess=guess)
+        self._store(legs, local_T)
 
     def _store(self, legs, local_T):
         """The new state: legs and their poses; the clock advances."""
