@@ -616,8 +616,13 @@ def test_limits_the_controller_reports_a_target_out_of_reach_within_them(tmp_pat
 
     csv = tmp_path / "up.csv"
     csv.write_text("t,x,y,z\n0,0,0,5\n1,0,0,5.9\n")
+    # absolute limits, the same for every segment (the defaults scale with the arm), and the resolution that scales
+    # a step to keep inside them (limit_mode: scale): saturation in the null space reaches this target within them
+    limits = tmp_path / "limits.yaml"
+    limits.write_text("/**:\n  ros__parameters:\n    limits:\n      l_min: 0.08\n      l_max: 1.5\n"
+                      "    controller:\n      limit_mode: scale\n")
     s = settings("--trajectory", str(csv), "--controller", "regulate", "--segments", "4", "--dt", "0.01",
-                 "--time-limit", "1.5")
+                 "--time-limit", "1.5", "--config", str(limits))
     opts = GraphOptions(quiet=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -668,7 +673,8 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
     dt, N = 0.01, 4
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
         Parameter(k, value=v) for k, v in {"arm.segments": N, "dt": dt, "autostart": False, "trajectory": "reach",
-                                           "diagnostics_period": 0.0, "commander": "rogue_controller"}.items()])
+                                           "diagnostics_period": 0.0, "commander": "rogue_controller",
+                                           "limits.l_max": 1.5, "limits.l_min": 0.08}.items()])
     io = Node("rogue_controller", namespace="/octo", context=ros_context)
     obs = Observer(ros_context, N)
     pubs = [io.create_publisher(JointTrajectory, segment_topic(i, "leg_velocity_cmd"), state_qos())

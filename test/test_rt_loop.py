@@ -58,7 +58,9 @@ def test_lost_commands_with_setpoints_keep_legs_reachable(arm):
     s = res.summary
     assert res.converged and s["lost_commands"] > 10
     assert s["unreachable_steps"] == 0
-    assert s["rmse_time_m"] <= 3.0 * lock
+    # lock-step tracking is second order now (about 1 um here); a lost command costs more than that, so the
+    # bound is the first-order loop's error (0.14 mm) or three times lock-step, whichever is larger
+    assert s["rmse_time_m"] <= max(3.0 * lock, 1.4e-4)
     _finite(res)
 
 
