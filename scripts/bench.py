@@ -331,6 +331,33 @@ def graph_benchmark(duration=1.0, segments=20, executors=("events", "single"), p
     return out
 
 
+def bench_startup(segments=20, repeats=2):
+    """Start-up of ``launch_arm.py --processes`` at N = ``segments``: wall seconds from the command to its first
+    progress line (the first step), ``repeats`` runs, each its own process as a user runs it (issue 12's target:
+    6 s at N = 20)."""
+    import subprocess
+    import tempfile
+
+    launcher = Path(__file__).resolve().parent / "launch_arm.py"
+    times = []
+    for _ in range(repeats):
+        with tempfile.TemporaryFile(mode="w+") as err:
+            t0 = time.monotonic()
+            p = subprocess.Popen([sys.executable, str(launcher), "--processes", "--segments", str(segments),
+                                  "--controller", "tracking", "--duration", "1", "--dt", "0.01", "--no-output"],
+                                 stdout=subprocess.DEVNULL, stderr=err, text=True)
+            first = None
+            while p.poll() is None and first is None:
+                err.seek(0)
+                if "t = " in err.read():
+                    first = time.monotonic() - t0
+                else:
+                    time.sleep(0.05)
+            p.wait(timeout=300)
+            times.append(first)
+    return {"segments": segments, "first_step_s": times}
+
+
 def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2):
     """Real time beside lock-step: N = ``segments``, paper preset, the ellipse, tracking over ``duration`` s, at each
     dt in one process and with one process per node, ``repeats`` runs each.
@@ -425,6 +452,10 @@ def print_tables(res, out):
             for part, share in cb["shares"].items():
                 est = f"  ~{share * ms:.2f} ms" if ms else ""
                 out.write(f"  {100 * share:5.1f} %  {part}{est}\n")
+    if "startup" in res:
+        st = res["startup"]
+        shown = ", ".join("-" if x is None else f"{x:.1f}" for x in st["first_step_s"])
+        out.write(f"\nStart-up, --processes, N = {st['segments']}: first step after {shown} s (target 6 s)\n")
     rt = res.get("realtime")
     if rt and "skipped" not in rt:
         out.write(f"\nReal time, N = {rt['segments']}, ellipse, tracking, T = {rt['duration_s']:g} s\n")
@@ -453,7 +484,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path, help="write the figures to this JSON file")
     ap.add_argument("--repeat", type=int, default=200, help="timed calls per figure (default 200)")
-    ap.add_argument("--skip", action="append", default=[], choices=["kinematics", "control", "graph", "realtime"],
+    ap.add_argument("--skip", action="append", default=[],
+                    choices=["kinematics", "control", "graph", "realtime", "startup"],
                     help="skip a section (repeatable)")
     ap.add_argument("--graph-duration", type=float, default=1.0, help="simulated seconds per graph benchmark")
     ap.add_argument("--realtime-duration", type=float, default=5.0, help="tracking duration T of the real-time runs, s")
@@ -473,6 +505,8 @@ def main(argv=None):
         res["realtime"] = bench_realtime(args.realtime_duration, repeats=args.realtime_repeats)
     if "graph" not in args.skip:
         res["graph"] = bench_graph(args.graph_duration)
+    if "startup" not in args.skip:
+        res["startup"] = bench_startup()
     print_tables(res, sys.stdout)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))
