@@ -242,7 +242,24 @@ def bench_graph(duration):
         return {"skipped": f"octo_ros.launch unavailable: {exc}"}
     out = graph_benchmark(duration=duration, processes=True)
     out["cycle_breakdown"] = cycle_breakdown()
+    out["markers_ms"] = bench_markers()
     return out
+
+
+def bench_markers(segments=20, repeat=50):
+    """The arm's MarkerArray at N = ``segments``: built as messages and serialized (``arm_markers``) against
+    written into the CDR template (``MarkerEncoder.encode``), ms."""
+    from rclpy.serialization import serialize_message
+
+    from octo_ros.ros.markers import MarkerEncoder, arm_markers
+
+    arm = ArmModel.from_preset("paper", segments=segments)
+    T = arm.home_local_T()
+    G = arm.chain(T)
+    enc = MarkerEncoder(arm)
+    return {"segments": segments,
+            "message_ms": 1e3 * median_time(lambda: serialize_message(arm_markers(arm, G, T, 5)), repeat),
+            "template_ms": 1e3 * median_time(lambda: enc.encode(G, T, 5), repeat)}
 
 
 #: the callbacks a lock-step cycle runs, by who runs them: (module file suffix, function name) -> part
@@ -444,6 +461,7 @@ def print_tables(res, out):
         out.write("\nNode graph, lock-step\n")
         g = dict(res["graph"])
         cb = g.pop("cycle_breakdown", None)
+        mk = g.pop("markers_ms", None)
         out.write(json.dumps(g, indent=2) + "\n")
         if cb:
             ms = 1e3 / g["in-process/events"]["cycles_per_s"] if g.get("in-process/events") else None
@@ -452,6 +470,9 @@ def print_tables(res, out):
             for part, share in cb["shares"].items():
                 est = f"  ~{share * ms:.2f} ms" if ms else ""
                 out.write(f"  {100 * share:5.1f} %  {part}{est}\n")
+        if mk:
+            out.write(f"\nthe arm's MarkerArray (N = {mk['segments']}): built as messages {mk['message_ms']:.2f} ms, "
+                      f"written into the CDR template {mk['template_ms']:.3f} ms\n")
     if "startup" in res:
         st = res["startup"]
         shown = ", ".join("-" if x is None else f"{x:.1f}" for x in st["first_step_s"])
