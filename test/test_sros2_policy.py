@@ -154,9 +154,20 @@ def test_the_policy_equals_the_live_graph(ros_context):
     print(f"\n{len(expected)} enclaves, {total} endpoints: the live graph equals the policy")
 
 
+def _pypi_fast_dds() -> bool:
+    """Whether Fast DDS comes from the PyPI wheel (distribution ros-fastrtps), built without DDS Security."""
+    from importlib import metadata
+
+    try:
+        metadata.distribution("ros-fastrtps")
+    except metadata.PackageNotFoundError:
+        return False
+    return True
+
+
 def test_the_pypi_fast_dds_refuses_dds_security(tmp_path, ros_subprocess_env):
     """ROS_SECURITY_STRATEGY=Enforce with an enclave in place: the node refuses to start with Fast DDS's own
-    message (the PyPI wheel is built without -DSECURITY=ON). Skipped where Fast DDS has security."""
+    message (the PyPI wheel is built without -DSECURITY=ON); any other Fast DDS refuses these empty certificates."""
     enclave = tmp_path / "keystore" / "enclaves" / "octo" / "tip_vision"
     enclave.mkdir(parents=True)
     for f in ("identity_ca.cert.pem", "cert.pem", "key.pem", "permissions_ca.cert.pem", "governance.p7s",
@@ -167,7 +178,7 @@ def test_the_pypi_fast_dds_refuses_dds_security(tmp_path, ros_subprocess_env):
     p = subprocess.run([sys.executable, "-m", "octo_ros.nodes.tip_vision", "--ros-args", "-r", "__ns:=/octo",
                         "--enclave", "/octo/tip_vision"], capture_output=True, text=True, timeout=60, env=env)
     out = p.stdout + p.stderr
-    if "doesn't have the security libraries" not in out:
-        pytest.skip(f"this Fast DDS has DDS Security (exit {p.returncode})")
-    assert p.returncode != 0
-    assert "This Fast DDS version doesn't have the security libraries" in out
+    assert p.returncode != 0, out          # any Fast DDS: empty certificates cannot start a secure node
+    if _pypi_fast_dds():
+        # the wheel this package installs: no DDS Security at all, said in Fast DDS's own words
+        assert "This Fast DDS version doesn't have the security libraries" in out, out
