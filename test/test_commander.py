@@ -138,6 +138,16 @@ class _Side:
         self.ex.add_node(node)
         return node
 
+    def add_controller_b(self, params):
+        """A second controller node, ``/octo/controller_b``, with the run controller's parameters."""
+        from rclpy.parameter import Parameter
+
+        from octo_ros.nodes.controller import ControllerNode
+
+        return self.add(ControllerNode(context=self.ctx, namespace="/octo",
+                                       cli_args=["--ros-args", "-r", "__node:=controller_b"],
+                                       parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]))
+
     def _spin(self):
         while not self._stop:
             try:
@@ -270,10 +280,8 @@ def test_a_second_controller_and_a_foreign_publisher_are_refused_and_change_noth
     /diagnostics within 0.5 s, and again when they stop; the controller says another node publishes on its
     command topics; the run equals the ROS-free one at every step (1e-9 m) and converges."""
     rclpy = pytest.importorskip("rclpy")
-    from rclpy.parameter import Parameter
 
     from octo_ros.control import ArmController
-    from octo_ros.nodes.controller import ControllerNode
     from octo_ros.ros.conversions import leg_joint_names
     from octo_ros.sim import run
 
@@ -286,10 +294,7 @@ def test_a_second_controller_and_a_foreign_publisher_are_refused_and_change_noth
     try:
         g.start()
         g.spin_until(lambda: g.sim.sim.k >= 20, 60, "step 20")
-        b = side.add(ControllerNode(context=side.ctx, namespace="/octo", cli_args=["--ros-args", "-r",
-                                                                                   "__node:=controller_b"],
-                                    parameter_overrides=[Parameter(k, value=v)
-                                                         for k, v in g.params["controller"].items()]))
+        b = side.add_controller_b(g.params["controller"])
         sent = {}                               # sender -> wall time of its first command (monotonic, this process)
         publish = b._publish_cmds
 
@@ -348,7 +353,6 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
     rclpy = pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
 
-    from octo_ros.nodes.controller import ControllerNode
 
     s = _settings("--duration", "20.0")     # long enough for controller_b to join the running run
     g = _Graph(s, ros_context)
@@ -356,10 +360,7 @@ def test_commander_parameter_hands_over_within_one_step(ros_context, ros_domain_
     try:
         g.start()
         g.spin_until(lambda: g.sim.sim.k >= 10, 60, "step 10")
-        b = side.add(ControllerNode(context=side.ctx, namespace="/octo", cli_args=["--ros-args", "-r",
-                                                                                   "__node:=controller_b"],
-                                    parameter_overrides=[Parameter(k, value=v)
-                                                         for k, v in g.params["controller"].items()]))
+        b = side.add_controller_b(g.params["controller"])
         g.spin_until(lambda: b._answered_ns >= 0, 30, "controller_b's first commands")
         g.spin_until(lambda: "/octo/controller_b" in g.first_cmd and g.sim.ownership.refused.get("/octo/controller_b"),
                      30, "controller_b's commands")

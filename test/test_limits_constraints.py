@@ -7,20 +7,13 @@ import pytest
 
 from octo_ros.control import ArmController, ControllerConfig, LegLimits, resolve_twist
 from octo_ros.control.saturation import rate_bounds, saturate_in_null_space
-from octo_ros.kinematics import ArmModel, exp_so3, make_T
+from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.jacobian import lever_arms
 from octo_ros.sim import ArmSimulator, run
 from octo_ros.spec import settings
 from octo_ros.trajectories import get_trajectory
 
-
-def _bent(preset="paper", N=20, seed=3):
-    arm = ArmModel.from_preset(preset, N)
-    rng = np.random.default_rng(seed)
-    T = arm.home_local_T()
-    T[:, 2, 3] = np.maximum(arm.home_heights, 1.3 * arm.fold_height())
-    T = T @ make_T(exp_so3(rng.normal(0, 0.08, (N, 3))), rng.normal(0, 0.005, (N, 3)))
-    return arm, T, arm.chain(T), arm.leg_lengths(T)
+from kin_helpers import bent_arm
 
 
 def _wide(v_max):
@@ -57,7 +50,8 @@ def test_a_step_that_one_leg_cannot_follow_is_redistributed_not_scaled(second_or
 
 def test_an_infeasible_request_is_scaled_and_reported():
     """A tip velocity no combination of legs within v_max can give: scaled (direction kept), reported."""
-    arm, T, G_T, legs = _bent()
+    arm, T, G_T = bent_arm()
+    legs = arm.leg_lengths(T)
     v = np.array([20.0, -10.0, 5.0])
     lim = _wide(0.05)
     res = resolve_twist(arm, T, G_T, legs, v, 1e-3, lim, limit_mode="saturate", second_order=True)

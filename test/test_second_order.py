@@ -10,15 +10,7 @@ from octo_ros.kinematics import ArmModel, exp_so3, make_T, prefix_products
 from octo_ros.sim import ArmSimulator, run
 from octo_ros.trajectories import get_trajectory
 
-
-def _bent(preset="paper", N=20, seed=3):
-    """A bent, twisted arm on its tall branch (as scripts/bench.py's), with its chain."""
-    arm = ArmModel.from_preset(preset, N)
-    rng = np.random.default_rng(seed)
-    T = arm.home_local_T()
-    T[:, 2, 3] = np.maximum(arm.home_heights, 1.3 * arm.fold_height())
-    T = T @ make_T(exp_so3(rng.normal(0, 0.08, (N, 3))), rng.normal(0, 0.005, (N, 3)))
-    return arm, T, arm.chain(T)
+from kin_helpers import bent_arm
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 8, 20])
@@ -31,7 +23,7 @@ def test_chain_product_is_the_last_prefix_product(n):
 def test_predicted_tip_is_where_the_simulated_arm_goes():
     """The prediction is exact: the set-points are the inverse kinematics of the predicted poses, so the arm the
     simulator reaches (forward kinematics of those legs) has that tip."""
-    arm, T, G_T = _bent()
+    arm, T, G_T = bent_arm()
     sim = ArmSimulator(arm, 1e-3, legs=arm.leg_lengths(T))
     sim.history.push(T)            # warm start from this pose
     res = resolve_twist(arm, sim.local_T, sim.G_T, sim.legs, np.array([0.4, -0.3, 0.2]), 1e-3, second_order=True)
@@ -46,7 +38,7 @@ def test_predicted_tip_is_where_the_simulated_arm_goes():
 def test_one_step_tip_miss_is_third_order_with_the_correction(preset):
     """|p_tip(pose (+) xi dt) - (p_tip + v dt)|: O(dt^2) from Lambda xi = v alone (halving dt quarters it), O(dt^3)
     after the second-order correction (halving dt divides it by 8), and far smaller at dt = 1 ms."""
-    arm, T, G_T = _bent(preset)
+    arm, T, G_T = bent_arm(preset)
     legs = arm.leg_lengths(T)
     v = np.array([0.6, -0.4, 0.3])
     miss = {True: [], False: []}
@@ -64,7 +56,7 @@ def test_one_step_tip_miss_is_third_order_with_the_correction(preset):
 def test_the_correction_keeps_the_velocity_and_the_null_space():
     """The correction is a minimum-norm twist in the row space of Lambda: as dt -> 0 the corrected twists tend to
     the first-order ones (their difference is O(dt))."""
-    arm, T, G_T = _bent()
+    arm, T, G_T = bent_arm()
     legs = arm.leg_lengths(T)
     v = np.array([0.6, -0.4, 0.3])
     diff = []

@@ -81,9 +81,6 @@ class ForkedChild:
         if self._proc.exitcode is None:
             os.kill(self.pid, sig)
 
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
-
     def wait(self, timeout=None):
         self._proc.join(timeout)
         if self._proc.exitcode is None:

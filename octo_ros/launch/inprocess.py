@@ -55,17 +55,15 @@ class InProcessSupervisor:
         self.down = set()
         self.stopped = set()
         self.events = []
+        self._pending_end = None         # the reason to end the run a fault's kill gave, for the next poll
         self.on_new_node = None          # callable(node) for a node built again (e.g. its log level)
 
     def node_of(self, exc):
         """The name of the graph's node whose callback raised ``exc`` (from its traceback), or None."""
-        tb = exc.__traceback__
-        found = None
-        while tb is not None:
-            owner = tb.tb_frame.f_locals.get("self")
-            for name, node in self.nodes.items():
-                if owner is node:
-                    found = name
+        names = {id(node): name for name, node in self.nodes.items()}
+        tb, found = exc.__traceback__, None
+        while tb is not None:                    # the innermost frame of one of our nodes
+            found = names.get(id(tb.tb_frame.f_locals.get("self")), found)
             tb = tb.tb_next
         return found
 
@@ -133,8 +131,6 @@ class InProcessSupervisor:
             self.stopped.discard(name)
             return f"{name} back on the executor"
         return f"{name}: nothing to {what}"
-
-    _pending_end = None
 
     def poll(self):
         """Due re-creations; returns the reason to end the run (a fault killed the simulator), or None."""

@@ -146,6 +146,16 @@ REFUSAL_QUIET = 1.0
 _UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
+def _segment_names(mask):
+    """The segment names (segment_NN) of the True entries of an (N,) mask, as a tuple."""
+    return tuple(segment_name(i + 1) for i in np.flatnonzero(mask))
+
+
+def _shown(names, most=5):
+    """At most ``most`` names, comma-separated, with " ..." when there are more."""
+    return ", ".join(names[:most]) + (" ..." if len(names) > most else "")
+
+
 class SimulatorNode(Node):
     """The simulated arm as a node (see the module docstring).
 
@@ -331,8 +341,7 @@ class SimulatorNode(Node):
             level, message = diag.WARN, f"step {self.sim.k}: legs clamped to the limits: {self._clamp_note}"
         elif level == diag.OK and self._held_prev:
             level = diag.WARN
-            message = f"step {self.sim.k}: holding {', '.join(self._held_prev[:5])}" + (
-                " ..." if len(self._held_prev) > 5 else "") + " (no command)"
+            message = f"step {self.sim.k}: holding {_shown(self._held_prev)} (no command)"
         self._clamp_note = ""
         values = {"step": self.sim.k, "sim_time_s": float(t), "mode": "realtime" if self.realtime else "lockstep",
                   "clamped_leg_steps": int(self.clamped), "held": list(self._held_prev)}
@@ -567,7 +576,7 @@ class SimulatorNode(Node):
             self.publish_state()
 
     def _held_names(self):
-        return tuple(segment_name(i + 1) for i in np.flatnonzero(self.barrier.lost))
+        return _segment_names(self.barrier.lost)
 
     def _rejoin(self, i):
         """A command for lost segment ``i`` came: lock-step waits for it again from now on."""
@@ -584,8 +593,8 @@ class SimulatorNode(Node):
         newly = self.barrier.mark_missing_lost()
         held = self._held_names()
         self._held_prev = held
-        names = [f"segment_{i + 1:02d}" for i in np.flatnonzero(newly)]
-        text = (f"t = {self.sim.t:g} s: no command from {', '.join(names[:5])}{' ...' if len(names) > 5 else ''} "
+        names = _segment_names(newly)
+        text = (f"t = {self.sim.t:g} s: no command from {_shown(names)} "
                 f"for {waited:.2f} s; holding {len(held)} segment(s) still and stepping without them")
         self.get_logger().warning(text)
         self._report(self.sim.t, self.state_ns, diag.WARN, f"holding {len(held)} segment(s): no command for "
@@ -620,11 +629,11 @@ class SimulatorNode(Node):
         if verdict == "lose":
             self._mark_lost(waited)
         elif verdict == "resend":
-            missing = [f"segment_{i + 1:02d}" for i in self.barrier.missing()]
+            missing = [segment_name(i + 1) for i in self.barrier.missing()]
             self._resends += 1
             self.get_logger().warning(
-                f"t = {self.sim.t:g} s: no command yet from {', '.join(missing[:5])}"
-                f"{' ...' if len(missing) > 5 else ''} after {waited:.2f} s; publishing the state again",
+                f"t = {self.sim.t:g} s: no command yet from {_shown(missing)} after {waited:.2f} s; publishing the "
+                "state again",
                 throttle_duration_sec=5.0)
             self.publish_state(resend=True)
 
@@ -659,38 +668,32 @@ class SimulatorNode(Node):
             self._rt_armed = bool(self.sim.actuators.commanded.all()) or (grace > 0 and t >= grace)
             if not self._rt_armed:
                 return
-        off = rep.stale | rep.held
-        names = tuple(segment_name(i + 1) for i in np.flatnonzero(off)) if off.any() else ()
+        names = _segment_names(rep.stale | rep.held)
         self._held_prev = names
-        what = (f"{len(names)} segment(s) without a fresh command: {', '.join(names[:5])}"
-                + (" ..." if len(names) > 5 else "")) if names else ""
-        event = self._held_cond.update(bool(names), t, what)
-        if event is not None:
-            text = event.text("holding segments (stale or no command)")
-            if event.kind == "started":
-                self.get_logger().warning(text)
-                self._report(t, self.state_ns, diag.WARN, f"holding {len(names)} segment(s): stale or missing "
-                             "command", {})
-            else:
-                self.get_logger().info(text)
-        blocked = tuple(segment_name(i + 1) for i in np.flatnonzero(rep.blocked)) if rep.blocked.any() else ()
-        what = (f"{', '.join(blocked[:5])}" + (" ..." if len(blocked) > 5 else "")
-                + f"; {self.unreachable_steps} step(s) so far") if blocked else ""
-        event = self._blocked_cond.update(bool(blocked), t, what)
-        if event is not None:
-            text = event.text("legs with no pose, stopped short of their set-points (near the fold)")
-            if event.kind == "started":
-                self.get_logger().warning(text)
-                self._report(t, self.state_ns, diag.WARN, f"legs of {', '.join(blocked[:5])} have no pose: "
-                             "stopped short of their set-points", {})
-            else:
-                self.get_logger().info(text)
+        what = f"{len(names)} segment(s) without a fresh command: {_shown(names)}" if names else ""
+        self._speak(self._held_cond.update(bool(names), t, what), t, "holding segments (stale or no command)",
+                    report=f"holding {len(names)} segment(s): stale or missing command")
+        blocked = _segment_names(rep.blocked)
+        what = f"{_shown(blocked)}; {self.unreachable_steps} step(s) so far" if blocked else ""
+        self._speak(self._blocked_cond.update(bool(blocked), t, what), t,
+                    "legs with no pose, stopped short of their set-points (near the fold)",
+                    report=f"legs of {_shown(blocked)} have no pose: stopped short of their set-points")
         what = f"{self.rt.skipped} tick(s) skipped, {self.rt.late} late, of {self.rt.ticks} so far" if skipped else ""
-        event = self._late_cond.update(skipped > 0, t, what)
-        if event is not None and event.kind == "started":
-            self.get_logger().warning(event.text("skipped ticks (a cycle overran dt; the arm moved on unpublished)"))
-        elif event is not None:
-            self.get_logger().info(event.text("skipped ticks"))
+        self._speak(self._late_cond.update(skipped > 0, t, what), t,
+                    "skipped ticks (a cycle overran dt; the arm moved on unpublished)", ended="skipped ticks")
+
+    def _speak(self, event, t, title, report=None, ended=None):
+        """A real-time condition's change (:class:`~octo_ros.policy.ConditionEvent`, or None: nothing to say): its
+        start as a warning (and ``report`` on /diagnostics), its end as an info line (titled ``ended``, default
+        ``title``)."""
+        if event is None:
+            return
+        if event.kind == "started":
+            self.get_logger().warning(event.text(title))
+            if report:
+                self._report(t, self.state_ns, diag.WARN, report, {})
+        else:
+            self.get_logger().info(event.text(ended or title))
 
     def _publish_reference(self, points):
         T = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
