@@ -15,6 +15,8 @@
     time_limit: 0.0  # Stop stepping at this simulated time, s (0: never). (>= 0)
     max_command_age: 0.02  # A command's set-point older than this is stale: its segment goes to the set-point and holds it (a position interface without a new command), sim s. (>= 0)
     resend_period: 1.0  # Lock-step: publish the current state again when not all commands arrived within this long, wall s. (>= 0.01)
+    start_match_timeout: 5.0  # On start, wait at most this long for every joint_states, leg command and tip pose link of this node to be matched before state 0 is published, wall s. (>= 0)
+    first_resend_period: 0.2  # Lock-step: until the first state is answered, publish it again after this long (links matched after the start; start-up, not a fault: logged at info), wall s. (>= 0.01)
     command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever); real time: the start-up grace before a segment never commanded is reported as held, wall s. (>= 0)
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)

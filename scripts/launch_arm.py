@@ -10,6 +10,11 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+if __name__ == "__main__":
+    from octo_ros.launch import child  # noqa: E402
+
+    child.prestart(sys.argv[1:])         # --processes: the node processes' fork server imports meanwhile
+
 from octo_ros.cli.launch_arm import main  # noqa: E402
 
 if __name__ == "__main__":

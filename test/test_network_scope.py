@@ -16,6 +16,7 @@ import pytest
 
 from octo_ros.cli.launch_arm import _parser
 from octo_ros.launch.options import NETWORKS, GraphOptions, discovery_scope
+from octo_ros.launch.transport import LOCALHOST_UDP_PROFILE, PROFILE_NAME, node_transport, node_transport_env
 
 REPO = Path(__file__).resolve().parents[1]
 RUN = ["--segments", "6", "--dt", "0.01", "--trajectory", "ellipse", "--controller", "tracking", "--duration", "0.5"]
@@ -70,8 +71,48 @@ def test_node_processes_get_the_range(tmp_path, monkeypatch, given, network, exp
         env = _environ(procs[0][1].pid)
     finally:
         processes.stop_children(procs, quick=True)
-    assert env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == expected
+    if expected == "LOCALHOST":
+        # the same scope through a Fast DDS profile: UDP on the loopback instead of rmw's shared memory
+        assert env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "SYSTEM_DEFAULT"
+        assert Path(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).read_text() == LOCALHOST_UDP_PROFILE
+    else:
+        assert env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == expected
+        assert env.get("FASTDDS_BUILTIN_TRANSPORTS") == "UDPv4" and "FASTRTPS_DEFAULT_PROFILES_FILE" not in env
     assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == given            # the launcher's own unchanged
+
+
+def test_the_loopback_profile_keeps_discovery_and_data_on_the_host():
+    """The profile a host-only run's node processes get: UDPv4 bound to 127.0.0.1, no builtin transports (no
+    shared memory, no multicast), the loopback as the only initial peer and discovery locator."""
+    import xml.etree.ElementTree as ET
+
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.fromstring(LOCALHOST_UDP_PROFILE)
+    (desc,) = root.findall(".//d:transport_descriptor", ns)
+    assert desc.find("d:type", ns).text == "UDPv4"
+    assert [a.text for a in desc.findall("d:interfaceWhiteList/d:address", ns)] == ["127.0.0.1"]
+    assert int(desc.find("d:maxInitialPeersRange", ns).text) >= 32          # rmw_fastrtps LOCALHOST's range
+    (part,) = root.findall(".//d:participant", ns)
+    assert part.get("is_default_profile") == "true"
+    assert part.find("d:rtps/d:useBuiltinTransports", ns).text == "false"
+    assert part.find("d:rtps/d:builtin/d:metatrafficMulticastLocatorList", ns) is None
+    for where in ("metatrafficUnicastLocatorList", "initialPeersList"):
+        assert [a.text for a in part.findall(f"d:rtps/d:builtin/d:{where}/d:locator/d:udpv4/d:address", ns)] == [
+            "127.0.0.1"]
+
+
+def test_the_node_transport_follows_the_range_and_leaves_a_users_choice_alone(tmp_path):
+    assert node_transport("LOCALHOST", {})[0] == "loopback"
+    assert node_transport_env("LOCALHOST", tmp_path, {}) == {
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT",
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(tmp_path / PROFILE_NAME)}
+    assert node_transport_env("SUBNET", tmp_path, {}) == {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    for env in ({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}, {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"},
+                {"FASTDDS_BUILTIN_TRANSPORTS": "SHM"}):
+        for rng in ("LOCALHOST", "SUBNET"):
+            if "FASTDDS_BUILTIN_TRANSPORTS" in env and rng == "LOCALHOST":
+                continue            # rmw's LOCALHOST ignores that variable: the profile still applies
+            assert node_transport(rng, env)[0] == "environment" and node_transport_env(rng, tmp_path, env) == {}
 
 
 def test_launch_arm_states_the_range_and_a_single_host_run_stays_on_the_host(tmp_path, ros_subprocess_env):
@@ -88,7 +129,7 @@ def test_launch_arm_states_the_range_and_a_single_host_run_stays_on_the_host(tmp
     assert lines[0] == "network: discovery range LOCALHOST (this host only; from --network host)", lines[:2]
     assert lines[-1] == "after: None"
     net = json.loads((tmp_path / "run" / "summary.json").read_text())["graph"]["network"]
-    assert net == {"discovery_range": "LOCALHOST", "from": "--network host", "static_peers": ""}
+    assert net == {"discovery_range": "LOCALHOST", "from": "--network host", "static_peers": ""}   # in-process
     print(f"\n{lines[0]} ({time.monotonic() - t0:.1f} s)")
 
 

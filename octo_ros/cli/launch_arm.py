@@ -158,6 +158,9 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point (console_scripts ``launch_arm = octo_ros.cli.launch_arm:main``): returns the exit status."""
+    from octo_ros.launch import child
+
+    child.prestart(sys.argv[1:] if argv is None else argv)      # a no-op when already started
     return run_main(lambda: _launch(argv), prog=PROG)
 
 

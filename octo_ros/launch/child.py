@@ -12,13 +12,14 @@ file and gets SIGTERM if its parent dies. :class:`ForkedChild` gives it the part
 from __future__ import annotations
 
 import importlib
+import importlib.machinery
 import multiprocessing
 import os
 import signal
 import subprocess
 import sys
 
-__all__ = ["PRELOAD", "ForkedChild", "available", "start"]
+__all__ = ["PRELOAD", "ForkedChild", "available", "prestart", "start"]
 
 #: imported once by the fork server: every node module (and with them numpy, scipy, rclpy, the messages and
 #: their C type support)
@@ -38,6 +39,19 @@ def _context():
         _CTX = multiprocessing.get_context("forkserver")
         _CTX.set_forkserver_preload(PRELOAD)
     return _CTX
+
+
+def prestart(argv) -> None:
+    """Start the fork server now if the command line ``argv`` will need it (``--processes``), so that its
+    imports (1.5 s of one core) run beside the launcher's own instead of after them. Call it before the heavy
+    imports; ``sys.path`` must already hold the package."""
+    argv = list(argv)
+    if "--processes" not in argv or "-h" in argv or "--help" in argv or not available():
+        return
+    from multiprocessing import forkserver
+
+    _context()
+    forkserver.ensure_running()
 
 
 def _run(module: str, argv: list, log_path: str, env: dict) -> None:  # pragma: no cover - runs in the child
@@ -93,5 +107,17 @@ def start(module: str, argv: list, log_path: str, env: dict) -> ForkedChild:
     server; its output goes to ``log_path`` (appended)."""
     proc = _context().Process(target=_run, args=(module, list(argv), str(log_path), dict(env)),
                               name=os.path.basename(str(log_path)), daemon=False)
-    proc.start()
+    # multiprocessing runs the parent's main script again in every child (as __mp_main__) unless the main
+    # module is named "__main__": the launcher's script imports the command line, the plots and matplotlib,
+    # 0.5 s of CPU per child, 23 of them at N = 20 (measured), and a child needs none of it (its target is
+    # this module's _run)
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if main is not None:
+        main.__spec__ = importlib.machinery.ModuleSpec("__main__", None)
+    try:
+        proc.start()
+    finally:
+        if main is not None:
+            main.__spec__ = spec
     return ForkedChild(proc)

@@ -41,6 +41,7 @@ from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
 from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.spin import spin_until
+from octo_ros.launch.transport import node_transport
 from octo_ros.launch.worker import serve
 from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
@@ -98,6 +99,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                   "timing": "realtime" if options.realtime else "lockstep",
                   "executor": options.executor, "namespace": options.namespace, "nodes": len(params),
                   "network": scope.as_dict()}
+    if options.processes:
+        graph_info["network"]["node_transport"] = node_transport(scope.range)[1]
     hosted = [n for n in params if options.nodes is None or n in options.nodes]
     graph_info["hosted"] = "all" if len(hosted) == len(params) else hosted
     try:

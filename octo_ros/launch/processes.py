@@ -17,6 +17,7 @@ from octo_ros.launch import child
 from octo_ros.launch.options import GraphError, discovery_scope
 from octo_ros.launch.parameters import params_file
 from octo_ros.launch.spin import spin_until
+from octo_ros.launch.transport import node_transport_env
 from octo_ros.policy.respawn import RespawnPolicy
 
 __all__ = ["spawn", "dead", "start_remote", "stop_children", "Supervisor"]
@@ -45,12 +46,11 @@ def spawn(params, options, names=None):
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])   # the directory holding octo_ros/
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    # Fast DDS shared memory drops data between processes that a loaded machine does not schedule within its
-    # port health check (seen here: a run stalled at t = 0 with every endpoint discovered); UDP on the
-    # loopback does not. A value given by the user wins.
-    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
-    # the run's discovery range (launch.options.discovery_scope): the environment's when set, else --network's
-    env.update(discovery_scope(getattr(options, "network", "host"), env).env)
+    # the run's discovery range (launch.options.discovery_scope): the environment's when set, else --network's,
+    # carried over UDP (launch.transport: shared memory lost the first messages between processes)
+    scope = discovery_scope(getattr(options, "network", "host"), env)
+    env.update(scope.env)
+    env.update(node_transport_env(scope.range, log_dir, env))
     procs = []
     try:
         for name in params if names is None else names:

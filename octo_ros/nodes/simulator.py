@@ -125,6 +125,11 @@ SIMULATOR_SPECS = [
               "set-point and holds it (a position interface without a new command), sim s.", min=0.0),
     ParamSpec("resend_period", 1.0, "Lock-step: publish the current state again when not all commands "
               "arrived within this long, wall s.", min=0.01),
+    ParamSpec("start_match_timeout", 5.0, "On start, wait at most this long for every joint_states, leg command "
+              "and tip pose link of this node to be matched before state 0 is published, wall s.", min=0.0),
+    ParamSpec("first_resend_period", 0.2, "Lock-step: until the first state is answered, publish it again after "
+              "this long (links matched after the start; start-up, not a fault: logged at info), wall s.",
+              min=0.01),
     ParamSpec("command_timeout", 1.5, "Lock-step: a segment whose command has not come this long after the "
               "state was published is held still and stepped without (0: wait for ever); real time: the start-up "
               "grace before a segment never commanded is reported as held, wall s.", min=0.0),
@@ -228,6 +233,8 @@ class SimulatorNode(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._state_wall = None
         self._sent_wall = None
+        self._start_wall = None
+        self._match_timer = None
         self._resends = 0
         self._limit_logged = False
         self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
@@ -242,7 +249,8 @@ class SimulatorNode(Node):
             self._gate = self.create_timer(0.02, self._check_gate, clock=self._steady)
         self._watchdog = None
         if not self.realtime:
-            periods = [float(values["resend_period"])] + [float(values["command_timeout"])] * (
+            periods = [float(values["resend_period"]), float(values["first_resend_period"])] + [
+                float(values["command_timeout"])] * (
                 float(values["command_timeout"]) > 0)
             self._watchdog = self.create_timer(max(0.01, 0.25 * min(periods)), self._check_resend,
                                                clock=self._steady)
@@ -285,11 +293,40 @@ class SimulatorNode(Node):
             self.failed or "already started")
         return response
 
+    def links_matched(self) -> bool:
+        """Whether this node's own links are matched (not only discovered): every joint_states publisher to a
+        subscription, every leg command subscription to a publisher, the tip pose to a subscription. A message
+        sent before its reader is matched is never delivered; discovery seen elsewhere (the collector's) does
+        not mean these pairs are matched yet (measured: across processes the first state was lost on 2 runs in
+        4 and the run waited a resend period, or for ever)."""
+        return (all(p.get_subscription_count() >= 1 for p in self._pub_joint)
+                and all(s.get_publisher_count() >= 1 for s in self._subs)
+                and self._pub_tip.get_subscription_count() >= 1)
+
     def start(self) -> bool:
-        """Publish state 0 (lock-step) / start the step timer (real-time). False if already started."""
+        """Publish state 0 (lock-step) / start the step timer (real-time) once :meth:`links_matched` (polled
+        every 10 ms, at most ``start_match_timeout``). False if already started."""
         if self.started:
             return False
         self.started = True
+        self._start_wall = self._steady.now()
+        if self.links_matched():
+            self._go()
+        else:
+            self._match_timer = self.create_timer(0.01, self._check_matched, clock=self._steady)
+        return True
+
+    def _check_matched(self):
+        waited = (self._steady.now() - self._start_wall).nanoseconds * 1e-9
+        matched = self.links_matched()
+        if matched or waited >= float(self.values["start_match_timeout"]):
+            self.destroy_timer(self._match_timer)
+            self._match_timer = None
+            if not matched:
+                self.get_logger().warning(f"starting with links not yet matched after {waited:.2f} s")
+            self._go()
+
+    def _go(self):
         self.get_logger().info(f"starting at t = {self.sim.t:g} s")
         self.publish_state()
         if self.realtime:
@@ -297,7 +334,6 @@ class SimulatorNode(Node):
             self._schedule = TickSchedule(self.dt, now)
             self._rt_wall0 = now
             self._timer = self.create_timer(self.dt, self._on_tick, clock=self._steady)
-        return True
 
     # ------------------------------------------------------------------ state
     def publish_state(self, resend=False):
@@ -624,17 +660,20 @@ class SimulatorNode(Node):
         now = self._steady.now()
         waited = (now - self._state_wall).nanoseconds * 1e-9
         since = (now - self._sent_wall).nanoseconds * 1e-9
+        first = self.sim.k == 0 and not self.barrier.armed      # start-up: links still matching
         verdict = self.barrier.overdue(waited, since, float(self.values["command_timeout"]),
-                                       float(self.values["resend_period"]))
+                                       float(self.values["first_resend_period" if first else "resend_period"]))
         if verdict == "lose":
             self._mark_lost(waited)
         elif verdict == "resend":
             missing = [segment_name(i + 1) for i in self.barrier.missing()]
             self._resends += 1
-            self.get_logger().warning(
-                f"t = {self.sim.t:g} s: no command yet from {_shown(missing)} after {waited:.2f} s; publishing the "
-                "state again",
-                throttle_duration_sec=5.0)
+            text = (f"t = {self.sim.t:g} s: no command yet from {_shown(missing)} after {waited:.2f} s; publishing the "
+                    "state again")
+            if first:
+                self.get_logger().info(text + " (start-up)", throttle_duration_sec=5.0)
+            else:
+                self.get_logger().warning(text, throttle_duration_sec=5.0)
             self.publish_state(resend=True)
 
     # ------------------------------------------------------------------ real-time
