@@ -236,3 +236,50 @@ def test_nodes_argument_is_checked_in_one_line(ros_subprocess_env):
     assert p.returncode == 2 and "Traceback" not in p.stderr
     (line,) = p.stderr.splitlines()
     assert line.startswith("launch_arm: error: argument --nodes: 'segment_07' is not a node of this arm")
+
+
+def _launch(tmp_path, env, name, *args):
+    """Run ``launch_arm.py`` (N = 4, tracking, dt = 10 ms) with ``args``; returns (completed process, summary)."""
+    out = tmp_path / name
+    cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--controller", "tracking",
+           "--dt", "0.01", "--output", str(out), *args]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return p, json.loads((out / "summary.json").read_text())
+
+
+@pytest.mark.parametrize("node", ["controller", "tip_vision"])
+def test_a_killed_controller_or_camera_is_respawned_and_tracking_resumes(tmp_path, ros_subprocess_env, node):
+    """--processes: the controller (or the camera) SIGKILLed at t = 1.5 s is respawned; the arm is held meanwhile
+    (the simulator holds segments without a command, the controller holds without tip poses) and the run resumes
+    where it was: the controller from its progress file (not regulating back to p_d(0) and starting over), the
+    tracking time paused while the arm was held, so the tip is back on the reference at once and the run converges."""
+    p, summary = _launch(tmp_path, ros_subprocess_env, "run", "--processes", "--duration", "4",
+                         "--fault", f"kill:{node}@1.5")
+    assert f"node process {node} respawned" in p.stderr and "Traceback" not in p.stderr
+    (ev,) = summary["supervision"]["exits"]
+    assert ev["node"] == node and ev["action"] == "respawn" and ev["respawned_wall_s"] - ev["wall_s"] < 3.0
+    (row,) = summary["faults"]
+    assert row["resumed_s"] is not None
+    assert summary["converged"] is True, summary["stop_reason"]
+    assert row["tip_error_after_mm"] < 20.0, row        # 3.4 mm seen: back on the reference, not 1.4 m away
+    assert summary["rmse_time_m"] < 0.01
+    if node == "controller":
+        text = (Path(summary["graph"]["log_dir"]) / "controller.log").read_text()    # the node processes' logs
+        assert "resuming from" in text and "tracking again at tau" in text
+
+
+def test_faults_in_one_process_lock_step_are_repeatable(tmp_path, ros_subprocess_env):
+    """In one process in lock-step a kill (the node destroyed and created again within the simulator's
+    command_timeout) and a camera silence are applied at their step and recovered at the same states: two runs give
+    the same record, tip for tip, and the same fault summary."""
+    faults = ["--fault", "kill:segment_02@1.0", "--fault", "kill:controller@2.0", "--fault",
+              "silence:tip_vision@2.5+0.5", "--on-segment-loss", "continue", "--duration", "4"]
+    runs = [_launch(tmp_path, ros_subprocess_env, f"run{i}", *faults) for i in range(2)]
+    tips = [(tmp_path / f"run{i}" / "tip.csv").read_text() for i in range(2)]
+    assert tips[0] == tips[1]
+    keep = ("fault", "applied_s", "ended_s", "resumed_s", "tip_error_during_mm", "tip_error_after_mm")
+    rows = [[{k: f[k] for k in keep} for f in s["faults"]] for _, s in runs]
+    assert rows[0] == rows[1] and len(rows[0]) == 3
+    assert all(r["resumed_s"] is not None for r in rows[0])
+    assert all(s["converged"] for _, s in runs)

@@ -165,6 +165,15 @@ class ArmController:
         self.stop_reason = ""
         self.t0 = None
         self.G_T = None          # (N+1, 4, 4) the poses Eq. 15 recovered in the last step (None if it stopped first)
+        self.t_last = None       # reference time of the last step, s
+        self._paused = False
+
+    def pause(self):
+        """The arm was held instead of stepped (the node answered a state with zero rates: tip_vision silent, a
+        segment lost under ``hold``): the time-parametrised reference waits with it, so that the next step goes
+        on from the tracking time of the last one instead of jumping ahead by the hold. Switching and regulating
+        are not timed and are unchanged."""
+        self._paused = True
 
     # ------------------------------------------------------------------ reference
     def _reference(self, t, p_tip):
@@ -239,6 +248,11 @@ class ArmController:
         self.G_T = None
         if self.t0 is None:
             self.t0 = t
+        if self._paused:
+            self._paused = False
+            if self.t_track0 is not None and self.t_last is not None and t > self.t_last + cfg.dt:
+                self.t_track0 += t - self.t_last - cfg.dt      # the held time, not tracked (pause)
+        self.t_last = t
         zero = np.zeros((arm.N, 6))
         G_T_tip = np.asarray(G_T_tip, dtype=float)
         local_T = np.asarray(local_T, dtype=float)

@@ -23,9 +23,11 @@ publisher/subscriber pair of the graph is discovered, then starts it (a direct c
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 import time
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -81,9 +83,13 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     options = options or GraphOptions()
     if not options.namespace.startswith("/"):
         options.namespace = "/" + options.namespace
-    if options.processes and options.log_dir is None:     # one place for every node's log, respawns included
-        options.log_dir = tempfile.mkdtemp(prefix="octo_graph_")
+    made_log_dir = None
+    if options.log_dir is None:     # one place for every node's log and the controller's progress, respawns included
+        options.log_dir = made_log_dir = tempfile.mkdtemp(prefix="octo_graph_")
     params = node_parameters(settings, options)
+    progress = params.get("controller", {}).get("progress_file")
+    if progress and "controller" in (options.nodes or params):
+        Path(progress).unlink(missing_ok=True)      # a new run starts its task (a reused log directory)
     scope = discovery_scope(options.network)     # raises ValueError on an unknown network
     context = rclpy.Context()
     stop = StopFlag().__enter__()
@@ -101,6 +107,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                   "network": scope.as_dict()}
     if options.processes:
         graph_info["network"]["node_transport"] = node_transport(scope.range)[1]
+        graph_info["log_dir"] = str(options.log_dir)       # every node process's log, respawns appended
     hosted = [n for n in params if options.nodes is None or n in options.nodes]
     graph_info["hosted"] = "all" if len(hosted) == len(params) else hosted
     try:
@@ -213,3 +220,6 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         rclpy.try_shutdown(context=context)
         stop_children(procs, quick=interrupted)
         stop.__exit__(None, None, None)
+        if made_log_dir is not None and not options.processes:      # in one process it held the progress only
+            shutil.rmtree(made_log_dir, ignore_errors=True)
+            options.log_dir = None

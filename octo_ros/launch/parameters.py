@@ -9,7 +9,11 @@ from octo_ros.launch.options import GraphOptions
 from octo_ros.ros.names import segment_name
 from octo_ros.spec.params import load_params_file
 
-__all__ = ["REALTIME_CLOCK_PERIOD", "REALTIME_QOS_DEPTH", "REALTIME_REPORT_PERIOD", "node_parameters", "params_file"]
+__all__ = ["PROGRESS_FILE", "REALTIME_CLOCK_PERIOD", "REALTIME_QOS_DEPTH", "REALTIME_REPORT_PERIOD", "node_parameters",
+           "params_file"]
+
+#: the controller's progress file in the run's log directory (a respawned controller resumes from it)
+PROGRESS_FILE = "controller_progress.json"
 
 #: Depth of every stream of a real-time graph (lock-step: the nodes' qos_depth, 100 by default).
 REALTIME_QOS_DEPTH = 2
@@ -25,7 +29,8 @@ def node_parameters(settings, options: GraphOptions) -> dict:
     settings (arm, controller, limits, dt, trajectory, time limit: the command line wins), then
     ``options.extra``. For a camera that is late, slow or lossy the controller gets ``tip_max_age`` (the
     latency + 1/rate + 3 dt), for a noisy one ``controller.start_tolerance`` >= 4 noise_position (the tracking
-    mode starts once the measured tip is that close to its start point).
+    mode starts once the measured tip is that close to its start point). With ``options.log_dir`` the controller
+    keeps its progress in :data:`PROGRESS_FILE` there (unless a config file names one).
     """
     ns = options.namespace.rstrip("/") or ""
     values = dict(settings.values)
@@ -66,6 +71,9 @@ def node_parameters(settings, options: GraphOptions) -> dict:
             merged["index"] = vals["index"]
         out[name] = merged
     cam, ctrl_p = out["tip_vision"], out["controller"]
+    if options.log_dir and not str(ctrl_p.get("progress_file", "")).strip():
+        # one progress file per run: a controller respawned or restarted resumes the task where it was
+        ctrl_p["progress_file"] = str(Path(options.log_dir) / PROGRESS_FILE)
     late = float(cam.get("latency", 0.0)) + (1.0 / float(cam["rate"]) if float(cam.get("rate", 0.0)) > 0 else 0.0)
     if "tip_max_age" not in ctrl_p and (late > 0 or float(cam.get("dropout", 0.0)) > 0):
         # a camera that is late, slow or lossy: the controller must not wait for the tip of each state

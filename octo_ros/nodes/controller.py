@@ -83,6 +83,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from octo_ros.control import ArmController
 from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
+from octo_ros.control.progress import ProgressWriter, progress_of, read_progress, resume, write_progress
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
 from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck, resolve_node_name
 from octo_ros.ros import diagnostics as diag
@@ -168,6 +169,12 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every control "
               "step, as the launcher's run collector needs; a status change, a waypoint reached or a stop is "
               "always reported).", min=0.0),
+    ParamSpec("progress_file", "", "Where the controller keeps its progress (the waypoint, the tracking phase's "
+              "time, done: octo_ros.control.progress), JSON; a controller started again with the same file resumes "
+              "there instead of starting its task over (\"\": none; the launcher gives one per run).",
+              read_only=True),
+    ParamSpec("progress_period", 0.1, "Sim s between two writes of an unchanged progress (a change is written at "
+              "once).", min=0.001),
     COMMANDER_SPEC,
     QOS_DEPTH_SPEC,
 ]
@@ -262,6 +269,14 @@ class ControllerNode(Node):
         except ValueError as exc:
             raise ValueError(f"{self.get_fully_qualified_name()}: parameter commander: {exc}") from None
         self._set_standby(commander)
+        self._progress_path = str(values["progress_file"]).strip()
+        self._progress_writer = ProgressWriter(float(values["progress_period"])) if self._progress_path else None
+        self._resume_from = None         # the progress a predecessor wrote, applied at the first control step
+        if self._progress_path:
+            try:
+                self._resume_from = read_progress(self._progress_path)
+            except ValueError as exc:
+                self.get_logger().warning(f"progress not resumed: {exc}")
 
     @property
     def policy(self) -> str:
@@ -416,6 +431,7 @@ class ControllerNode(Node):
         """Answer the state ``ns`` by holding the arm (set-points at the legs of the chain ``pq`` (N, 7), zero
         feed-forward) without a control step; reported."""
         self.compensator.reset()            # no command of ours is in flight any more: predict from the measurement
+        self.controller.pause()             # a timed reference waits while the arm is held
         setpoints = self._hold_setpoints(pq)
         pairs = self._publish_cmds(self._act_ns(ns), setpoints, np.zeros_like(setpoints))
         last = self.last_output
@@ -629,6 +645,8 @@ class ControllerNode(Node):
         # the command acts from t_a >= t_k: step on the arm predicted there (lock-step: t_a = t_k, the state itself)
         act_ns = self._act_ns(ns)
         t_a = step_seconds(act_ns, self.dt)
+        if self._resume_from is not None:
+            self._resume(t_a, G_T_tip)
         cmd = self.compensator.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None, t_act=t_a)
         out = cmd.output
         self.last_output = out
@@ -647,11 +665,35 @@ class ControllerNode(Node):
         report = self._report(act_ns, t_a, out, cmd.prediction.G_T_tip, cmd.prediction.local_T)
         self._answered_ns = ns
         self._answer = (pairs, target, error, report)
+        if self._progress_writer is not None and not self.standby:
+            self._write_progress(t_a)
         if out.stopped and self._last_status != "stopped":
             self.get_logger().error(f"controller stopped: {out.reason}")
         elif out.done and self._last_status != "done":
             self.get_logger().info(f"t = {t:g} s: trajectory done")
         self._last_status = out.status
+
+    def _resume(self, t, G_T_tip):
+        """Resume where the progress file says a predecessor was (:func:`~octo_ros.control.progress.resume`)."""
+        prog, self._resume_from = self._resume_from, None
+        window = 2.0 * float(self.values["progress_period"]) + 10.0 * self.dt
+        try:
+            text = resume(self.controller, prog, t, G_T_tip[:3, 3], window)
+        except ValueError as exc:
+            self.get_logger().warning(f"progress not resumed: {exc}; starting the task over")
+            return
+        self.get_logger().info(f"t = {t:g} s: resuming from {self._progress_path} ({prog.text()} at "
+                               f"t = {prog.t:g} s): {text}")
+
+    def _write_progress(self, t):
+        prog = progress_of(self.controller, t)
+        if self._progress_writer.due(prog):
+            try:
+                write_progress(self._progress_path, prog)
+            except OSError as exc:
+                self.get_logger().error(f"progress cannot be written to {self._progress_path}: {exc.strerror}; "
+                                        "a controller started again will start its task over")
+                self._progress_writer = None
 
     def _watch_limits(self, t, out):
         """``unreachable``: steps scaled by the leg limits for stuck_time s without |e| falling by 1 %
