@@ -160,3 +160,23 @@ def test_a_paused_timed_reference_goes_on_from_where_it_was():
     out = _step(ctrl, sim)
     assert abs((ctrl.t_last - ctrl.t_track0) - tau_next) < 1e-9
     assert float(np.linalg.norm(out.tip_error)) < 1e-3          # the reference waited where the arm stood
+
+
+def test_a_gap_between_steps_pauses_the_reference_only_when_long():
+    """States nobody answered for longer than PAUSE_GAP (the simulator held the arm) pause the timed reference;
+    a late tick (one step skipped) keeps it on time."""
+    from octo_ros.control.controller import PAUSE_GAP
+
+    arm, traj, cfg = _setup()
+    ctrl = ArmController(arm, traj, cfg)
+    sim = ArmSimulator(arm, DT, limits=cfg.limits)
+    _run_until(ctrl, sim, lambda out: ctrl.phase == "tracking")
+    _step(ctrl, sim)
+    t0 = ctrl.t_track0
+    _hold(sim, 1)                                  # one tick skipped: on time
+    _step(ctrl, sim)
+    assert ctrl.t_track0 == t0
+    skip = int(round(2 * PAUSE_GAP / DT))
+    _hold(sim, skip)                               # longer than PAUSE_GAP: paused
+    _step(ctrl, sim)
+    assert abs(ctrl.t_track0 - (t0 + skip * DT)) < 1e-9

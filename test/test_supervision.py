@@ -283,3 +283,15 @@ def test_faults_in_one_process_lock_step_are_repeatable(tmp_path, ros_subprocess
     assert rows[0] == rows[1] and len(rows[0]) == 3
     assert all(r["resumed_s"] is not None for r in rows[0])
     assert all(s["converged"] for _, s in runs)
+
+
+def test_the_last_segment_frozen_in_one_process_is_passed_over_and_the_run_completes(tmp_path, ros_subprocess_env):
+    """Segment N has no segment above it to relay its chain: while it is frozen no state is complete (its chain is
+    part of the record), yet the fault still ends at its simulated time (the faults' clock is the simulator's, not
+    the record's), the states without its chain are counted, and the run resumes and converges."""
+    p, s = _launch(tmp_path, ros_subprocess_env, "run", "--duration", "5", "--on-segment-loss", "continue",
+                   "--fault", "freeze:segment_04@2.0+1.0")
+    (row,) = s["faults"]
+    assert row["ended_s"] == 3.0 and row["resumed_s"] is not None
+    assert s["converged"] is True and s["graph"]["unrecorded_states"] > 0
+    assert "graph stalled" not in p.stderr

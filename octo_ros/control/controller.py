@@ -33,6 +33,9 @@ from octo_ros.control.resolution import LIMIT_MODES, RESOLUTIONS, ResolutionErro
 
 MODES = ("switching", "tracking", "regulate")
 
+#: s: a gap between two control steps longer than this pauses a timed reference (:meth:`ArmController.pause`)
+PAUSE_GAP = 0.1
+
 
 @dataclass
 class ControllerConfig:
@@ -171,8 +174,10 @@ class ArmController:
     def pause(self):
         """The arm was held instead of stepped (the node answered a state with zero rates: tip_vision silent, a
         segment lost under ``hold``): the time-parametrised reference waits with it, so that the next step goes
-        on from the tracking time of the last one instead of jumping ahead by the hold. Switching and regulating
-        are not timed and are unchanged."""
+        on from the tracking time of the last one instead of jumping ahead by the hold. So it does after any
+        gap of more than :data:`PAUSE_GAP` between two steps (states nobody answered: the arm was held by the
+        simulator); a shorter gap (a late tick in real time, the arm moving on under its actuators) keeps the
+        reference on time. Switching and regulating are not timed and are unchanged."""
         self._paused = True
 
     # ------------------------------------------------------------------ reference
@@ -248,10 +253,11 @@ class ArmController:
         self.G_T = None
         if self.t0 is None:
             self.t0 = t
-        if self._paused:
-            self._paused = False
-            if self.t_track0 is not None and self.t_last is not None and t > self.t_last + cfg.dt:
-                self.t_track0 += t - self.t_last - cfg.dt      # the held time, not tracked (pause)
+        if self.t_track0 is not None and self.t_last is not None:
+            gap = t - self.t_last - cfg.dt
+            if gap > 0 and (self._paused or gap > PAUSE_GAP):
+                self.t_track0 += gap      # the arm was held (or nothing was stepped that long): the reference waited
+        self._paused = False
         self.t_last = t
         zero = np.zeros((arm.N, 6))
         G_T_tip = np.asarray(G_T_tip, dtype=float)

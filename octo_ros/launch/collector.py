@@ -155,9 +155,12 @@ class Collector(Node):
 
     @property
     def sim_time(self):
-        """Simulated time of the newest recorded state, s (-1 before the first)."""
-        log = self.record.log
-        return log.t[-1] if log.t else -1.0
+        """Simulated time of the simulator's newest state (its tip pose), s (-1 before the first): the faults'
+        clock. Not the newest recorded one: while segment N is silent no state is complete (its chain is part
+        of the record), and a fault that ends at a simulated time must still come to its end."""
+        rec = self.record
+        newest = rec.newest_tip_ns * 1e-9 if rec.newest_tip_ns >= 0 else -1.0
+        return max(rec.log.t[-1] if rec.log.t else -1.0, newest)
 
     def report_launcher(self, level, message, values):
         """The launcher's word on a node process (its supervision): logged and on /diagnostics as ``launcher``.

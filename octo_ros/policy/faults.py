@@ -126,7 +126,8 @@ class FaultSchedule:
 def fault_summary(applied, statuses, t, err, t0_wall=0.0):
     """What each fault did, for summary.json: when it was applied, who reported it first and how soon, when it
     ended (the process continued, respawned or restarted), when tracking resumed (the controller's first OK
-    report after that), and the tip error during it and in the second after.
+    report after that: ``resumed_s`` simulated, ``resumed_after_s`` wall seconds after the fault), and the tip
+    error during it and in the second after.
 
     :param applied: :attr:`FaultSchedule.applied` [(FaultAction, sim s, wall s)].
     :param statuses: [(wall s, sim s, status name, level "OK" | "WARN" | "ERROR", message, values dict)] of the
@@ -163,12 +164,17 @@ def fault_summary(applied, statuses, t, err, t0_wall=0.0):
                 row.update(ended_s=round(back[0][1], 6), _end_wall=back[0][0])
     for row in out:
         wall, end_wall = row.pop("_wall"), row.pop("_end_wall")
+        row["resumed_after_s"] = None
         if end_wall is not None:
-            ok = [s_t for w, s_t, name, level, _, _ in statuses if name == "controller" and level == "OK"
+            ok = [(w, s_t) for w, s_t, name, level, _, _ in statuses if name == "controller" and level == "OK"
                   and w >= end_wall]
             busy = [w for w, _, name, level, _, _ in statuses if name == "controller" and level != "OK" and w >= wall]
             # the controller never left OK (a fault it did not notice): tracking never stopped
-            row["resumed_s"] = round(ok[0], 6) if ok else (row["ended_s"] if not busy else None)
+            if ok:
+                row["resumed_s"] = round(ok[0][1], 6)
+                row["resumed_after_s"] = round(ok[0][0] - wall, 3)
+            elif not busy:
+                row["resumed_s"], row["resumed_after_s"] = row["ended_s"], round(end_wall - wall, 3)
         t_a = row["applied_s"]
         stop = row["resumed_s"] if row["resumed_s"] is not None else (float(t[-1]) if len(t) else t_a)
         during = (t >= t_a) & (t <= stop)

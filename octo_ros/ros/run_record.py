@@ -101,6 +101,7 @@ class RunRebuilder:
         self.last_pq = None               # the chain last recorded (for the gaps of a bridged segment)
         self.dwell: list = []
         self.last_ns = -1
+        self.newest_tip_ns = -1           # the simulator's newest state (its tip pose), recorded or not
         self.last_step = None
         self.next_progress = 0.0
         self.stop_reason = ""
@@ -129,6 +130,8 @@ class RunRebuilder:
     def _on_point(self, key: str, data: bytes) -> None:
         """A PoseStamped whose position is the step's ``key`` ("tip" or "target")."""
         ns, _, pq = decode_pose_stamped(data)
+        if key == "tip" and ns > self.newest_tip_ns:
+            self.newest_tip_ns = ns
         if ns > self.last_ns:
             self._entry(ns)[key] = np.array(pq[:3])
             self._advance()
