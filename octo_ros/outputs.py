@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from octo_ros.animation import arm_frames, write_animation
-from octo_ros.plots import plot_snapshots, plot_tip_error_faults, plot_tip_xyz
+# matplotlib (the plots and the animation) is imported when a run's outputs are written, not with the command
+# line: half a second off every launcher's start-up
 
 __all__ = ["write_animation_of", "write_outputs"]
 
@@ -66,6 +66,8 @@ def write_animation_of(s, result, path, marks=None, mp4=None) -> dict:
     :param mp4: see :func:`octo_ros.animation.write_animation`.
     :return: ``{"gif": path, ["mp4": path,] "frames": F, "seconds": wall time spent, s}``.
     """
+    from octo_ros.animation import arm_frames, write_animation
+
     t0 = time.perf_counter()
     frames = arm_frames(s.arm, result.snapshots, result.t, result.tip, result.target, result.status, marks=marks)
     out = write_animation(path, frames, s.trajectory.dense(2001), title=_title(s, result), mp4=mp4)
@@ -116,6 +118,8 @@ def write_outputs(s, result, outdir) -> dict:
         w.writerow(["t", "x", "y", "z", "x_d", "y_d", "z_d"])
         for k in range(len(t)):
             w.writerow([f"{t[k]:.9g}"] + [f"{v:.9g}" for v in tip[k]] + [f"{v:.9g}" for v in target[k]])
+
+    from octo_ros.plots import plot_snapshots, plot_tip_error_faults, plot_tip_xyz
 
     title = _title(s, result)
     curve = s.trajectory.dense(2001)
