@@ -12,4 +12,5 @@
     bridge_timeout: 0.5  # The segment below silent this long: relay the chain with a gap there (bridging it), wall s. (>= 0.01)
     startup_grace: 3.0  # A neighbour never heard yet is reported only after this long since our first state (start-up discovery; it is never bridged), wall s. (>= 0)
     watch_period: 0.05  # Period of the neighbour watch, wall s. (>= 0.01)
+    pose_file: ""  # Where the segment keeps its last pose (JSON, written when it changes side of the fold and every second); started again with the same file, its first pose is solved from there instead of from home, so that it lands on the side of the fold it was on ("": none; the launcher gives one per segment and run). [read-only]
     stamp_tolerance: 0.5  # A message stamped more than this ahead of the ROS clock is rejected as from the future (keep it above the simulator's clock_period), sim s. (>= 0)

@@ -75,3 +75,32 @@ def test_bad_and_unreachable_legs_raise_the_solvers_errors():
 def test_one_segment_only():
     with pytest.raises(ValueError, match="one segment"):
         Proprioception(ArmModel.from_preset("paper", segments=2))
+
+
+def test_a_segment_started_again_lands_on_the_side_of_the_fold_it_was_on(tmp_path):
+    """The legs of a segment stretched to 1.2 h* also fit a squat pose (the fold): solved from home (squat for
+    segment 1 of the paper arm) they give that squat pose; solved from the pose the segment kept before it was
+    started again (PoseMemory, 10 % off) they give the right one."""
+    from octo_ros.kinematics import ArmModel
+    from octo_ros.sim.proprioception import PoseMemory, Proprioception
+
+    m = ArmModel.from_preset("paper", 20).subset(0)
+    h_star = float(m.fold_height()[0])
+    T = m.home_local_T()[0]
+    T[2, 3] = 1.2 * h_star
+    legs = m.leg_lengths(T[None])[0]
+    assert Proprioception(m).solve(legs)[2, 3] < h_star                  # from home: the other side
+    memory = PoseMemory(tmp_path / "segment_01_pose.json", h_star, period=1.0)
+    kept = T.copy()
+    kept[2, 3] = 1.32 * h_star
+    assert memory.update(2.0, kept)                                      # the first: written
+    assert not memory.update(2.5, kept)                                  # same side, within the period
+    squat = kept.copy()
+    squat[2, 3] = 0.9 * h_star
+    assert memory.update(2.6, squat) and memory.update(2.7, kept)        # a change of side: at once
+    assert memory.update(3.8, kept)                                      # the period
+    p = Proprioception(m)
+    p.start_from(PoseMemory(memory.path, h_star).load())
+    np.testing.assert_allclose(p.solve(legs), T, atol=1e-9)
+    (tmp_path / "segment_01_pose.json").write_text("{")
+    assert PoseMemory(memory.path, h_star).load() is None               # unreadable: start from home

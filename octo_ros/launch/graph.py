@@ -87,9 +87,11 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     if options.log_dir is None:     # one place for every node's log and the controller's progress, respawns included
         options.log_dir = made_log_dir = tempfile.mkdtemp(prefix="octo_graph_")
     params = node_parameters(settings, options)
-    progress = params.get("controller", {}).get("progress_file")
-    if progress and "controller" in (options.nodes or params):
-        Path(progress).unlink(missing_ok=True)      # a new run starts its task (a reused log directory)
+    for name in options.nodes or params:         # a new run starts afresh in a reused log directory
+        for key in ("progress_file", "pose_file"):
+            kept = params.get(name, {}).get(key)
+            if kept:
+                Path(kept).unlink(missing_ok=True)
     scope = discovery_scope(options.network)     # raises ValueError on an unknown network
     context = rclpy.Context()
     stop = StopFlag().__enter__()

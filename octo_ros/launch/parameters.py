@@ -9,11 +9,13 @@ from octo_ros.launch.options import GraphOptions
 from octo_ros.ros.names import segment_name
 from octo_ros.spec.params import load_params_file
 
-__all__ = ["PROGRESS_FILE", "REALTIME_CLOCK_PERIOD", "REALTIME_QOS_DEPTH", "REALTIME_REPORT_PERIOD", "node_parameters",
-           "params_file"]
+__all__ = ["POSE_FILE", "PROGRESS_FILE", "REALTIME_CLOCK_PERIOD", "REALTIME_QOS_DEPTH", "REALTIME_REPORT_PERIOD",
+           "node_parameters", "params_file"]
 
 #: the controller's progress file in the run's log directory (a respawned controller resumes from it)
 PROGRESS_FILE = "controller_progress.json"
+#: a segment's last pose in the run's log directory (a respawned segment solves its first pose from it)
+POSE_FILE = "{name}_pose.json"
 
 #: Depth of every stream of a real-time graph (lock-step: the nodes' qos_depth, 100 by default).
 REALTIME_QOS_DEPTH = 2
@@ -74,6 +76,10 @@ def node_parameters(settings, options: GraphOptions) -> dict:
     if options.log_dir and not str(ctrl_p.get("progress_file", "")).strip():
         # one progress file per run: a controller respawned or restarted resumes the task where it was
         ctrl_p["progress_file"] = str(Path(options.log_dir) / PROGRESS_FILE)
+    for name, vals in out.items():
+        if options.log_dir and name.startswith("segment_") and not str(vals.get("pose_file", "")).strip():
+            # a segment started again solves its first pose from its last one (the side of the fold it was on)
+            vals["pose_file"] = str(Path(options.log_dir) / POSE_FILE.format(name=name))
     late = float(cam.get("latency", 0.0)) + (1.0 / float(cam["rate"]) if float(cam.get("rate", 0.0)) > 0 else 0.0)
     if "tip_max_age" not in ctrl_p and (late > 0 or float(cam.get("dropout", 0.0)) > 0):
         # a camera that is late, slow or lossy: the controller must not wait for the tip of each state

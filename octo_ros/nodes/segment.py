@@ -61,7 +61,7 @@ from octo_ros.ros.wire import (
     joint_names_blob,
     pose_row_problem,
 )
-from octo_ros.sim.proprioception import Proprioception
+from octo_ros.sim.proprioception import PoseMemory, Proprioception
 from octo_ros.spec.settings import ARM_SPECS, arm_from
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -79,6 +79,10 @@ SEGMENT_SPECS = [
     ParamSpec("startup_grace", 3.0, "A neighbour never heard yet is reported only after this long since our "
               "first state (start-up discovery; it is never bridged), wall s.", min=0.0),
     ParamSpec("watch_period", 0.05, "Period of the neighbour watch, wall s.", min=0.01),
+    ParamSpec("pose_file", "", "Where the segment keeps its last pose (JSON, written when it changes side of the "
+              "fold and every second); started again with the same file, its first pose is solved from there instead "
+              "of from home, so that it lands on the side of the fold it was on (\"\": none; the launcher gives "
+              "one per segment and run).", read_only=True),
     STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
@@ -116,6 +120,9 @@ class SegmentNode(Node):
         self.N = arm.N
         self.model = arm.subset(i - 1)
         self.proprioception = Proprioception(self.model)   # our FK, warm-started from our last three poses
+        self._memory = None
+        if str(values["pose_file"]).strip():
+            self._memory = PoseMemory(values["pose_file"], float(self.model.fold_height()[0]))
         self.names = leg_joint_names(i)
         self._blob = joint_names_blob(self.names)
         depth = int(values["qos_depth"])
@@ -141,6 +148,11 @@ class SegmentNode(Node):
         self._bypass_pending = {}        # stamp ns -> chain of segment i-2 not used yet
         self.relaying = False            # bridging a silent segment i-1 (chains carry a gap there)
         self.reset()
+        kept = self._memory.load() if self._memory is not None else None
+        if kept is not None:             # started again during a run: solve the first pose from where we were
+            self.proprioception.start_from(kept)
+            self.get_logger().info(f"first pose solved from the one kept in {self._memory.path} (height "
+                                   f"{kept[2, 3]:.4f} m)")
         self._nb_ns = {j: -1 for j in self._neighbours}        # newest stamp heard from each neighbour
         self._nb_heard = {j: False for j in self._neighbours}  # heard during this watch period
         self._nb_quiet = {j: 0 for j in self._neighbours}      # watch periods without a word
@@ -201,6 +213,13 @@ class SegmentNode(Node):
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
         self.proprioception.push(T)      # the first state counts as unmoved before it, as ArmSimulator.reset
+        if self._memory is not None:
+            try:
+                self._memory.update(ns * 1e-9, T)
+            except OSError as exc:
+                self.get_logger().error(f"pose cannot be kept in {self._memory.path}: {exc.strerror}; started "
+                                        "again, this segment will solve its first pose from home")
+                self._memory = None
         self.stamp_ns = ns
         self.pq = matrix_pq(T)
         self._recent[ns] = self.pq

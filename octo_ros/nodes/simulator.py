@@ -235,7 +235,7 @@ class SimulatorNode(Node):
         self._sent_wall = None
         self._start_wall = None
         self._match_timer = None
-        self._matched_cmd = 0                  # leg command publishers matched at the last watchdog look
+        self._matched_cmd = (0, 0)             # leg command publishers, joint_states subscribers matched (last look)
         self._resends = 0
         self._limit_logged = False
         self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
@@ -662,13 +662,16 @@ class SimulatorNode(Node):
         waited = (now - self._state_wall).nanoseconds * 1e-9
         since = (now - self._sent_wall).nanoseconds * 1e-9
         first = self.sim.k == 0 and not self.barrier.armed      # start-up: links still matching
-        matched = sum(sub.get_publisher_count() for sub in self._subs)
-        joined, self._matched_cmd = matched > self._matched_cmd, matched
+        matched = (sum(sub.get_publisher_count() for sub in self._subs),
+                   sum(pub.get_subscription_count() for pub in self._pub_joint))
+        joined = [what for what, now, before in zip(("a leg command publisher", "a joint_states subscriber"), matched,
+                                                    self._matched_cmd) if now > before]
+        self._matched_cmd = matched
         if joined and not first and waited >= 0.05:
-            # a command publisher matched while the state waits (a controller started again): it has not heard
-            # the state, so publish it again now rather than after resend_period
+            # a node matched while the state waits (a controller or a segment started again): it has not heard the
+            # state, so publish it again now rather than after resend_period
             self._resends += 1
-            self.get_logger().info(f"t = {self.sim.t:g} s: a leg command publisher joined; publishing the state "
+            self.get_logger().info(f"t = {self.sim.t:g} s: {' and '.join(joined)} joined; publishing the state "
                                    "again")
             self.publish_state(resend=True)
             return

@@ -10,13 +10,17 @@ fast path hands over (a step to shorten, no convergence in a few iterations), th
 the same guess, with its line search, least-squares fallback and
 :class:`~octo_ros.kinematics.forward.UnreachableLegsError`.
 """
+import json
+import os
+from pathlib import Path
+
 import numpy as np
 
 from octo_ros.kinematics.forward_single import solve_forward_single
 
 from .warm_start import _extrapolate_one
 
-__all__ = ["Proprioception"]
+__all__ = ["PoseMemory", "Proprioception"]
 
 
 class Proprioception:
@@ -36,11 +40,18 @@ class Proprioception:
     def reset(self):
         """Forget the motion: the next solve starts from the home pose, as at t = 0."""
         self.T = self.T_prev = self.T_prev2 = None
+        self._start = None
+
+    def start_from(self, T):
+        """The next solve (the first after a reset) starts from the pose ``T`` ((4, 4)) instead of home: a
+        segment started again while the arm is bent, whose legs then have a pose on each side of the fold
+        (DESIGN.md), takes the one on the side it was on."""
+        self._start = np.array(T, dtype=float)
 
     def guess(self):
         """(4, 4) the warm start of the next solve: the extrapolated motion, or the home pose at first."""
         if self.T is None:
-            return self._home
+            return self._home if self._start is None else self._start
         return _extrapolate_one(self.T_prev2, self.T_prev, self.T)
 
     def solve(self, legs):
@@ -71,3 +82,40 @@ class Proprioception:
             self.T = self.T_prev = self.T_prev2 = T
         else:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
+
+
+class PoseMemory:
+    """A segment's last pose kept in a small file, for the segment started again (:meth:`Proprioception.start_from`).
+
+    Written when the segment changes side of the fold (its branch) and at least every ``period`` s of simulated
+    time, atomically; a file that cannot be read is ignored (the segment then starts from home, as before).
+
+    :param path: the JSON file.  :param fold_height: the segment's fold height h*, m.  :param period: s (> 0).
+    """
+
+    def __init__(self, path, fold_height: float, period: float = 1.0):
+        self.path = Path(path)
+        self.h_star = float(fold_height)
+        self.period = float(period)
+        self._last = None                # (t, branch) last written
+
+    def load(self):
+        """(4, 4) the pose last written, or None (no file, or not a pose file)."""
+        try:
+            T = np.asarray(json.loads(self.path.read_text())["T"], dtype=float).reshape(4, 4)
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return T if np.all(np.isfinite(T)) else None
+
+    def update(self, t: float, T) -> bool:
+        """The pose ``T`` of the state at ``t`` (s): written if its branch changed or ``period`` passed; returns
+        whether it was. :raises OSError: the file cannot be written."""
+        branch = bool(T[2, 3] >= self.h_star)
+        last = self._last
+        if last is not None and branch == last[1] and 0.0 <= t - last[0] < self.period:
+            return False
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps({"t": float(t), "T": np.asarray(T, dtype=float).ravel().tolist()}))
+        os.replace(tmp, self.path)
+        self._last = (float(t), branch)
+        return True
