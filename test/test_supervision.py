@@ -270,11 +270,13 @@ def test_a_killed_controller_or_camera_is_respawned_and_tracking_resumes(tmp_pat
 
 
 def test_faults_in_one_process_lock_step_are_repeatable(tmp_path, ros_subprocess_env):
-    """In one process in lock-step a kill (the node destroyed and created again within the simulator's
-    command_timeout) and a camera silence are applied at their step and recovered at the same states: two runs give
-    the same record, tip for tip, and the same fault summary."""
+    """In one process in lock-step a kill and a camera silence are applied at their step and recovered at the same
+    states, as long as no two of the graph's wall-clock timers race: here the node is created again (respawn delay
+    0.1 s) before its neighbours would bridge it (bridge_timeout 0.5 s) or the simulator hold it (command_timeout
+    1.5 s). Two runs give the same record, tip for tip, and the same fault summary."""
     faults = ["--fault", "kill:segment_02@1.0", "--fault", "kill:controller@2.0", "--fault",
-              "silence:tip_vision@2.5+0.5", "--on-segment-loss", "continue", "--duration", "4"]
+              "silence:tip_vision@2.5+0.5", "--on-segment-loss", "continue", "--duration", "4",
+              "--respawn-delay", "0.1"]
     runs = [_launch(tmp_path, ros_subprocess_env, f"run{i}", *faults) for i in range(2)]
     tips = [(tmp_path / f"run{i}" / "tip.csv").read_text() for i in range(2)]
     assert tips[0] == tips[1]

@@ -170,14 +170,17 @@ class ArmController:
         self.G_T = None          # (N+1, 4, 4) the poses Eq. 15 recovered in the last step (None if it stopped first)
         self.t_last = None       # reference time of the last step, s
         self._paused = False
+        if not hasattr(self, "pause_gap"):
+            self.pause_gap = PAUSE_GAP   # s; inf: only pause() pauses (real time: the actuators move on meanwhile)
 
     def pause(self):
         """The arm was held instead of stepped (the node answered a state with zero rates: tip_vision silent, a
         segment lost under ``hold``): the time-parametrised reference waits with it, so that the next step goes
         on from the tracking time of the last one instead of jumping ahead by the hold. So it does after any
-        gap of more than :data:`PAUSE_GAP` between two steps (states nobody answered: the arm was held by the
-        simulator); a shorter gap (a late tick in real time, the arm moving on under its actuators) keeps the
-        reference on time. Switching and regulating are not timed and are unchanged."""
+        gap of more than ``pause_gap`` (:data:`PAUSE_GAP`) between two steps (lock-step: states nobody answered,
+        the arm held by the simulator); a shorter gap keeps the reference on time. In real time the node sets
+        ``pause_gap`` to infinity: between late steps the actuators carry the arm along the command's set-points,
+        and the reference keeps time with it. Switching and regulating are not timed and are unchanged."""
         self._paused = True
 
     # ------------------------------------------------------------------ reference
@@ -255,7 +258,7 @@ class ArmController:
             self.t0 = t
         if self.t_track0 is not None and self.t_last is not None:
             gap = t - self.t_last - cfg.dt
-            if gap > 0 and (self._paused or gap > PAUSE_GAP):
+            if gap > 0 and (self._paused or gap > self.pause_gap):
                 self.t_track0 += gap      # the arm was held (or nothing was stepped that long): the reference waited
         self._paused = False
         self.t_last = t

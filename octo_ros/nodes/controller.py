@@ -212,6 +212,8 @@ class ControllerNode(Node):
         except TrajectoryError as exc:
             raise ValueError(f"{self.get_fully_qualified_name()}: parameter trajectory: {exc}") from None
         self.controller = ArmController(self.arm, trajectory, self.config)
+        if bool(values["realtime"]):
+            self.controller.pause_gap = float("inf")    # late steps: the actuators moved on (see pause())
         N = self.arm.N
         self.dt = self.config.dt
         self.dt_ns = int(round(self.dt * 1e9))
