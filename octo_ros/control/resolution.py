@@ -180,7 +180,9 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     if limits is not None and limit_mode == "saturate":
         pred = apply_twists(local_T, twists, dt)
         legs_next = arm.leg_lengths(pred)
-        if _limit_reason(limits, legs, legs_next, (legs_next - legs) / dt):
+        rates = (legs_next - legs) / dt
+        reason = _limit_reason(limits, legs, legs_next, rates)
+        if reason:
             M = arm.segment_inverse_jacobian(local_T) if M is None else M
             lo, hi = rate_bounds(limits, legs, dt)
             speed_bound = np.abs(hi) == limits.v_max * 0.99, np.abs(lo) == limits.v_max * 0.99
@@ -198,8 +200,9 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                 # O(dt^2): tighten the bounds of the legs it still pushes past a limit, and solve again
                 pred = apply_twists(local_T, twists, dt)
                 legs_next = arm.leg_lengths(pred)
-                exact = (legs_next - legs) / dt
-                if not sat.feasible or not _limit_reason(limits, legs, legs_next, exact):
+                rates = exact = (legs_next - legs) / dt
+                reason = _limit_reason(limits, legs, legs_next, exact)
+                if not sat.feasible or not reason:
                     break
                 lo_x, hi_x = rate_bounds(limits, legs, dt, shrink=1.0)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -211,14 +214,14 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
                 limited = f"{kind} seg {i + 1} leg {k + 1}"
     net = 1.0
-    known = limits is not None and limit_mode == "saturate"     # pred, legs_next of the twists at net = 1
+    known = limits is not None and limit_mode == "saturate"     # pred, legs_next, rates, reason at net = 1
     for _ in range(12):
         if not known:
             pred = apply_twists(local_T, twists * net, dt)
             legs_next = arm.leg_lengths(pred)
+            rates = (legs_next - legs) / dt
+            reason = _limit_reason(limits, legs, legs_next, rates)
         known = False
-        rates = (legs_next - legs) / dt
-        reason = _limit_reason(limits, legs, legs_next, rates)
         if not reason:
             break
         limited = limited or reason

@@ -23,9 +23,16 @@ task is scaled (its direction kept) and the step is reported infeasible.
 Fold-safety: M_i is only multiplied, never inverted. The rows of saturated legs are pseudo-inverted only while
 they are well conditioned (sigma_min / sigma_max >= 0.01); a segment whose saturated rows are nearly dependent
 (near the fold, whose cheap directions lengthen it with its legs nearly still) is instead held as a whole on
-the twist it has at that pass, inside its bounds and along the minimum-norm motion. The command stays the
-inverse kinematics of the predicted poses, reachable by construction.
+the twist it has at that pass along the minimum-norm motion, shortened (direction kept) until every one of its
+legs is inside its bounds. (Before, that twist was taken as it was; at a pass whose scale is 0, a free leg
+already outside its bounds, it broke them, the exact check after the solve caught it and the step was solved
+again with tightened bounds, up to three times, and then scaled although a combination existed.) The command
+stays the inverse kinematics of the predicted poses, reachable by construction.
+
+Cost (README "Controller step"): a pass is about 40 small numpy calls (~70 us at N = 20), so the time of a
+constrained step is set by the number of passes (2-8 at N = 20 on the v_max = 0.5 m/s ellipse).
 """
+import math
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -48,8 +55,7 @@ class Saturation(NamedTuple):
     task_scale: float        #: s in [0, 1]: the fraction of the task realised (1: feasible)
     feasible: bool           #: the whole task fits within the bounds
     saturated: np.ndarray    #: (N, 6) bool, legs held at a bound
-    projectors: np.ndarray   #: (N, 6, 6) P_i of the saturated set (identity for free segments)
-    LP: np.ndarray           #: (N, 3, 6) Lambda_i P_i
+    PLt: np.ndarray          #: (N, 6, 3) P_i Lambda_i^T of the saturated set (Lambda_i^T for free segments)
     G_inv: np.ndarray        #: (3, 3) damped (Lambda P Lambda^T)^-1
     damping: float           #: damping lambda of G
     iterations: int          #: passes made
@@ -75,13 +81,15 @@ def rate_bounds(limits, legs, dt, shrink=0.99):
 def _damped_inverse(G, epsilon, lambda_max):
     """(G + lambda^2 I)^-1 of the symmetric 3 x 3 G = B B^T, lambda from sigma_min(B) (dls rule); and lambda,
     sigma_min (a lower bound of it, 1 / sqrt(trace G^-1), when that already rules damping out)."""
-    try:
-        inv = np.linalg.inv(G)
-        lower = 1.0 / np.trace(inv)           # <= the smallest eigenvalue of G
-        if lower > 0 and np.sqrt(lower) >= epsilon:
-            return inv, 0.0, float(np.sqrt(lower))
-    except np.linalg.LinAlgError:
-        pass
+    # the inverse by cofactors in plain floats (a 3 x 3 costs less so than through LAPACK)
+    (a, b, c), (d, e, f), (g, h, i) = G.tolist()
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    if det > 0:
+        D, E, F, G_, H, I_ = c * h - b * i, a * i - c * g, b * g - a * h, b * f - c * e, c * d - a * f, a * e - b * d
+        lower = det / (A + E + I_)            # 1 / trace G^-1 <= the smallest eigenvalue of G
+        if lower > 0 and math.sqrt(lower) >= epsilon:
+            return np.array([[A, D, G_], [B, E, H], [C, F, I_]]) / det, 0.0, math.sqrt(lower)
     ev, V = np.linalg.eigh(G)
     sigma_min = float(np.sqrt(max(ev[0], 0.0)))
     lam = damping_for(sigma_min, epsilon, lambda_max)
@@ -90,36 +98,15 @@ def _damped_inverse(G, epsilon, lambda_max):
     return inv, lam, sigma_min
 
 
-def _rows_pinv(M, S, min_ratio=1e-2):
-    """Pseudo-inverses of the saturated rows of segments' M, batched: C_i = the rows S_i of M_i (the others zero),
-    C_i^+ = C_i^T (C_i C_i^T)^-1 on those rows (6 x 6, zero columns elsewhere).
-
-    :param M: (n, 6, 6).  :param S: (n, 6) bool, saturated legs.
-    :param min_ratio: rows with sigma_min / sigma_max below this are nearly dependent (near the fold, where
-        inverting them is the trap of ``leg_pinv``): ``ok`` is False there and the pseudo-inverse is not used.
-    :return: (Cp (n, 6, 6), ok (n,) bool).
-    """
-    C = M * S[:, :, None]
-    A = C @ C.transpose(0, 2, 1)
-    # the free rows are padded with the largest saturated diagonal entry, which leaves the extreme eigenvalues
-    pad = np.max(np.where(S, np.einsum("nii->ni", A), 0.0), axis=1)
-    A = A + (~S)[:, :, None] * np.eye(6) * pad[:, None, None]
-    ev = np.linalg.eigvalsh(A)
-    ok = ev[:, 0] > (min_ratio ** 2) * ev[:, -1]
-    Cp = np.zeros_like(C)
-    if np.any(ok):
-        Cp[ok] = C[ok].transpose(0, 2, 1) @ np.linalg.inv(A[ok]) * S[ok][:, None, :]
-    return Cp, ok
-
-
 def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=1e-3, lambda_max=0.05,
                            max_iter=None, rank_tol=1e-9, bulk=True):
     """SNS over the segment twists (module docstring): the twists closest to ``xi0`` that realise s v with every
     leg rate inside [lo, hi] and the largest s <= 1.
 
-    One leg joins the saturated set per pass; only its segment's projector changes, so a pass updates
-    G = sum_i Lambda_i P_i Lambda_i^T, K_i = M_i P_i Lambda_i^T and M_i z_i of that segment and re-evaluates
-    the leg rates Qdot = s K G^-1 v + M z - K G^-1 Lambda z of all legs in O(N).
+    Legs join the saturated set per pass; only their segments' projectors change, so a pass updates the terms
+    P_i Lambda_i^T, z_i (and M_i times them) of those segments and G = sum_i Lambda_i P_i Lambda_i^T, Lambda z,
+    and re-evaluates the leg rates Qdot = s M P Lambda^T G^-1 v + M z - M P Lambda^T G^-1 Lambda z of all legs in
+    O(N) (:func:`_sns`). When every leg that can move is saturated the passes stop at once (no room is left).
 
     :param blocks: (N, 3, 6) lever-arm blocks Lambda_i (:func:`~octo_ros.kinematics.jacobian.lever_arms`).
     :param M: (N, 6, 6) segment inverse Jacobians, Qdot_i = M_i xi_i.
@@ -146,95 +133,123 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     return _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, False)
 
 
-def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, bulk):
-    """The SNS passes of :func:`saturate_in_null_space`."""
+def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, bulk, min_ratio=1e-2):
+    """The SNS passes of :func:`saturate_in_null_space`.
+
+    Each segment keeps E_i = [P_i Lambda_i^T | z_i] (6 x 4) and H_i = M_i E_i, so that a pass is a handful of
+    batched products: the leg rates at scale s are H (s [G^-1 v; 0] + [-G^-1 r; 1]) with [G | r] = sum_i Lambda_i
+    E_i, and the twists E (...) alike. A pass rebuilds E_i, H_i only of the segments whose saturated set grew,
+    from B_i = [Lambda_i^T | xi0_i] and the saturated rows C_i = S_i M_i: with W_i = (C_i C_i^T)^-1 (C_i B_i -
+    [0 | c_i]), E_i = B_i - M_i^T W_i and H_i = M_i B_i - M_i M_i^T W_i (C_i C_i^T from M_i M_i^T masked, one
+    batched eigendecomposition gives both its inverse and the conditioning test of the fold rule).
+
+    :param min_ratio: saturated rows with sigma_min / sigma_max below this are nearly dependent (near the fold,
+        where inverting them is the trap of ``leg_pinv``): that segment is held on its current twist instead,
+        scaled (if needed) into its bounds.
+    """
     N = len(M)
-    eye = np.eye(6)
-    P = np.repeat(eye[None], N, axis=0)
-    xp = np.zeros((N, 6))
-    z0 = np.zeros((N, 6)) if xi0 is None else np.array(xi0, dtype=float)
-    blocks = np.asarray(blocks, dtype=float)
+    M = np.asarray(M, dtype=float)
+    B = np.empty((N, 6, 4))
+    B[:, :, :3] = np.swapaxes(blocks, 1, 2)
+    B[:, :, 3] = 0.0 if xi0 is None else xi0
+    movable = None
     if locked is not None and np.any(locked):
         locked = np.asarray(locked, dtype=bool)
-        P[locked] = 0.0
-        z0[locked] = 0.0
-        blocks = blocks * (~locked)[:, None, None]
-    z = np.einsum("nij,nj->ni", P, z0)
-    LP = np.einsum("nij,njk->nik", blocks, P)                  # Lambda_i P_i
-    K = np.einsum("nij,nkj->nik", M, LP)                       # M_i P_i Lambda_i^T (P symmetric)
-    G = np.einsum("nij,nkj->ik", LP, blocks)
-    Mz = np.einsum("nij,nj->ni", M, z)
-    r = np.einsum("nij,nj->i", blocks, z)
+        B[locked] = 0.0
+        movable = ~locked
+    Lt = B[:, :, :3]                                            # Lambda_i^T (zero for locked segments)
+    MB = M @ B
+    E, H = B.copy(), MB.copy()
+    Gr = np.einsum("nji,njk->ik", Lt, E)                       # [G | r], G = Lambda P Lambda^T, r = Lambda z
     S = np.zeros((N, 6), dtype=bool)
     cS = np.zeros((N, 6))
+    coef = np.zeros((4, 2))                                    # rates = H (s coef[:, 0] + coef[:, 1])
+    coef[3, 1] = 1.0
     best = None
-    rank_tol = max(rank_tol, 1e-6 * float(np.sqrt(max(np.trace(G), 0.0))))   # relative to the free task
+    rank_tol = max(rank_tol, 1e-6 * float(np.sqrt(max(np.trace(Gr[:, :3]), 0.0))))   # relative to the free task
     max_iter = min(6 * N + 1, MAX_PASSES) if max_iter is None else int(max_iter)
+    eye = np.eye(6)
     it = 0
-    for it in range(1, max_iter + 1):
-        G_inv, lam, sigma_min = _damped_inverse(G, epsilon, lambda_max)
-        if sigma_min < rank_tol:        # the saturated set leaves the task no room
-            break
-        gv, gr = G_inv @ v, G_inv @ r
-        ca = K @ gv
-        cb = Mz - K @ gr
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_leg = (np.where(ca > 0, hi, lo) - cb) / ca
-        s_leg[ca == 0] = np.inf
-        # a free leg already outside its bounds at s = 0 has to be saturated first
-        outside = (cb > hi) | (cb < lo)
-        s_leg[outside] = -np.inf
-        s_leg[S] = np.inf
-        j = int(np.argmin(s_leg))
-        s_max = float(s_leg.flat[j])
-        if s_max >= 1.0:
-            twists = z + np.einsum("nji,j->ni", LP, gv - gr)
-            return Saturation(twists, 1.0, True, S, P, LP, G_inv, lam, it)
-        i, k = divmod(j, 6)
-        upper = bool(cb[i, k] > hi[i, k] if outside[i, k] else ca[i, k] > 0)
-        if best is None or s_max > best[0]:
-            s_b = min(max(s_max, 0.0), 1.0)
-            twists = z + np.einsum("nji,j->ni", LP, s_b * gv - gr)
-            best = (s_max, twists, S.copy(), P.copy(), LP.copy(), G_inv, lam, (i, k, upper))
-        # saturate leg k of segment i at the bound it reaches (bulk: and every free leg the full task pushes past
-        # a bound); only those segments' terms change
-        S[i, k] = True
-        cS[i, k] = hi[i, k] if upper else lo[i, k]
-        segments = [i]
-        if bulk:
-            over = ~S & (s_leg < 1.0)
-            if np.any(over):
-                cS[over] = np.where(outside[over], np.where(cb[over] > hi[over], hi[over], lo[over]),
-                                    np.where(ca[over] > 0, hi[over], lo[over]))
-                S |= over
-                segments = np.flatnonzero(over.any(axis=1) | (np.arange(N) == i))
-        s_now = min(max(s_max, 0.0), 1.0)
-        idx = np.asarray(segments)
-        Cp, ok = _rows_pinv(M[idx], S[idx])
-        # near the fold: hold the whole segment on the twist it has now (inside its bounds at s_now, along the
-        # minimum-norm motion), never inverting its nearly dependent rows
-        xi_now = z[idx] + np.einsum("nji,j->ni", LP[idx], s_now * gv - gr)
-        Cm = M[idx] * S[idx][:, :, None]
-        P_new = np.where(ok[:, None, None], eye - Cp @ Cm, 0.0)
-        xp_new = np.where(ok[:, None], np.einsum("nij,nj->ni", Cp, np.where(S[idx], cS[idx], 0.0)), xi_now)
-        S[idx[~ok]] = True
-        z_new = xp_new + np.einsum("nij,nj->ni", P_new, z0[idx])
-        r += np.einsum("nij,nj->i", blocks[idx], z_new - z[idx])
-        LP_new = np.einsum("nij,njk->nik", blocks[idx], P_new)
-        G += np.einsum("nij,nkj->ik", LP_new - LP[idx], blocks[idx])
-        P[idx], xp[idx], z[idx], LP[idx] = P_new, xp_new, z_new, LP_new
-        K[idx] = np.einsum("nij,nkj->nik", M[idx], LP_new)
-        Mz[idx] = np.einsum("nij,nj->ni", M[idx], z_new)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for it in range(1, max_iter + 1):
+            G_inv, lam, sigma_min = _damped_inverse(Gr[:, :3], epsilon, lambda_max)
+            if sigma_min < rank_tol:        # the saturated set leaves the task no room
+                break
+            coef[:3, 0] = G_inv @ v
+            coef[:3, 1] = -(G_inv @ Gr[:, 3])
+            c = H @ coef
+            ca, cb = c[..., 0], c[..., 1]
+            rising, above = ca > 0, cb > hi
+            s_leg = (np.where(rising, hi, lo) - cb) / ca
+            s_leg[ca == 0] = np.inf
+            # a free leg already outside its bounds at s = 0 has to be saturated first
+            outside = above | (cb < lo)
+            s_leg[outside] = -np.inf
+            s_leg[S] = np.inf
+            j = int(np.argmin(s_leg))
+            s_max = float(s_leg.flat[j])
+            if s_max >= 1.0:
+                return Saturation(E @ coef.sum(axis=1), 1.0, True, S, E[:, :, :3], G_inv, lam, it)
+            upper = np.where(outside, above, rising)
+            i, k = divmod(j, 6)
+            if best is None or s_max > best[0]:
+                best = (s_max, E.copy(), coef.copy(), S.copy(), G_inv, lam, (i, k, bool(upper[i, k])))
+            # saturate leg k of segment i at the bound it reaches (bulk: and every free leg the full task pushes
+            # past a bound); only those segments' terms change
+            if bulk:
+                new = s_leg < 1.0
+                idx = np.flatnonzero(new.any(axis=1))
+            else:
+                new = np.zeros((N, 6), dtype=bool)
+                new[i, k] = True
+                idx = np.array([i])
+            cS = np.where(new, np.where(upper, hi, lo), cS)
+            S |= new
+            if S.all() if movable is None else S[movable].all():
+                it += 1                     # every leg that moves is saturated: no room left (G = 0)
+                break
+            s_now = min(max(s_max, 0.0), 1.0)
+            Mi, Si = M[idx], S[idx]
+            MMt = Mi @ np.swapaxes(Mi, 1, 2)
+            A = MMt * (Si[:, :, None] & Si[:, None, :])         # C_i C_i^T, the free rows padded with the
+            pad = np.einsum("nii->ni", A).max(axis=1)           # largest saturated diagonal entry (keeps the
+            A += eye * (pad[:, None] * ~Si)[:, :, None]          # extreme eigenvalues)
+            ev, V = np.linalg.eigh(A)
+            ok = ev[:, 0] > (min_ratio ** 2) * ev[:, -1]
+            Y = MB[idx]
+            Y[:, :, 3] -= cS[idx]
+            Y *= Si[:, :, None]
+            W = (V / ev[:, None, :]) @ (np.swapaxes(V, 1, 2) @ Y)
+            E_new = B[idx] - np.swapaxes(Mi, 1, 2) @ W
+            H_new = MB[idx] - MMt @ W
+            if not ok.all():
+                # near the fold: hold the whole segment on the twist it has now (along the minimum-norm motion at
+                # s_now), scaled into its bounds, never inverting its nearly dependent rows
+                held = ~ok
+                h = idx[held]
+                xi_now = E[h] @ (s_now * coef[:, 0] + coef[:, 1])
+                rates = np.einsum("nij,nj->ni", Mi[held], xi_now)
+                gamma = np.where(rates > hi[h], hi[h] / rates, np.where(rates < lo[h], lo[h] / rates, 1.0))
+                gamma = np.clip(gamma.min(axis=1), 0.0, 1.0)[:, None]
+                E_new[held] = 0.0
+                E_new[held, :, 3] = gamma * xi_now
+                H_new[held] = 0.0
+                H_new[held, :, 3] = gamma * rates
+                S[h] = True
+            Gr += np.einsum("nji,njk->ik", Lt[idx], E_new - E[idx])
+            E[idx], H[idx] = E_new, H_new
     if best is None:                     # not even the free problem has room: hold still
-        return Saturation(np.zeros((N, 6)), 0.0, False, S, P, LP, np.zeros((3, 3)), 0.0, it, ())
-    s_best, twists, S_b, P_b, LP_b, G_inv_b, lam_b, critical = best
-    return Saturation(twists, min(max(s_best, 0.0), 1.0), False, S_b, P_b, LP_b, G_inv_b, lam_b, it, critical)
+        return Saturation(np.zeros((N, 6)), 0.0, False, S, E[:, :, :3], np.zeros((3, 3)), 0.0, it, ())
+    s_best, E_b, coef_b, S_b, G_inv_b, lam_b, critical = best
+    s_b = min(max(s_best, 0.0), 1.0)
+    twists = E_b @ (s_b * coef_b[:, 0] + coef_b[:, 1])
+    return Saturation(twists, s_b, False, S_b, E_b[:, :, :3], G_inv_b, lam_b, it, critical)
 
 
 def project_correction(sat: Saturation, miss, dt):
     """A tip correction ``miss`` (m, over dt) as twists that leave the saturated legs still:
     P Lambda^T G^-1 miss / dt, (N, 6)."""
-    return np.einsum("nji,j->ni", sat.LP, sat.G_inv @ (np.asarray(miss, dtype=float) / dt))
+    return sat.PLt @ (sat.G_inv @ (np.asarray(miss, dtype=float) / dt))
 
 
 def leg_rate_violation(rates, lo, hi, tol=0.0) -> Optional[tuple]:

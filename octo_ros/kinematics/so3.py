@@ -23,6 +23,13 @@ def skew(w):
     return S
 
 
+#: [w]x flattened row-major as w @ _SKEW_OF (3, 9): (0,1) = -w2, (0,2) = w1, (1,0) = w2, (1,2) = -w0, (2,0) = -w1,
+#: (2,1) = w0.
+_SKEW_OF = np.zeros((3, 9))
+_SKEW_OF[2, 1] = _SKEW_OF[0, 5] = _SKEW_OF[1, 6] = -1.0
+_SKEW_OF[1, 2] = _SKEW_OF[2, 3] = _SKEW_OF[0, 7] = 1.0
+
+
 def exp_so3(w):
     """Rodrigues' formula: the rotation matrix of rotation vectors.
 
@@ -33,17 +40,18 @@ def exp_so3(w):
     th2 = np.einsum("...i,...i->...", w, w)
     th = np.sqrt(th2)
     small = th2 < 1e-12
-    safe = np.where(small, 1.0, th)
-    # Taylor series below 1e-6 rad keeps full precision without division by ~0.
-    A = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
-    B = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    if np.any(small):
+        safe = np.where(small, 1.0, th)
+        # Taylor series below 1e-6 rad keeps full precision without division by ~0.
+        A = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+        B = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    else:
+        A = np.sin(th) / th
+        B = (1.0 - np.cos(th)) / (th * th)
     # [w]^2 = w w^T - |w|^2 I, so R = (1 - B th^2) I + A [w] + B w w^T
     R = (B[..., None, None] * w[..., :, None]) * w[..., None, :]
-    R += A[..., None, None] * skew(w)
-    diag = 1.0 - B * th2
-    R[..., 0, 0] += diag
-    R[..., 1, 1] += diag
-    R[..., 2, 2] += diag
+    R += ((A[..., None] * w) @ _SKEW_OF).reshape(R.shape)
+    R += (1.0 - B * th2)[..., None, None] * np.eye(3)
     return R
 
 
