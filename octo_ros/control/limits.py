@@ -21,6 +21,7 @@ v_max = 10 m/s lets all five paper trajectories run from both presets at N = 20 
 40 ms of ``reach`` from the ``paper`` home, where K |E| = 90 m/s asks segment 1 for 133 m/s.
 """
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Optional
 
 import numpy as np
@@ -135,9 +136,13 @@ class LegLimits:
         :param legs: (N, 6) leg lengths, m.  :param gain: 1/s.
         :return: (N, 6) rates, m/s.
         """
-        lo = self.lo + self.band
-        hi = self.hi - self.band
+        lo, hi = self._band_limits
         return gain * (np.clip(legs, lo, hi) - legs)
+
+    @cached_property
+    def _band_limits(self):
+        """(l_min + margin, l_max - margin), columns (N, 1) or scalars, m (computed once: the limits are frozen)."""
+        return self.lo + self.band, self.hi - self.band
 
     def clamp_lengths(self, legs, legs_next):
         """Stop legs at the length limits: a leg moving past l_min / l_max stops there, one already beyond it

@@ -31,7 +31,6 @@ from octo_ros.control.dls import damped_solve
 from octo_ros.control.saturation import project_correction, rate_bounds, saturate_in_null_space
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.jacobian import leg_space_blocks, lever_arms, stack_blocks
-from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
 
 RESOLUTIONS = ("twist", "leg_pinv")
@@ -70,8 +69,12 @@ def apply_twists(local_T, twists, dt):
     :param local_T: (N, 4, 4).  :param twists: (N, 6) linear-first.  :param dt: s.
     :return: (N, 4, 4) predicted local poses.
     """
-    R = exp_so3(twists[:, 3:] * dt) @ local_T[:, :3, :3]
-    return make_T(R, local_T[:, :3, 3] + twists[:, :3] * dt)
+    local_T = np.asarray(local_T, dtype=float)
+    T = np.empty_like(local_T)
+    np.matmul(exp_so3(twists[:, 3:] * dt), local_T[:, :3, :3], out=T[:, :3, :3])
+    T[:, :3, 3] = local_T[:, :3, 3] + twists[:, :3] * dt
+    T[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return T
 
 
 def chain_product(T):
@@ -99,10 +102,14 @@ def _limit_reason(limits, legs, legs_next, rates):
     """Empty string when a step respects the limits, else which limit it breaks first."""
     if limits is None:
         return ""
-    over = np.abs(rates) > limits.v_max * (1 + 1e-9)
-    if np.any(over):
-        s, k = np.unravel_index(np.argmax(np.abs(rates)), rates.shape)
+    speed = np.abs(rates)
+    j = int(np.argmax(speed))
+    if speed.flat[j] > limits.v_max * (1 + 1e-9):
+        s, k = divmod(j, rates.shape[-1])
         return f"speed seg {s + 1} leg {k + 1}"
+    lo, hi = limits.lo, limits.hi
+    if not np.any((legs_next < lo) | (legs_next > hi)):
+        return ""
     # a leg already outside may not move further out; one inside may not leave
     low = (legs_next < limits.lo) & (legs_next < legs)
     high = (legs_next > limits.hi) & (legs_next > legs)
