@@ -5,6 +5,7 @@ switches on smoothly when the smallest singular value sigma_min falls below ``ep
 (Maciejewski-Klein / Nakamura): lambda^2 = (1 - (sigma_min / epsilon)^2) lambda_max^2, and is zero
 otherwise, so away from singularities the solution is the exact Moore-Penrose one.
 """
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -41,11 +42,14 @@ def damped_solve(A, y, epsilon=1e-3, lambda_max=0.05, AAt=None):
     AAt = A @ A.T if AAt is None else AAt
     ev, V = np.linalg.eigh(AAt)
     ev_min = max(float(ev[0]), 0.0)
-    sigma_min = np.sqrt(ev_min)
-    cond = float(np.sqrt(ev[-1] / ev_min)) if ev_min > 0 else float("inf")
+    sigma_min = math.sqrt(ev_min)
+    cond = math.sqrt(float(ev[-1]) / ev_min) if ev_min > 0 else float("inf")
     lam = damping_for(sigma_min, epsilon, lambda_max)
-    with np.errstate(divide="ignore"):
+    if ev_min + lam * lam > 1e-300:    # the smallest denominator: every entry of the inverse is finite
         inv = (V / (np.maximum(ev, 0.0) + lam * lam)) @ V.T
-    if not np.all(np.isfinite(inv)):   # exactly singular and no damping configured
-        inv = np.linalg.pinv(AAt)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv = (V / (np.maximum(ev, 0.0) + lam * lam)) @ V.T
+        if not np.all(np.isfinite(inv)):   # exactly singular and no damping configured
+            inv = np.linalg.pinv(AAt)
     return DampedSolve(A.T @ (inv @ y), lam, cond, float(sigma_min), inv)
