@@ -29,8 +29,9 @@ already outside its bounds, it broke them, the exact check after the solve caugh
 again with tightened bounds, up to three times, and then scaled although a combination existed.) The command
 stays the inverse kinematics of the predicted poses, reachable by construction.
 
-Cost (README "Controller step"): a pass is about 40 small numpy calls (~70 us at N = 20), so the time of a
-constrained step is set by the number of passes (2-8 at N = 20 on the v_max = 0.5 m/s ellipse).
+Cost (README "Controller step"): a pass is about 40 small numpy calls (~0.1 ms at N = 20 on the project's
+machine), so the time of a constrained step is set by its number of passes (2-8 at N = 20 on the v_max = 0.5 m/s
+ellipse, 4 at the median).
 """
 import math
 from typing import NamedTuple, Optional
