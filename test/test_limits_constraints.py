@@ -91,6 +91,33 @@ def test_sns_meets_the_task_and_the_bounds_on_a_random_problem():
     np.testing.assert_allclose(np.einsum("nij,nj->ni", M, none.twists), 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("bulk", [True, False])
+def test_sns_does_the_task_it_reports_on_many_random_problems(bulk):
+    """Whatever the saturated sets come to (up to 5 of a segment's 6 legs, a G = Lambda P Lambda^T of rank 1 or 2,
+    locked segments, held segments): Lambda xi = s v with the scale reported, and every leg rate within its bounds
+    (a held segment too)."""
+    rng = np.random.default_rng(5)
+    for trial in range(150):
+        N = int(rng.integers(1, 8))
+        blocks = rng.normal(size=(N, 3, 6))
+        M = rng.normal(size=(N, 6, 6)) + 3 * np.eye(6)
+        v = rng.normal(size=3)
+        locked = (rng.random(N) < 0.3) if trial % 3 == 0 else None
+        if locked is not None and locked.all():
+            locked[0] = False
+        free = np.linalg.lstsq(np.hstack(list(blocks)), v, rcond=None)[0].reshape(N, 6)
+        peak = np.max(np.abs(np.einsum("nij,nj->ni", M, free)))
+        hi = np.full((N, 6), rng.uniform(0.2, 1.2) * peak)
+        lo = -hi * rng.uniform(0.5, 1.0)
+        sat = saturate_in_null_space(blocks, M, v, lo, hi, locked=locked, epsilon=0.0, bulk=bulk)
+        moving = blocks if locked is None else blocks * ~locked[:, None, None]
+        np.testing.assert_allclose(np.einsum("nij,nj->i", moving, sat.twists), sat.task_scale * v, atol=1e-9,
+                                   err_msg=f"trial {trial}")
+        rates = np.einsum("nij,nj->ni", M, sat.twists)
+        assert np.all(rates <= hi + 1e-9) and np.all(rates >= lo - 1e-9), trial
+        assert sat.feasible == (sat.task_scale == 1.0)
+
+
 def test_rate_bounds_hold_lengths_and_speed():
     lim = LegLimits(l_min=0.1, l_max=0.5, v_max=2.0, margin=0.0)
     legs = np.array([[0.3, 0.4995, 0.1002, 0.6, 0.05, 0.3]])

@@ -82,14 +82,18 @@ def rate_bounds(limits, legs, dt, shrink=0.99):
 def _damped_inverse(G, epsilon, lambda_max):
     """(G + lambda^2 I)^-1 of the symmetric 3 x 3 G = B B^T, lambda from sigma_min(B) (dls rule); and lambda,
     sigma_min (a lower bound of it, 1 / sqrt(trace G^-1), when that already rules damping out)."""
-    # the inverse by cofactors in plain floats (a 3 x 3 costs less so than through LAPACK)
+    # the inverse by cofactors in plain floats (a 3 x 3 costs less so than through LAPACK), used only while G is
+    # well conditioned (the sum of its 2 x 2 principal minors at least 1e-4 trace^2 and the bound below at least
+    # 1e-4 trace: else both the determinant and the minors may be round-off, e.g. for a G of rank 1 or 2, and
+    # their ratio meaningless) and no damping is due; otherwise the eigendecomposition decides
     (a, b, c), (d, e, f), (g, h, i) = G.tolist()
     A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * A + b * B + c * C
     if det > 0:
         D, E, F, G_, H, I_ = c * h - b * i, a * i - c * g, b * g - a * h, b * f - c * e, c * d - a * f, a * e - b * d
-        lower = det / (A + E + I_)            # 1 / trace G^-1 <= the smallest eigenvalue of G
-        if lower > 0 and math.sqrt(lower) >= epsilon:
+        minors, trace = A + E + I_, a + e + i
+        lower = det / minors if minors >= 1e-4 * trace * trace else 0.0   # 1 / trace G^-1 <= its least eigenvalue
+        if lower >= 1e-4 * trace and lower > 0 and math.sqrt(lower) >= epsilon:
             return np.array([[A, D, G_], [B, E, H], [C, F, I_]]) / det, 0.0, math.sqrt(lower)
     ev, V = np.linalg.eigh(G)
     sigma_min = float(np.sqrt(max(ev[0], 0.0)))
