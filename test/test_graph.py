@@ -8,6 +8,7 @@ error 0.4-6 mm; the tracking error grows as dt / T^2), and every graph run must 
 run to 1e-9 m.
 """
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ SWITCHING_RMSE_CURVE = 0.020
 TRACKING_RMSE_TIME = 5e-3
 TRACKING_MAX_ERROR = 1e-2
 TOL = 1e-9          # m, graph vs ROS-free at every step
+V_MAX_05 = str(Path(__file__).resolve().parents[1] / "config" / "examples" / "v_max_0.5.yaml")
 
 _cache = {}
 
@@ -100,6 +102,24 @@ def test_lockstep_equals_ros_free_at_every_step():
     g, r = graph("ellipse", "switching"), ros_free("ellipse", "switching")
     assert_same_run(g, r)
     assert g.summary["graph"]["timing"] == "lockstep"
+
+
+def test_lockstep_counts_infeasible_and_saturated_steps_as_ros_free():
+    """With v_max = 0.5 m/s (config/examples/v_max_0.5.yaml, through the run settings) the ellipse tracked in
+    T = 1 s saturates legs and has infeasible steps; the graph's record, from the controller's reports on
+    /diagnostics (RunRebuilder), counts them and gives the error over the feasible steps as the ROS-free run."""
+    s = settings("ellipse", "tracking", "--config", V_MAX_05)
+    r = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt, time_limit=s.time_limit,
+            info=s.info)
+    g = run_graph(settings("ellipse", "tracking", "--config", V_MAX_05), GraphOptions())
+    rs, gs = r.summary, g.summary
+    assert rs["infeasible_steps"] > 0 and rs["saturated_steps"] > 0 and rs["rmse_feasible_m"] is not None
+    assert rs["rmse_feasible_m"] < rs["rmse_time_m"]     # the infeasible steps are left out
+    for k in ("infeasible_steps", "saturated_steps", "limited_steps"):
+        assert gs[k] == rs[k], k
+    for k in ("rmse_feasible_m", "max_error_feasible_m"):
+        assert gs[k] == pytest.approx(rs[k], abs=TOL, rel=0), k
+    assert_same_run(g, r)
 
 
 def test_two_lockstep_runs_give_identical_numbers():

@@ -713,7 +713,8 @@ class ControllerNode(Node):
             dwell_count=len(dwell), dwell_new=[dict(d) for d in new], lost=lost, on_segment_loss=self.policy,
             lost_residual_m=float(self.loss.residual), vision_silent=self.vision_silent,
             unreachable=self.unreachable, dt_problem=self.dt_problem,
-            latency_ticks=int(self.latency.ticks) if self.latency.samples else -1)
+            latency_ticks=int(self.latency.ticks) if self.latency.samples else -1,
+            feasible=bool(out.feasible), saturated=int(out.saturated))
         st = diag.status("controller", "controller", level, message, rep.values())
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

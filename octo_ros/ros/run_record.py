@@ -9,9 +9,9 @@ It takes the serialized messages (CDR bytes, as a raw subscription and a bag giv
 - ``simulator/tip_pose`` (PoseStamped): the ground-truth tip of state k (stamp k dt, integer ns);
 - ``segment_NN/chain`` of the distal segment (PoseArray): the N local poses of state k;
 - ``controller/target`` (PoseStamped): the target of the step answering state k;
-- ``/diagnostics``: the controller's report of that step (status, waypoint, step, dwell, limits, stop
-  reason) and, in lock-step, the simulator's (clamped legs, the stop of an unreachable leg), plus the
-  segments' neighbour reports (kept for the stall message);
+- ``/diagnostics``: the controller's report of that step (status, waypoint, step, dwell, limits, whether the
+  step was feasible and how many legs it saturated, stop reason) and, in lock-step, the simulator's (clamped
+  legs, the stop of an unreachable leg), plus the segments' neighbour reports (kept for the stall message);
 - ``controller/path`` (nav_msgs/Path): a new reference given at run time.
 
 A step is recorded once its tip, chain, target and controller report are in (and, in lock-step, the
@@ -237,8 +237,11 @@ class RunRebuilder:
             self.finish("", 0)
         elif t >= self.time_limit - 1e-12:
             self.finish(f"time limit {self.time_limit:g} s reached at step {c.step}", 0)
-        elif c.limited_by:
-            log.limited += 1
+        else:
+            # as the ROS-free loop (octo_ros.sim.run) counts the steps it goes on from
+            log.limited += int(bool(c.limited_by))
+            log.saturated += int(c.saturated > 0)
+            log.feasible.append(bool(c.feasible))
 
     def finish(self, reason: str, segment: int = 0) -> None:
         """End the record now with ``reason`` (a no-op once finished)."""

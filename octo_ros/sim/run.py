@@ -29,8 +29,8 @@ class RunLog:
     snapshots: list = field(default_factory=list)  #: (t, G_T (N+1, 4, 4), radii (N+1,)) a few instants
     clamped: int = 0                               #: leg-steps clamped by the simulator's limits
     limited: int = 0                               #: control steps scaled by the controller's limits (infeasible)
-    saturated: int = 0                             #: control steps with legs held at a limit (task done; ROS-free)
-    feasible: list = field(default_factory=list)   #: per step: its command realised the task (ROS-free run)
+    saturated: int = 0                             #: control steps with legs held at a limit (task done)
+    feasible: list = field(default_factory=list)   #: per step: its command realised the task
     vol_drift: float = 0.0                         #: largest relative change of any segment volume so far
     fold_crossings: int = 0                        #: segment-steps that changed branch about the fold
     snapshot_every: float = 0.05                   #: simulated seconds between snapshots
@@ -169,10 +169,10 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
     - infeasible_steps: control steps whose task did not fit within the leg limits, scaled and reported (the
       controller scales a step only then, so it equals limited_steps; steps whose legs were saturated while the
       others did the task are feasible); saturated_steps: those feasible steps with legs held at a limit (SNS;
-      recorded by the ROS-free run only).
+      the graph's record reads both from the controller's reports, ``feasible`` and ``saturated``).
     - rmse_feasible_m / max_error_feasible_m: the rms / largest tip error (in time when tracking, to the curve
       otherwise) over the steps of the phase whose command was feasible: every step when none was infeasible,
-      else from the ROS-free run's per-step record (None for a log without one, e.g. the graph's collector).
+      else from the log's per-step record ``feasible`` (None for a log without one).
 
     ``converged`` means the trajectory was completed (the controller reached ``done``) with the rms tip error
     above (rmse_time_m when tracking, rmse_curve_m when switching) within ``controller.error_bound``; a run that
