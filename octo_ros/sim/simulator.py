@@ -10,8 +10,11 @@ from typing import NamedTuple
 import numpy as np
 
 from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.legs import inverse_jacobian
+from octo_ros.kinematics.se3 import make_T
+from octo_ros.kinematics.so3 import exp_so3
 from octo_ros.sim.actuator import PositionActuators, clamp_lengths
-from octo_ros.sim.warm_start import SMOOTH_RATIO, PoseHistory, extrapolate  # noqa: F401 - part of this module's API
+from octo_ros.sim.warm_start import SMOOTH_RATIO, PoseHistory, along_motion, extrapolate  # noqa: F401 - part of this module's API
 
 
 class StepReport(NamedTuple):
@@ -161,7 +164,7 @@ class ArmSimulator:
                     T[a] = sub.forward_local(Q[a] + f * (G[a] - Q[a]), guess=T[a], max_iter=10,
                                              fallback=k == K)
                 except UnreachableLegsError as exc:
-                    active[np.searchsorted(idx + 1, exc.segments)] = False
+                    active[np.isin(self.arm.index[idx], exc.segments)] = False
                     continue
                 frac[a] = f
                 break
@@ -176,16 +179,118 @@ class ArmSimulator:
         the clock."""
         arm = self.arm
         if guess is None:
+            predicted = self.history.guess()
             try:
-                local_T = arm.forward_local(legs, guess=self.history.guess())
+                local_T = arm.forward_local(legs, guess=predicted)
             except UnreachableLegsError:
                 # a tiny segment turning about the fold within one step (N = 100 from the paper preset: segments
                 # 19 um tall) can leave the constant-acceleration guess outside Newton's basin; its last pose is
                 # the other guess the solve has
-                local_T = arm.forward_local(legs, guess=self.local_T)
+                try:
+                    local_T = arm.forward_local(legs, guess=self.local_T)
+                except UnreachableLegsError as exc:
+                    local_T = self._across(legs, exc)
+            local_T = self._nearest(legs, local_T, predicted)
         else:
             local_T = arm.forward_local(legs, guess=guess)
         self._store(legs, local_T)
+
+    #: rcond of the truncated pseudo-inverse steps that :meth:`_across` tries, largest first
+    ACROSS_RCOND = (1e-2, 1e-3, 1e-4)
+
+    def _across(self, legs, exc):
+        """Forward kinematics of a step that takes some segments across or along a singular configuration
+        (det M_i = 0 on or near the step), where the solves from the extrapolated and the last poses both
+        stopped at the edge of the leg map (``exc`` names those segments).
+
+        A very squat segment (N = 100 from the paper preset: 19 um to 1 mm tall, plates 0.03-0.15 m wide) is
+        nearly a flat platform, and its legs fix its tilt only to second order (M_i has singular values down to
+        1e-5 against 1e3): the new legs are the inverse kinematics of a pose (the controller's prediction,
+        reachable by construction) that Newton or least squares from the last poses do not reach, as their first
+        step, M_i^-1 dL, tilts the platform hundreds of times too far. The others are solved from their last
+        poses, as before; each named segment is then tried from these warm starts in turn, the next only where
+        the last failed:
+
+        1. along the chord of its legs (:meth:`_along_chord`: the pose connected to the last one);
+        2. :func:`~octo_ros.sim.warm_start.along_motion`: moved on in the direction it was moving, as far as
+           its legs say (a step whose speed jumped after a scaled one);
+        3. the last pose moved by the truncated pseudo-inverse step pinv(M_i, rcond) dL, which leaves out the
+           tilts the legs barely see (:data:`ACROSS_RCOND`).
+
+        :param legs: (N, 6) the new legs, m.  :param exc: the :class:`UnreachableLegsError` of the last solve.
+        :return: (N, 4, 4) the local poses.
+        :raises UnreachableLegsError: no warm start gives some segment a pose (the last solve's error).
+        """
+        arm = self.arm
+        bad = np.isin(arm.index, exc.segments)
+        local_T = np.empty_like(self.local_T)
+        good = np.flatnonzero(~bad)
+        if len(good):
+            local_T[good] = arm.subset(good).forward_local(legs[good], guess=self.local_T[good])
+        _, T_bad, short = self._along_chord(self.legs, legs, bad)
+        local_T[bad] = T_bad
+        idx = np.flatnonzero(short)
+        h = self.history
+        starts = [lambda sub, i: along_motion(sub, legs[i], h.T_prev2[i], h.T_prev[i], h.T[i])]
+        starts += [lambda sub, i, rc=rc: _pinv_step(sub, self.local_T[i], legs[i], rc) for rc in self.ACROSS_RCOND]
+        for start in starts:
+            if not len(idx):
+                break
+            sub = arm.subset(idx)
+            guess = start(sub, idx)
+            try:
+                local_T[idx] = sub.forward_local(legs[idx], guess=guess)
+                idx = idx[:0]
+            except UnreachableLegsError as e:
+                exc = e
+                ok = ~np.isin(sub.index, e.segments)
+                if np.any(ok):
+                    j = idx[ok]
+                    local_T[j] = arm.subset(j).forward_local(legs[j], guess=guess[ok])
+                idx = idx[~ok]
+        if len(idx):
+            raise exc
+        return local_T
+
+    #: a solve whose rotation is farther than this from the extrapolated one (Frobenius norm of R - R_guess, about
+    #: sqrt(2) x the angle), and farther than :data:`JUMP_FACTOR` times the extrapolated step's, landed on another
+    #: pose with the same legs (:meth:`_nearest`)
+    JUMP_ROTATION = 1e-3
+    JUMP_FACTOR = 3.0
+
+    def _nearest(self, legs, local_T, predicted):
+        """Keep each segment on the pose its motion continues to: where the solve jumped to another pose with the
+        same legs, the pose nearest to the extrapolated one among the solves from several warm starts.
+
+        A very squat segment (N = 100 from the paper preset) has nearby poses with equal legs, differing by a tilt
+        its legs see only to second order, and Newton from the extrapolated pose can converge to one of them: a
+        silent jump of the platform's tilt by 1e-3-1e-2 rad in one step while the controller moved it 1e-5 rad,
+        which swings every segment above it (on the ellipse from paper at N = 100, 36 jumps between t = 1.0 and
+        1.5 s took the tip 323 mm off the curve). A jump is a rotation farther than :data:`JUMP_ROTATION` from
+        the extrapolated one and :data:`JUMP_FACTOR` times farther than the extrapolated step turns (a healthy
+        solve is within 1e-8 of it); such a segment is solved again from :func:`_warm_starts` and keeps the
+        pose whose rotation is nearest to the extrapolated one.
+
+        :param legs: (N, 6) the new legs, m.  :param local_T: (N, 4, 4) their solved poses.
+        :param predicted: (N, 4, 4) the extrapolated poses (the solve's first warm start).
+        :return: (N, 4, 4) the poses kept.
+        """
+        R_g = predicted[:, :3, :3]
+        off = np.linalg.norm(local_T[:, :3, :3] - R_g, axis=(1, 2))
+        turn = np.linalg.norm(R_g - self.local_T[:, :3, :3], axis=(1, 2))
+        idx = np.flatnonzero((off > self.JUMP_ROTATION) & (off > self.JUMP_FACTOR * turn))
+        if not len(idx):
+            return local_T
+        local_T = local_T.copy()
+        sub = self.arm.subset(idx)
+        best = off[idx]
+        for guess in _warm_starts(sub, legs[idx], self.history, idx, predicted[idx]):
+            T, ok = _solve_where(sub, legs[idx], guess)
+            d = np.where(ok, np.linalg.norm(T[:, :3, :3] - R_g[idx], axis=(1, 2)), np.inf)
+            better = d < best
+            local_T[idx[better]] = T[better]
+            best = np.where(better, d, best)
+        return local_T
 
     def _store(self, legs, local_T):
         """The new state: legs and their poses; the clock advances."""
@@ -195,3 +300,50 @@ class ArmSimulator:
         self.G_T = arm.chain(local_T)
         self.k += 1
         self.t = self.k * self.dt
+
+
+def _pinv_step(model, local_T, legs, rcond):
+    """The poses ``local_T`` moved by the truncated pseudo-inverse step xi = pinv(M, rcond) (legs - L(local_T)):
+    Newton's first step without the directions the legs barely see (singular values below rcond sigma_max).
+
+    :param model: :class:`~octo_ros.kinematics.ArmModel` of the n segments.  :param local_T: (n, 4, 4).
+    :param legs: (n, 6) target leg lengths, m.  :param rcond: relative cut-off of the singular values.
+    :return: (n, 4, 4) the moved poses.
+    """
+    geom = model.geometry(local_T)
+    xi = np.einsum("nij,nj->ni", np.linalg.pinv(inverse_jacobian(geom), rcond=rcond), legs - geom.l)
+    return make_T(exp_so3(xi[:, 3:]) @ local_T[:, :3, :3], local_T[:, :3, 3] + xi[:, :3])
+
+
+def _warm_starts(model, legs, history, idx, predicted):
+    """The warm starts :meth:`ArmSimulator._nearest` tries: :func:`~octo_ros.sim.warm_start.along_motion`, the
+    last poses, and the truncated pseudo-inverse steps (:func:`_pinv_step`, rcond 1e-2 .. 1e-5) from the last and
+    from the extrapolated poses.
+
+    :param model: the n segments' model.  :param legs: (n, 6), m.  :param history: the arm's :class:`PoseHistory`.
+    :param idx: (n,) their 0-based positions in the arm.  :param predicted: (n, 4, 4) their extrapolated poses.
+    :return: iterator of (n, 4, 4) warm starts.
+    """
+    last = history.T[idx]
+    yield along_motion(model, legs, history.T_prev2[idx], history.T_prev[idx], last)
+    yield last
+    for start in (last, predicted):
+        for rcond in (1e-2, 1e-3, 1e-4, 1e-5):
+            yield _pinv_step(model, start, legs, rcond)
+
+
+def _solve_where(model, legs, guess):
+    """Forward kinematics of some segments from ``guess``, those without a pose from there left out.
+
+    :return: ((n, 4, 4) poses, (n,) bool solved); the rows not solved hold the guess.
+    """
+    T = np.array(guess, dtype=float, copy=True)
+    ok = np.ones(len(legs), dtype=bool)
+    while np.any(ok):
+        i = np.flatnonzero(ok)
+        try:
+            T[i] = model.subset(i).forward_local(legs[i], guess=guess[i])
+            break
+        except UnreachableLegsError as exc:
+            ok &= ~np.isin(model.index, exc.segments)
+    return T, ok

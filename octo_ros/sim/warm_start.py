@@ -9,7 +9,10 @@ import math
 
 import numpy as np
 
-__all__ = ["SMOOTH_RATIO", "extrapolate", "PoseHistory"]
+from octo_ros.kinematics.legs import leg_geometry_pR
+from octo_ros.kinematics.so3 import exp_so3, log_so3
+
+__all__ = ["SMOOTH_RATIO", "extrapolate", "along_motion", "PoseHistory"]
 
 #: largest change of the step, relative to the step, for which :func:`extrapolate` predicts with constant
 #: acceleration (above it, constant velocity)
@@ -85,6 +88,56 @@ def _extrapolate_one(T_prev2, T_prev, T):
 
 
 _I3 = np.eye(3)
+
+#: largest multiple of a step that :func:`along_motion` tries, and how many multiples in [0, ALONG_REACH]
+ALONG_REACH = 8.0
+ALONG_SAMPLES = 160
+
+
+def along_motion(model, legs, local_T_prev2, local_T_prev, local_T):
+    """A warm start across a singular configuration: each segment moved on along the direction of one of its
+    last two steps, by the multiple of that step whose legs are nearest to the new ones.
+
+    A very squat segment (N = 100 from the paper preset: 19-90 um tall, plates 0.1-0.15 m wide) is nearly a flat
+    platform: its tilts change its legs only to second order (M_i has singular values ~1e-5 against ~1e3), and a
+    step of a fair fraction of its height can cross a configuration where det M_i = 0. Its new legs are then the
+    inverse kinematics of a pose on the far side (the controller's predicted pose, reachable by construction),
+    while Newton or least squares from the last or the extrapolated pose stop at the edge between (the fold of
+    the leg map, a residual of 1e-8 m), and so does continuation along the legs' chord. The segment moves on in
+    the direction it was moving: when its speed jumps (a step scaled at the leg limits just before or after), the
+    constant-acceleration guess is off by the jump, but the direction is the same to 1e-7 and the 1-D fit of
+    how far finds the far pose to 1e-5 of its height. Both of the last two steps are tried (the last one may be a
+    scaled, nearly zero step), multiples k in [0, :data:`ALONG_REACH`] on a grid of :data:`ALONG_SAMPLES`.
+
+    :param model: the segments' :class:`~octo_ros.kinematics.ArmModel` (n segments).
+    :param legs: (n, 6) the new leg lengths, m.
+    :param local_T_prev2: (n, 4, 4) poses two steps ago.  :param local_T_prev: (n, 4, 4) one step ago.
+    :param local_T: (n, 4, 4) current poses.
+    :return: (n, 4, 4) the guesses: local_T moved by k (dp, log D) of the step that fits best (p + k dp,
+        exp(k log D) R), whose legs are nearest to ``legs`` in the largest leg error.
+    """
+    n = len(local_T)
+    p, R = local_T[:, :3, 3], local_T[:, :3, :3]
+    # the last two steps as twists (dp, log D), D = R_next R^T: (n, 2, 6)
+    steps = np.empty((n, 2, 6))
+    steps[:, 0, :3] = p - local_T_prev[:, :3, 3]
+    steps[:, 1, :3] = local_T_prev[:, :3, 3] - local_T_prev2[:, :3, 3]
+    steps[:, 0, 3:] = log_so3(R @ np.swapaxes(local_T_prev[:, :3, :3], 1, 2))
+    steps[:, 1, 3:] = log_so3(local_T_prev[:, :3, :3] @ np.swapaxes(local_T_prev2[:, :3, :3], 1, 2))
+    k = np.linspace(0.0, ALONG_REACH, ALONG_SAMPLES + 1)
+    xi = steps[:, :, None, :] * k[None, None, :, None]             # (n, 2, K, 6)
+    m = xi.shape[1] * xi.shape[2]
+    p_c = (p[:, None, :] + xi[..., :3].reshape(n, m, 3)).reshape(-1, 3)
+    R_c = (exp_so3(xi[..., 3:].reshape(n, m, 3)) @ R[:, None]).reshape(-1, 3, 3)
+    c = np.repeat(model.c, m)
+    err = np.abs(leg_geometry_pR(p_c, R_c, c, model.alpha, model.A_hat, model.B_hat).l
+                 - np.repeat(legs, m, axis=0)).max(axis=1).reshape(n, m)
+    best = np.argmin(err, axis=1) + m * np.arange(n)
+    out = np.empty((n, 4, 4))
+    out[:, :3, :3] = R_c[best]
+    out[:, :3, 3] = p_c[best]
+    out[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return out
 
 
 class PoseHistory:
