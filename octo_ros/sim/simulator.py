@@ -269,7 +269,8 @@ class ArmSimulator:
         1.5 s took the tip 323 mm off the curve). A jump is a rotation farther than :data:`JUMP_ROTATION` from
         the extrapolated one and :data:`JUMP_FACTOR` times farther than the extrapolated step turns (a healthy
         solve is within 1e-8 of it); such a segment is solved again from :func:`_warm_starts` and keeps the
-        pose whose rotation is nearest to the extrapolated one.
+        pose whose rotation is nearest to the extrapolated one, if it is at most half as far as the first solve's
+        (a solve that was off the extrapolation only because the motion changed finds the same pose again).
 
         :param legs: (N, 6) the new legs, m.  :param local_T: (N, 4, 4) their solved poses.
         :param predicted: (N, 4, 4) the extrapolated poses (the solve's first warm start).
@@ -283,7 +284,7 @@ class ArmSimulator:
             return local_T
         local_T = local_T.copy()
         sub = self.arm.subset(idx)
-        best = off[idx]
+        best = 0.5 * off[idx]        # another pose, not the same one again to round-off
         for guess in _warm_starts(sub, legs[idx], self.history, idx, predicted[idx]):
             T, ok = _solve_where(sub, legs[idx], guess)
             d = np.where(ok, np.linalg.norm(T[:, :3, :3] - R_g[idx], axis=(1, 2)), np.inf)
