@@ -180,3 +180,25 @@ def test_a_gap_between_steps_pauses_the_reference_only_when_long():
     _hold(sim, skip)                               # longer than PAUSE_GAP: paused
     _step(ctrl, sim)
     assert abs(ctrl.t_track0 - (t0 + skip * DT)) < 1e-9
+
+
+def test_steps_on_an_arm_that_stands_still_do_not_advance_the_reference():
+    """A controller answering states on which the simulator held the arm (its tip the same to HELD_TIP: a
+    controller started again answers the states that went by while it started) does not run its reference ahead
+    of the arm; once the arm moves again the reference keeps time."""
+    arm, traj, cfg = _setup()
+    ctrl = ArmController(arm, traj, cfg)
+    sim = ArmSimulator(arm, DT, limits=cfg.limits)
+    _run_until(ctrl, sim, lambda out: ctrl.phase == "tracking")
+    _step(ctrl, sim)
+    tau = sim.t - ctrl.t_track0                          # the tracking time of the next step
+    for _ in range(10):                                   # the commands are not applied: the arm stands
+        ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
+        _hold(sim, 1)
+    out = _step(ctrl, sim)
+    # the first of those steps saw a new tip (tau); every later one the same tip: still tau
+    assert abs((ctrl.t_last - ctrl.t_track0) - tau) < 1e-9, (ctrl.t_last - ctrl.t_track0, tau)
+    t0 = ctrl.t_track0
+    for _ in range(5):
+        _step(ctrl, sim)
+    assert ctrl.t_track0 == t0 and float(np.linalg.norm(out.tip_error)) < 0.02

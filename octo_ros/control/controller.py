@@ -35,6 +35,9 @@ MODES = ("switching", "tracking", "regulate")
 
 #: s: a gap between two control steps longer than this pauses a timed reference (:meth:`ArmController.pause`)
 PAUSE_GAP = 0.1
+#: m: a tip that moved less than this between two steps stood still (held legs solved again: ~1e-13 m); a tracking
+#: tip moves millimetres per step, and a noisy camera's more than this
+HELD_TIP = 1e-9
 
 
 @dataclass
@@ -170,6 +173,8 @@ class ArmController:
         self.G_T = None          # (N+1, 4, 4) the poses Eq. 15 recovered in the last step (None if it stopped first)
         self.t_last = None       # reference time of the last step, s
         self._paused = False
+        self._p_held = None      # (3,) the tip at the last step that had one, m, and that step's time
+        self._t_held = None
         if not hasattr(self, "pause_gap"):
             self.pause_gap = PAUSE_GAP   # s; inf: only pause() pauses (real time: the actuators move on meanwhile)
 
@@ -178,8 +183,9 @@ class ArmController:
         segment lost under ``hold``): the time-parametrised reference waits with it, so that the next step goes
         on from the tracking time of the last one instead of jumping ahead by the hold. So it does after any
         gap of more than ``pause_gap`` (:data:`PAUSE_GAP`) between two steps (lock-step: states nobody answered,
-        the arm held by the simulator); a shorter gap keeps the reference on time. In real time the node sets
-        ``pause_gap`` to infinity: between late steps the actuators carry the arm along the command's set-points,
+        the arm held by the simulator); a shorter gap keeps the reference on time; and so it does for a step whose
+        tip is the last step's to :data:`HELD_TIP` (the arm stood: a tracking tip never does). In real time the node
+        sets ``pause_gap`` to infinity: between late steps the actuators carry the arm along the command's set-points,
         and the reference keeps time with it. Switching and regulating are not timed and are unchanged."""
         self._paused = True
 
@@ -275,6 +281,13 @@ class ArmController:
         if hold[0] is None:
             return self._stop(f"local poses must be finite with shape ({arm.N}, 4, 4)", 0, k, zero)
         p_tip = G_T_tip[:3, 3]
+        if (self.t_track0 is not None and self._p_held is not None and self.phase == "tracking"
+                and not self.finished and float(np.abs(p_tip - self._p_held).max()) < HELD_TIP):
+            # the tip is where it was at the last step (to HELD_TIP): the arm was held (the simulator holds segments
+            # without a command: a controller started again answers states that went by while it started), so
+            # the reference waits for it too
+            self.t_track0 += t - self._t_held
+        self._p_held, self._t_held = p_tip.copy(), t
         try:
             target, v_des = self._reference(t, p_tip)
         except ResolutionError as exc:

@@ -236,6 +236,7 @@ class SimulatorNode(Node):
         self._start_wall = None
         self._match_timer = None
         self._matched_cmd = (0, 0)             # leg command publishers, joint_states subscribers matched (last look)
+        self._pace_wait_until = None           # paced: steady ns until which a commander that joined is waited for
         self._resends = 0
         self._limit_logged = False
         self.guard = InputGuard(self, self._pub_diag, lambda: self.state_ns)
@@ -624,6 +625,7 @@ class SimulatorNode(Node):
         if self._pace is not None:
             self.destroy_timer(self._pace)
             self._pace = None
+            self._pace_wait_until = None
 
     def _mark_lost(self, waited):
         """Lock-step: the segments still without a command for the current state are held from now on."""
@@ -639,6 +641,7 @@ class SimulatorNode(Node):
         if self.barrier.lost.all():
             if self._pace is None:
                 self._pace = self.create_timer(max(self.dt, 1e-3), self._on_pace, clock=self._steady)
+                self._pace_wait_until = None
         elif self.barrier.ready():
             self._step_lockstep()
 
@@ -648,6 +651,10 @@ class SimulatorNode(Node):
             self.destroy_timer(self._pace)
             self._pace = None
             return
+        if self._pace_wait_until is not None:
+            if self._steady.now().nanoseconds < self._pace_wait_until:
+                return                  # a commander joined: lock-step waits for it, up to command_timeout
+            self._pace_wait_until = None
         self.barrier.skip()
         if self._advance(hold=self.barrier.lost.copy()):
             self.publish_state()
@@ -667,6 +674,16 @@ class SimulatorNode(Node):
         joined = [what for what, now, before in zip(("a leg command publisher", "a joint_states subscriber"), matched,
                                                     self._matched_cmd) if now > before]
         self._matched_cmd = matched
+        if joined and self._pace is not None and self._pace_wait_until is None:
+            # every segment lost and paced, and a controller (or a segment) started again: stop pacing and wait for
+            # it as lock-step does, so that it answers the state the arm is at instead of a backlog of paced states
+            # that go by while it starts (its reference would run ahead of the held arm)
+            self._pace_wait_until = self._steady.now().nanoseconds + int(float(self.values["command_timeout"]) * 1e9)
+            self._resends += 1
+            self.get_logger().info(f"t = {self.sim.t:g} s: {' and '.join(joined)} joined; lock-step waits for it "
+                                   "and publishes the state again")
+            self.publish_state(resend=True)
+            return
         if joined and not first and waited >= 0.05:
             # a node matched while the state waits (a controller or a segment started again): it has not heard the
             # state, so publish it again now rather than after resend_period
