@@ -81,7 +81,7 @@ def test_a_killed_segment_is_respawned_and_the_run_converges(tmp_path, ros_subpr
     code, stderr, summary = _run_and_kill(tmp_path, ros_subprocess_env, "segment_02",
                                           extra=("--on-segment-loss", "continue"))
     assert code == 0, stderr[-2000:]
-    assert "node process segment_02 was killed by signal 9; respawning it in 0.5 s (respawn 1 of 5)" in stderr
+    assert "node process segment_02 was killed by signal 9; respawning it in 0.1 s (respawn 1 of 5)" in stderr
     assert "node process segment_02 respawned" in stderr
     assert "Traceback" not in stderr
     (ev,) = summary["supervision"]["exits"]

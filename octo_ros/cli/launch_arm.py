@@ -56,8 +56,9 @@ def _parser():
     sup.add_argument("--no-respawn", action="store_false", dest="respawn",
                      help="leave a node process that exits dead (default: respawn it, as ros2 launch's respawn; "
                           "the simulator's exit always ends the run)")
-    sup.add_argument("--respawn-delay", type=float, default=0.5, metavar="S",
-                     help="wall seconds between a node's exit and its new start (default 0.5)")
+    sup.add_argument("--respawn-delay", type=float, default=0.1, metavar="S",
+                     help="wall seconds between a node's exit and its new start (default 0.1: back before its "
+                          "neighbours bridge it, bridge_timeout 0.5 s)")
     sup.add_argument("--respawn-max-retries", type=int, default=5, metavar="N",
                      help="respawns per node over the run, negative for no limit (default 5)")
     sup.add_argument("--fault", action="append", default=[], metavar="KIND:NODE@T[+D]",

@@ -105,7 +105,7 @@ class GraphOptions:
     record: Optional[str] = None
     network: str = "host"
     respawn: bool = True
-    respawn_delay: float = 0.5
+    respawn_delay: float = 0.1
     respawn_max_retries: int = 5
     fork: bool = True
     nodes: Optional[list] = None
