@@ -117,7 +117,8 @@ def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_pa
     out = tmp_path / "run"
     cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--processes", "--segments", "4",
            "--controller", "tracking", "--duration", "7", "--dt", "0.01", "--output", str(out),
-           "--on-segment-loss", "continue", "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.5+1.0"]
+           "--on-segment-loss", "continue", "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.5+1.0",
+           "--respawn-delay", "0.5"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ros_subprocess_env)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "fault kill:segment_02@1.5 at t = " in p.stderr and "segment_02: SIGKILL sent" in p.stderr
@@ -159,7 +160,8 @@ def test_faults_in_one_process(tmp_path, ros_subprocess_env):
     out = tmp_path / "run"
     cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--segments", "4", "--controller", "tracking",
            "--duration", "6", "--dt", "0.01", "--output", str(out), "--on-segment-loss", "continue",
-           "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.0+1.0"]
+           "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.0+1.0",
+           "--respawn-delay", "0.5"]   # down long enough for its neighbours to report it (silence_timeout 0.25 s)
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ros_subprocess_env)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "segment_02 destroyed" in p.stderr and "node segment_02 respawned (created again in this process)" \
