@@ -149,6 +149,7 @@ class ArmController:
     def __init__(self, arm, trajectory, config=None):
         self.arm = arm
         self.config = config or ControllerConfig()
+        self.pause_gap = PAUSE_GAP   # s; inf: only pause() pauses (real time: the actuators move on meanwhile)
         self.set_trajectory(trajectory)
 
     def set_trajectory(self, trajectory):
@@ -172,11 +173,8 @@ class ArmController:
         self.t0 = None
         self.G_T = None          # (N+1, 4, 4) the poses Eq. 15 recovered in the last step (None if it stopped first)
         self.t_last = None       # reference time of the last step, s
+        self._p_last = None      # (3,) the tip at that step, m
         self._paused = False
-        self._p_held = None      # (3,) the tip at the last step that had one, m, and that step's time
-        self._t_held = None
-        if not hasattr(self, "pause_gap"):
-            self.pause_gap = PAUSE_GAP   # s; inf: only pause() pauses (real time: the actuators move on meanwhile)
 
     def pause(self):
         """The arm was held instead of stepped (the node answered a state with zero rates: tip_vision silent, a
@@ -188,6 +186,23 @@ class ArmController:
         sets ``pause_gap`` to infinity: between late steps the actuators carry the arm along the command's set-points,
         and the reference keeps time with it. Switching and regulating are not timed and are unchanged."""
         self._paused = True
+
+    def _wait_while_held(self, t, p_tip):
+        """Move the tracking phase's start t_track0 on by the time the arm was held since the last step (see
+        :meth:`pause`), so that the reference waited with it."""
+        prev, p_prev = self.t_last, self._p_last
+        paused, self._paused = self._paused, False
+        self.t_last, self._p_last = t, p_tip.copy()
+        if self.t_track0 is None or prev is None or self.phase != "tracking" or self.finished:
+            return
+        if float(np.abs(p_tip - p_prev).max()) < HELD_TIP:
+            # the tip is where it was at the last step: the arm stood (the simulator holds segments without a
+            # command: a controller started again answers states that went by while it started)
+            self.t_track0 += t - prev
+            return
+        gap = t - prev - self.config.dt
+        if gap > 0 and (paused or gap > self.pause_gap):
+            self.t_track0 += gap      # the arm was held (or nothing was stepped that long)
 
     # ------------------------------------------------------------------ reference
     def _reference(self, t, p_tip):
@@ -262,12 +277,6 @@ class ArmController:
         self.G_T = None
         if self.t0 is None:
             self.t0 = t
-        if self.t_track0 is not None and self.t_last is not None:
-            gap = t - self.t_last - cfg.dt
-            if gap > 0 and (self._paused or gap > self.pause_gap):
-                self.t_track0 += gap      # the arm was held (or nothing was stepped that long): the reference waited
-        self._paused = False
-        self.t_last = t
         zero = np.zeros((arm.N, 6))
         G_T_tip = np.asarray(G_T_tip, dtype=float)
         local_T = np.asarray(local_T, dtype=float)
@@ -281,13 +290,7 @@ class ArmController:
         if hold[0] is None:
             return self._stop(f"local poses must be finite with shape ({arm.N}, 4, 4)", 0, k, zero)
         p_tip = G_T_tip[:3, 3]
-        if (self.t_track0 is not None and self._p_held is not None and self.phase == "tracking"
-                and not self.finished and float(np.abs(p_tip - self._p_held).max()) < HELD_TIP):
-            # the tip is where it was at the last step (to HELD_TIP): the arm was held (the simulator holds segments
-            # without a command: a controller started again answers states that went by while it started), so
-            # the reference waits for it too
-            self.t_track0 += t - self._t_held
-        self._p_held, self._t_held = p_tip.copy(), t
+        self._wait_while_held(t, p_tip)
         try:
             target, v_des = self._reference(t, p_tip)
         except ResolutionError as exc:

@@ -81,17 +81,19 @@ def reference_key(ctrl) -> str:
     return h.hexdigest()[:16]
 
 
-def progress_of(ctrl, t: float) -> Progress:
-    """The progress of ``ctrl`` after its step at reference time ``t`` (s)."""
+def progress_of(ctrl, t: float, reference: Optional[str] = None) -> Progress:
+    """The progress of ``ctrl`` after its step at reference time ``t`` (s); ``reference``: its
+    :func:`reference_key` when the caller keeps it (computed here otherwise, ~20 µs)."""
     tau = None
     if ctrl.config.mode == "tracking" and ctrl.phase == "tracking" and ctrl.t_track0 is not None:
         tau = float(t - ctrl.t_track0)
-    return Progress(mode=ctrl.config.mode, reference=reference_key(ctrl), t=float(t), waypoint=int(ctrl.waypoint),
+    return Progress(mode=ctrl.config.mode, reference=reference_key(ctrl) if reference is None else reference,
+                    t=float(t), waypoint=int(ctrl.waypoint),
                     phase=str(ctrl.phase), tau=tau, t_first=None if ctrl.t_first is None else float(ctrl.t_first),
                     finished=bool(ctrl.finished))
 
 
-def resume(ctrl, progress: Progress, t: float, p_tip, window: float) -> str:
+def resume(ctrl, progress: Progress, t: float, p_tip, window: float, reference: Optional[str] = None) -> str:
     """Put ``ctrl`` (fresh, before its first step) where ``progress`` says, at reference time ``t``.
 
     :param ctrl: the :class:`~octo_ros.control.ArmController` that goes on.
@@ -99,10 +101,12 @@ def resume(ctrl, progress: Progress, t: float, p_tip, window: float) -> str:
     :param t: reference time of the first step of ``ctrl``, s.
     :param p_tip: (3,) measured tip position at ``t``, m.
     :param window: tracking: s of the trajectory searched forward from ``progress.tau``.
+    :param reference: the :func:`reference_key` of ``ctrl`` (None: computed here).
     :return: one line saying what was resumed, or why nothing was ("" never).
     :raises ValueError: ``progress`` is for another task (:func:`reference_key`).
     """
-    if progress.mode != ctrl.config.mode or progress.reference != reference_key(ctrl):
+    key = reference_key(ctrl) if reference is None else reference
+    if progress.mode != ctrl.config.mode or progress.reference != key:
         raise ValueError("the progress written is for another task (mode or reference differ)")
     p_tip = np.asarray(p_tip, dtype=float)
     if progress.finished:

@@ -83,7 +83,14 @@ from trajectory_msgs.msg import JointTrajectory
 
 from octo_ros.control import ArmController
 from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
-from octo_ros.control.progress import ProgressWriter, progress_of, read_progress, resume, write_progress
+from octo_ros.control.progress import (
+    ProgressWriter,
+    progress_of,
+    read_progress,
+    reference_key,
+    resume,
+    write_progress,
+)
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
 from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck, resolve_node_name
 from octo_ros.ros import diagnostics as diag
@@ -274,6 +281,7 @@ class ControllerNode(Node):
         self._progress_path = str(values["progress_file"]).strip()
         self._progress_writer = ProgressWriter(float(values["progress_period"])) if self._progress_path else None
         self._resume_from = None         # the progress a predecessor wrote, applied at the first control step
+        self._task_key = reference_key(self.controller)      # of its task: once, not at every step
         if self._progress_path:
             try:
                 self._resume_from = read_progress(self._progress_path)
@@ -488,6 +496,7 @@ class ControllerNode(Node):
             self.guard.reject(self._sub_path.topic_name, f"new reference refused: {exc}")
             return
         self.controller.set_trajectory(traj)
+        self._task_key = reference_key(self.controller)
         self._dwell_sent = 0
         self._next_diag = 0.0
         self.limit_watch.restart_window()
@@ -680,7 +689,7 @@ class ControllerNode(Node):
         prog, self._resume_from = self._resume_from, None
         window = 2.0 * float(self.values["progress_period"]) + 10.0 * self.dt
         try:
-            text = resume(self.controller, prog, t, G_T_tip[:3, 3], window)
+            text = resume(self.controller, prog, t, G_T_tip[:3, 3], window, self._task_key)
         except ValueError as exc:
             self.get_logger().warning(f"progress not resumed: {exc}; starting the task over")
             return
@@ -688,7 +697,7 @@ class ControllerNode(Node):
                                f"t = {prog.t:g} s): {text}")
 
     def _write_progress(self, t):
-        prog = progress_of(self.controller, t)
+        prog = progress_of(self.controller, t, self._task_key)
         if self._progress_writer.due(prog):
             try:
                 write_progress(self._progress_path, prog)

@@ -270,17 +270,6 @@ class SimulatorNode(Node):
         """Stamp of the current state, ns."""
         return self.sim.k * self.dt_ns
 
-    def graph_ready(self) -> bool:
-        """Whether every joint_states topic has a subscriber, every command topic a publisher, and the tip
-        pose a subscriber (graph introspection)."""
-        N = self.arm.N
-        for i in range(1, N + 1):
-            if self.count_subscribers(self._pub_joint[i - 1].topic_name) < 1:
-                return False
-            if self.count_publishers(self._subs[i - 1].topic_name) < 1:
-                return False
-        return self.count_subscribers(self._pub_tip.topic_name) >= 1
-
     def _check_gate(self):
         if self.started:
             self._gate.cancel()
@@ -295,7 +284,7 @@ class SimulatorNode(Node):
             self.failed or "already started")
         return response
 
-    def links_matched(self) -> bool:
+    def graph_ready(self) -> bool:
         """Whether this node's own links are matched (not only discovered): every joint_states publisher to a
         subscription, every leg command subscription to a publisher, the tip pose to a subscription. A message
         sent before its reader is matched is never delivered; discovery seen elsewhere (the collector's) does
@@ -306,13 +295,13 @@ class SimulatorNode(Node):
                 and self._pub_tip.get_subscription_count() >= 1)
 
     def start(self) -> bool:
-        """Publish state 0 (lock-step) / start the step timer (real-time) once :meth:`links_matched` (polled
+        """Publish state 0 (lock-step) / start the step timer (real-time) once :meth:`graph_ready` (polled
         every 10 ms, at most ``start_match_timeout``). False if already started."""
         if self.started:
             return False
         self.started = True
         self._start_wall = self._steady.now()
-        if self.links_matched():
+        if self.graph_ready():
             self._go()
         else:
             self._match_timer = self.create_timer(0.01, self._check_matched, clock=self._steady)
@@ -320,7 +309,7 @@ class SimulatorNode(Node):
 
     def _check_matched(self):
         waited = (self._steady.now() - self._start_wall).nanoseconds * 1e-9
-        matched = self.links_matched()
+        matched = self.graph_ready()
         if matched or waited >= float(self.values["start_match_timeout"]):
             self.destroy_timer(self._match_timer)
             self._match_timer = None
