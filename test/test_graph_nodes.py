@@ -432,3 +432,18 @@ def test_a_late_slow_camera_does_not_stall_the_lockstep_graph():
     assert res.summary["waypoints_reached"] == 21
     held = [k for k, st in enumerate(res.status) if st == "holding"]
     assert held and held == list(range(len(held)))        # only at the start, before the first image
+
+
+def test_a_late_slow_noisy_camera_is_used_as_stamped():
+    """A 30 Hz camera 20 ms late with 0.5 mm noise (config/examples/camera_30hz.yaml's): tracked to within a
+    millimetre in lock-step, because its tip poses are carried through the chain to each state's stamp
+    (octo_ros.control.tip_fusion). Used as if they were of the state, they put the tip where it was 20-53 ms
+    before (about 71 mm rms at N = 20, T = 5 s; far more on this 2 s ellipse)."""
+    s = settings_from_args(build_parser("t", "").parse_args(
+        ["--segments", "4", "--dt", "0.01", "--controller", "tracking", "--duration", "2", "--no-output"]))
+    cam = {"latency": 0.02, "rate": 30.0, "noise_position": 0.0005, "seed": 0}
+    res = run_graph(s, GraphOptions(extra={"tip_vision": cam, "controller": {"tip_filter_tau": 0.3}}, quiet=True))
+    assert res.converged, res.stop_reason
+    assert res.summary["rmse_time_m"] <= 1e-3
+    held = [k for k, st in enumerate(res.status) if st == "holding"]
+    assert held == list(range(len(held)))                  # only before the first image

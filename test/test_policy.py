@@ -52,7 +52,7 @@ def test_pairing_lockstep_waits_for_the_tip_of_the_same_stamp():
     assert p.pair(10).kind == "wait"           # an older tip does not answer a lock-step state
     assert p.add_tip(10, "t10")
     got = p.pair(10)
-    assert got.kind == "control" and got.chain == ("c10",) and got.tip == "t10"
+    assert got.kind == "control" and got.chain == ("c10",) and got.tip == "t10" and got.tip_ns == 10
     assert p.pair(10).kind == "wait" and 10 not in p.chains   # answered: forgotten
 
 
@@ -62,7 +62,7 @@ def test_pairing_with_an_age_uses_the_newest_tip_within_it_or_holds():
     p.add_tip(90, "t90")
     p.add_chain(100, ("c",), wall_ns=0)
     got = p.pair(100)
-    assert got.kind == "control" and got.tip == "t90"
+    assert got.kind == "control" and got.tip == "t90" and got.tip_ns == 90   # its own stamp, for Eq. 15 there
     p.add_chain(200, ("c2",), wall_ns=0)
     assert p.pair(200).kind == "stale"         # newest tip 90 is 110 ns older than the state
     assert 200 not in p.chains

@@ -91,6 +91,7 @@ from octo_ros.control.progress import (
     resume,
     write_progress,
 )
+from octo_ros.control.tip_fusion import TipFusion
 from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
 from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck, resolve_node_name
 from octo_ros.ros import diagnostics as diag
@@ -154,7 +155,11 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("trajectory", "ellipse", "Reference at start-up: a builtin name (line, ellipse, sinusoid, reach, "
               "fetch) or a CSV path (t,x,y,z); replaced by a Path on controller/path.", read_only=True),
     ParamSpec("tip_max_age", 0.0, "0: wait for the tip pose of the chain's stamp (lock-step); > 0: use the "
-              "newest tip pose at most this old, sim s.", min=0.0),
+              "newest tip pose at most this old, sim s; it is carried to the state's stamp through the chain "
+              "(octo_ros.control.tip_fusion: Eq. 15 at the camera's stamp, Eq. 8 at the state's).", min=0.0),
+    ParamSpec("tip_filter_tau", 0.0, "Time constant of the low-pass filter on the base frame the camera's tip "
+              "poses give (Eq. 15 at their stamps), sim s: > 0 averages a noisy camera out (a fixed base); 0 uses "
+              "each measurement as it is. Only with tip_max_age > 0.", min=0.0, max=60.0),
     ParamSpec("on_segment_loss", "hold", "What to do while a segment is lost (a gap in the chain): hold (the "
               "whole arm still) or continue (track with the segments still heard, the lost one held).",
               choices=("hold", "continue")),
@@ -251,6 +256,8 @@ class ControllerNode(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.loss = SegmentLossPolicy(self.arm.G_T_0, N, self.policy)
         self.pairing = StampPairing(self.max_age_ns)
+        # a camera's tip of another stamp than the state's is carried to it through the chain
+        self.fusion = TipFusion(float(values["tip_filter_tau"]), keep=8 + self.max_age_ns // max(self.dt_ns, 1))
         self.limit_watch = LimitWatch(float(values["stuck_time"]))
         self.step_check = StepCheck(self.dt, DT_CHECK_STATES)
         self.vision_silent = False
@@ -370,6 +377,8 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {ns * 1e-9:g} s: tip poses again; tracking resumes")
         if ns < self._answered_ns - self.max_age_ns and ns != 0:
             return
+        if self.max_age_ns > 0:
+            self.fusion.add_tip(ns, pq_matrix(pq))
         if self.pairing.add_tip(ns, pq):
             self._try(ns)
 
@@ -379,10 +388,13 @@ class ControllerNode(Node):
         else the arm is held)."""
         got = self.pairing.pair(ns, self.vision_silent)
         if got.kind == "control":
-            self.control(ns, got.chain, got.tip)
+            self.control(ns, got.chain, got.tip, got.tip_ns)
         elif got.kind == "silent":
             self.hold(ns, f"no tip pose for {float(self.values['tip_timeout']):g} s (tip_vision silent)",
                       got.chain[0])
+        elif got.kind == "stale" and self.bypass.newest_tip_ns < 0:
+            # the camera's first measurement is still on its way (its latency): a start, not a fault
+            self.hold(ns, "waiting for the camera's first tip pose", got.chain[0], warn=False)
         elif got.kind == "stale":
             self.hold(ns, f"no tip pose within tip_max_age = {self.max_age_ns * 1e-9:g} s", got.chain[0])
 
@@ -437,9 +449,10 @@ class ControllerNode(Node):
     def _lost_names(self):
         return self.loss.lost_names()
 
-    def hold(self, ns, why, pq=None):
+    def hold(self, ns, why, pq=None, warn=True):
         """Answer the state ``ns`` by holding the arm (set-points at the legs of the chain ``pq`` (N, 7), zero
-        feed-forward) without a control step; reported."""
+        feed-forward) without a control step; reported (logged as a warning when it starts, as info with
+        ``warn`` False: the wait for the camera's first measurement)."""
         self.compensator.reset()            # no command of ours is in flight any more: predict from the measurement
         self.controller.pause()             # a timed reference waits while the arm is held
         setpoints = self._hold_setpoints(pq)
@@ -467,7 +480,8 @@ class ControllerNode(Node):
         self._answered_ns = ns
         self._answer = (pairs, target, error, report)
         if self._last_status != "holding" or why != self._hold_why:
-            self.get_logger().warning(f"t = {ns * 1e-9:g} s: holding the arm: {why}")
+            (self.get_logger().warning if warn else self.get_logger().info)(f"t = {ns * 1e-9:g} s: holding the "
+                                                                             f"arm: {why}")
         self._last_status = "holding"
         self._hold_why = why
 
@@ -478,6 +492,7 @@ class ControllerNode(Node):
         self._answer = None
         self._dwell_sent = 0
         self.pairing.clear(keep_tip_stamps=(0,))
+        self.fusion.reset()
         self._next_diag = 0.0
         self.loss.reset()
         self.limit_watch.reset()
@@ -640,12 +655,22 @@ class ControllerNode(Node):
             self._report_commands(diag.OK, text)
 
     # ------------------------------------------------------------------ control
-    def control(self, ns, chain, tip):
-        """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: its (7,) pose row):
-        ArmController.step, then publish the answer."""
+    def control(self, ns, chain, tip, tip_ns=None):
+        """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: its (7,) pose row,
+        stamped ``tip_ns``, default ``ns``): ArmController.step, then publish the answer.
+
+        A tip pose of an older stamp (a camera with latency or a lower rate, ``tip_max_age`` > 0) is carried to
+        ``ns`` through the chain (:class:`~octo_ros.control.tip_fusion.TipFusion`), and so is every tip pose
+        when ``tip_filter_tau`` > 0; a chain with a gap uses the tip pose as it came."""
         t = step_seconds(ns, self.dt)
         pq, gaps = chain
         G_T_tip = pq_matrix(tip)
+        if self.max_age_ns > 0 and not gaps.any():
+            self.fusion.add_chain(ns, pq_to_matrices(pq))
+            if (tip_ns is not None and tip_ns != ns) or self.fusion.tau > 0.0:
+                fused = self.fusion.tip(self.fusion.chain_of(ns))
+                if fused is not None:
+                    G_T_tip = fused
         measured = pq                        # NaN rows at the gaps (the chain's own)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
         if pq is None:

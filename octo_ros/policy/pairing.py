@@ -24,6 +24,7 @@ class Pairing(NamedTuple):
     kind: str
     chain: Optional[tuple] = None   #: (pq (N, 7), gaps (N,)) of the state
     tip: Optional[object] = None    #: the tip pose row (7,) paired with it
+    tip_ns: int = -1                #: the stamp of that tip pose (the chain's own in lock-step; older with an age)
 
 
 class StampPairing:
@@ -71,11 +72,14 @@ class StampPairing:
             if not older:
                 self.forget(ns)
                 return Pairing("stale", chain)
-            tip = self.tips[max(older)]
+            tip_ns = max(older)
+            tip = self.tips[tip_ns]
+        else:
+            tip_ns = ns
         if tip is None:
             return Pairing("wait")
         self.forget(ns)
-        return Pairing("control", chain, tip)
+        return Pairing("control", chain, tip, tip_ns)
 
     def forget(self, ns: int) -> None:
         """Drop the chains up to ``ns`` and the tip poses too old for any later state."""
