@@ -46,10 +46,11 @@ def ros_free(trajectory, mode):
     return _cache[key]
 
 
-def graph(trajectory, mode, processes=False, executor="events"):
-    key = ("graph", trajectory, mode, processes, executor)
+def graph(trajectory, mode, processes=False, executor="events", layout="node"):
+    key = ("graph", trajectory, mode, processes, executor, layout)
     if key not in _cache:
-        _cache[key] = run_graph(settings(trajectory, mode), GraphOptions(processes=processes, executor=executor))
+        _cache[key] = run_graph(settings(trajectory, mode), GraphOptions(processes=processes, executor=executor,
+                                                                         layout=layout))
     return _cache[key]
 
 
@@ -159,6 +160,30 @@ def test_processes_give_the_same_result_as_in_process():
     assert_same_run(p, ros_free("line", "switching"))
     i = graph("line", "switching")
     assert np.array_equal(p.tip, i.tip) and np.array_equal(p.target, i.target) and p.dwell == i.dwell
+
+
+def test_the_split_layout_gives_the_same_result_in_two_processes():
+    """--processes split: every segment in one container process, the simulator, camera and controller in
+    another; lock-step is the in-process run, bit for bit."""
+    p = graph("line", "switching", processes=True, layout="split")
+    g = p.summary["graph"]
+    assert g["mode"] == "processes" and g["layout"] == "split" and g["node_processes"] == 2
+    assert_thresholds(p, "switching")
+    i = graph("line", "switching")
+    assert np.array_equal(p.tip, i.tip) and np.array_equal(p.target, i.target) and p.dwell == i.dwell
+    logs = {f.name for f in Path(g["log_dir"]).glob("*.log")}
+    assert logs == {"segments.log", "simulator+tip_vision+controller.log"}
+
+
+def test_the_split_layout_refuses_a_fault_on_a_shared_process(capsys):
+    from octo_ros.cli.launch_arm import main
+
+    assert main(["--processes", "split", "--fault", "kill:segment_02@1", "--no-output"] + COARSE) == 2
+    err = capsys.readouterr().err
+    assert "argument --fault: with --processes split, segment_02 shares its process" in err
+    assert "Traceback" not in err
+    assert main(["--processes", "threads", "--no-output"] + COARSE) == 2
+    assert "argument --processes: 'threads' is not a process layout; valid: node, split" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- the launcher

@@ -42,9 +42,12 @@ _NAMESPACE = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 def _parser():
     p = build_parser(PROG, DESCRIPTION)
-    p.add_argument("--processes", action="store_true",
-                   help="one OS process per node (python -m octo_ros.nodes.X) over DDS; this process hosts the "
-                        "run collector (default: every node in this process on one executor)")
+    p.add_argument("--processes", nargs="?", const="node", default=None, metavar="LAYOUT",
+                   help="the nodes in OS processes over DDS, this process hosting the run collector (default: "
+                        "every node in this process on one executor). LAYOUT node (the default): one process "
+                        "per node (python -m octo_ros.nodes.X); split: two, every segment in one, the "
+                        "simulator, camera and controller in the other (python -m octo_ros.launch.container), "
+                        "the layout that keeps real time on 2 cores")
     p.add_argument("--realtime", action="store_true",
                    help="the simulator steps on a timer at 1/dt and holds segments whose command is stale "
                         "(default: lock-step, deterministic, equal to the ROS-free run)")
@@ -103,7 +106,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     s = settings_from_args(args)
     try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
         from octo_ros.launch import GraphError, GraphOptions, run_graph
-        from octo_ros.launch.options import discovery_scope, parse_nodes
+        from octo_ros.launch.options import LAYOUTS, discovery_scope, parse_nodes
         from octo_ros.launch.worker import WorkerResult
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
@@ -120,13 +123,20 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
         faults = [parse_fault(text, s.arm.N) for text in args.fault]
     except ValueError as exc:
         raise UserError(f"argument --fault: {exc}") from None
+    layout = args.processes or "node"
+    if layout not in LAYOUTS:
+        raise UserError(f"argument --processes: {layout!r} is not a process layout; valid: {', '.join(LAYOUTS)}")
+    if faults and layout != "node":
+        raise UserError(f"argument --fault: with --processes {layout}, {faults[0].node} shares its process with "
+                        "other nodes; a fault acts on one node in one process or with --processes (one per node)")
     try:
         hosted = None if args.nodes.strip() == "all" else parse_nodes(args.nodes, s.arm.N)
     except ValueError as exc:
         raise UserError(f"argument --nodes: {exc}") from None
     progress = None if s.quiet else progress_printer(sys.stderr)
     realtime = bool(args.realtime or s.values.get("realtime"))     # --realtime, or realtime: true in a --config
-    options = GraphOptions(processes=args.processes, realtime=realtime, executor=args.executor, namespace=namespace,
+    options = GraphOptions(processes=args.processes is not None, layout=layout, realtime=realtime,
+                           executor=args.executor, namespace=namespace,
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
                            record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
                            respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults,

@@ -35,6 +35,14 @@ def _lengths(p, R, c, alpha, A_hat, B_hat):
     return h, Rb, Rb_a, d, np.sqrt(np.einsum("ki,ki->k", d, d))
 
 
+def _amax(x) -> float:
+    """max |x_k| of a short vector, NaN if any is NaN (as numpy's): plain Python, a third of numpy's call cost."""
+    v = x.tolist()
+    if sum(v) != sum(v):
+        return math.nan
+    return max(max(v), -min(v))
+
+
 def _inverse_jacobian(h, p, Rb, Rb_a, d, l):
     """M of one segment (rows [u_k - (u_k . (R b_k - a_k)) / (2h) p_hat, (R b_k) x u_k], Eq. 11 exact).
 
@@ -77,7 +85,7 @@ def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter
     c = float(c)
     h, Rb, Rb_a, d, l = _lengths(p, R, c, alpha, A_hat, B_hat)
     e = legs - l
-    err = float(np.abs(e).max())
+    err = _amax(e)
     for it in range(max_iter + 1):
         if err <= tol:
             return p, R, it
@@ -88,12 +96,12 @@ def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter
         if info != 0:
             return None
         # the batched solver would scale this step or search along it: leave it to the batched solver
-        if not float(np.abs(xi).max()) < min(0.25 * h, 0.25):
+        if not _amax(xi) < min(0.25 * h, 0.25):
             return None
         p_c, R_c = p + xi[:3], _exp(xi[3:]) @ R
         h, Rb, Rb_a, d, l = _lengths(p_c, R_c, c, alpha, A_hat, B_hat)
         e = legs - l
-        err_c = float(np.abs(e).max())
+        err_c = _amax(e)
         if not err_c <= err:
             return None
         p, R, err = p_c, R_c, err_c

@@ -70,7 +70,7 @@ def _run(module: str, argv: list, log_path: str, env: dict) -> None:  # pragma: 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
     except Exception:  # noqa: BLE001 - not Linux: no parent-death signal
         pass
-    code = importlib.import_module(f"octo_ros.nodes.{module}").main(argv)
+    code = importlib.import_module(module if "." in module else f"octo_ros.nodes.{module}").main(argv)
     sys.stdout.flush()
     sys.stderr.flush()
     sys.exit(code)
@@ -103,8 +103,8 @@ class ForkedChild:
 
 
 def start(module: str, argv: list, log_path: str, env: dict) -> ForkedChild:
-    """Fork the node ``octo_ros.nodes.<module>`` with command line ``argv`` (argv[0] is its name) from the
-    server; its output goes to ``log_path`` (appended)."""
+    """Fork the node ``octo_ros.nodes.<module>`` (or the module of that dotted name, e.g. a container) with
+    command line ``argv`` (argv[0] is its name) from the server; its output goes to ``log_path`` (appended)."""
     proc = _context().Process(target=_run, args=(module, list(argv), str(log_path), dict(env)),
                               name=os.path.basename(str(log_path)), daemon=False)
     # multiprocessing runs the parent's main script again in every child (as __mp_main__) unless the main

@@ -11,7 +11,10 @@ from octo_ros.nodes.simulator import SimulatorNode
 from octo_ros.nodes.tip_vision import TipVisionNode
 from octo_ros.ros.params import to_parameters
 
-__all__ = ["build_node", "build_nodes", "InProcessSupervisor"]
+__all__ = ["NODE_CLASSES", "build_node", "build_nodes", "InProcessSupervisor"]
+
+#: the node classes by name, besides the segments (``segment_NN``: :class:`SegmentNode`)
+NODE_CLASSES = {"simulator": SimulatorNode, "tip_vision": TipVisionNode, "controller": ControllerNode}
 
 
 def build_node(name, params, options, context):
@@ -20,8 +23,7 @@ def build_node(name, params, options, context):
     vals = params[name]
     if name.startswith("segment_"):
         return SegmentNode(vals["index"], parameter_overrides=to_parameters(vals), **kw)
-    cls = {"simulator": SimulatorNode, "tip_vision": TipVisionNode, "controller": ControllerNode}[name]
-    return cls(parameter_overrides=to_parameters(vals), **kw)
+    return NODE_CLASSES[name](parameter_overrides=to_parameters(vals), **kw)
 
 
 def build_nodes(params, options, context, names=None):

@@ -8,12 +8,19 @@ from typing import Callable, Mapping, NamedTuple, Optional
 
 from octo_ros.ros.names import DEFAULT_NAMESPACE
 
-__all__ = ["DiscoveryScope", "GraphError", "GraphOptions", "NETWORKS", "discovery_scope", "parse_nodes"]
+__all__ = ["DiscoveryScope", "GraphError", "GraphOptions", "LAYOUTS", "NETWORKS", "discovery_scope", "parse_nodes",
+           "process_units"]
 
 #: ``--network``: ``host`` (discovery on this machine only, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) or
 #: ``subnet`` (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: Jazzy's default, for a graph split across machines).
 NETWORKS = {"host": "LOCALHOST", "subnet": "SUBNET"}
 _RANGE = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+#: ``--processes LAYOUT``: ``node`` (one OS process per node) or ``split`` (two: every segment node in one,
+#: the simulator, the camera and the controller in the other; each process spins its nodes on one executor).
+LAYOUTS = ("node", "split")
+#: the process of the ``split`` layout that runs the simulator, tip_vision and the controller
+SPLIT_ARM = "simulator+tip_vision+controller"
 
 
 class DiscoveryScope(NamedTuple):
@@ -89,6 +96,7 @@ class GraphOptions:
         start-up, :mod:`octo_ros.launch.child`); False: each is a new ``python -m octo_ros.nodes.X``.
     :ivar network: discovery range when the environment sets none (:func:`discovery_scope`): ``host`` or
         ``subnet``.
+    :ivar layout: processes: how the nodes are put in processes (:data:`LAYOUTS`, :func:`process_units`).
     """
 
     processes: bool = False
@@ -110,6 +118,7 @@ class GraphOptions:
     fork: bool = True
     nodes: Optional[list] = None
     faults: list = field(default_factory=list)
+    layout: str = "node"
 
 
 def parse_nodes(text: str, segments: int) -> list:
@@ -133,3 +142,29 @@ def parse_nodes(text: str, segments: int) -> list:
     if not chosen:
         raise ValueError(f"{text!r} names no node")
     return [n for n in every if n in chosen]
+
+
+def process_units(names, layout: str = "node") -> list:
+    """The node processes of a run: [(process name, [node names])], in the order of ``names``.
+
+    - ``node``: one process per node, named after it.
+    - ``split``: the segment nodes in one process named ``segments``, the others (simulator, tip_vision,
+      controller) in one named :data:`SPLIT_ARM`. On a 2-core machine the segments' proprioception then runs
+      beside the simulator and the controller instead of after them, with 2 processes' DDS traffic instead of
+      23's; only the joint states, the top chain and the commands cross between them (README, "Real time").
+
+    :raises ValueError: an unknown layout.
+    """
+    names = list(names)
+    if layout == "node":
+        return [(n, [n]) for n in names]
+    if layout != "split":
+        raise ValueError(f"process layout {layout!r} is not one of {', '.join(LAYOUTS)}")
+    segments = [n for n in names if n.startswith("segment_")]
+    others = [n for n in names if not n.startswith("segment_")]
+    units = []
+    if others:
+        units.append((SPLIT_ARM if sorted(others) == sorted(SPLIT_ARM.split("+")) else "+".join(others), others))
+    if segments:
+        units.append(("segments", segments))
+    return units

@@ -14,7 +14,7 @@ from pathlib import Path
 from std_srvs.srv import Trigger
 
 from octo_ros.launch import child
-from octo_ros.launch.options import GraphError, discovery_scope
+from octo_ros.launch.options import GraphError, discovery_scope, process_units
 from octo_ros.launch.parameters import params_file
 from octo_ros.launch.spin import spin_until
 from octo_ros.launch.transport import node_transport_env
@@ -36,10 +36,12 @@ def _child_preexec():  # pragma: no cover - runs in the child
 
 
 def spawn(params, options, names=None):
-    """Start one ``python -m octo_ros.nodes.X`` per node (of ``names``, default all: a node killed can be
-    started again alone), forked from a server that imported the modules once (``options.fork``,
-    :mod:`octo_ros.launch.child`) or as a new interpreter; returns [(name, Popen-like, log path)]. Output
-    goes to ``<log_dir>/<name>.log`` (appended)."""
+    """Start the node processes of ``names`` (default all: a process killed can be started again alone) in the
+    layout ``options.layout`` (:func:`~octo_ros.launch.options.process_units`): one ``python -m
+    octo_ros.nodes.X`` per node, or a ``python -m octo_ros.launch.container --nodes ...`` per group, forked
+    from a server that imported the modules once (``options.fork``, :mod:`octo_ros.launch.child`) or as a new
+    interpreter; returns [(process name, Popen-like, log path)]. Output goes to ``<log_dir>/<name>.log``
+    (appended)."""
     log_dir = Path(options.log_dir or tempfile.mkdtemp(prefix="octo_graph_"))
     log_dir.mkdir(parents=True, exist_ok=True)
     pfile = params_file(params, options, log_dir)
@@ -53,18 +55,23 @@ def spawn(params, options, names=None):
     env.update(node_transport_env(scope.range, log_dir, env))
     procs = []
     try:
-        for name in params if names is None else names:
-            module = "segment" if name.startswith("segment_") else _MODULES[name]
-            cmd = [sys.executable, "-m", f"octo_ros.nodes.{module}", "--executor", options.executor, "--ros-args",
-                   "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
-            if module == "segment":
-                cmd += ["-p", f"index:={params[name]['index']}"]
+        for name, members in process_units(params if names is None else names, getattr(options, "layout", "node")):
+            if len(members) > 1 or members != [name]:
+                module = "octo_ros.launch.container"
+                cmd = [sys.executable, "-m", module, "--nodes", ",".join(members), "--executor", options.executor,
+                       "--ros-args", "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
+            else:
+                module = "octo_ros.nodes." + ("segment" if name.startswith("segment_") else _MODULES[name])
+                cmd = [sys.executable, "-m", module, "--executor", options.executor, "--ros-args",
+                       "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]
+                if name.startswith("segment_"):
+                    cmd += ["-p", f"index:={params[name]['index']}"]
             if options.quiet:
                 cmd += ["--log-level", "warn"]
             log_path = log_dir / f"{name}.log"
             if options.fork and child.available():
                 # the same command line, run by a child forked from the server that imported the modules once
-                p = child.start(module, [f"octo_ros.nodes.{module}"] + cmd[3:], log_path, env)
+                p = child.start(module, [module] + cmd[3:], log_path, env)
             else:
                 with open(log_path, "a") as log:
                     p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
@@ -110,6 +117,8 @@ class Supervisor:
 
     def __init__(self, procs, params, options, policy: RespawnPolicy, report, clock=time.monotonic):
         self.procs = {name: (p, log) for name, p, log in procs}
+        # the nodes of each process (a container holds several; spawn starts them again under its name)
+        self.members = {u: m for u, m in process_units(params, getattr(options, "layout", "node"))}
         self.params, self.options, self.policy = params, options, policy
         self.report = report
         self.clock = clock
@@ -128,7 +137,7 @@ class Supervisor:
             if node not in self.down and p.poll() is None:
                 return f"{node} is running: nothing to restart"
             self.policy.pending.pop(node, None)
-            (new,) = spawn(self.params, self.options, names=[node])
+            (new,) = spawn(self.params, self.options, names=self.members.get(node, [node]))
             self.procs[node] = (new[1], new[2])
             self.down.discard(node)
             self.report("OK", f"node process {node} restarted (pid {new[1].pid})",
@@ -163,7 +172,7 @@ class Supervisor:
                 end = line
         if end is None:
             for name in self.policy.due(now):
-                (entry,) = spawn(self.params, self.options, names=[name])
+                (entry,) = spawn(self.params, self.options, names=self.members.get(name, [name]))
                 self.procs[name] = (entry[1], entry[2])
                 self.down.discard(name)
                 for ev in reversed(self.events):

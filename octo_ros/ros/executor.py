@@ -98,7 +98,8 @@ class StopFlag:
 def node_main(factory, args=None, prog="node", description=""):
     """Run one node alone: ``python -m octo_ros.nodes.X [--executor events|single] --ros-args ...``.
 
-    :param factory: callable(context) -> Node (raises ValueError, one line, for bad parameters).
+    :param factory: callable(context) -> Node, or a list of nodes spun on the one executor (a container,
+        :mod:`octo_ros.launch.container`); raises ValueError, one line, for bad parameters.
     :param args: the command line (default ``sys.argv``).
     :return: exit code: 0 after Ctrl-C / shutdown, 2 for bad parameters.
 
@@ -110,18 +111,20 @@ def node_main(factory, args=None, prog="node", description=""):
     parser.add_argument("--executor", choices=EXECUTORS, default="events", help="rclpy executor (default events)")
     opts = parser.parse_args(remove_ros_args(args)[1:])
     context = rclpy.Context()
-    node = None
+    nodes = []
     executor = None
     with StopFlag() as stop:
         try:
             rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
             try:
-                node = factory(context)
+                made = factory(context)
+                nodes = list(made) if isinstance(made, (list, tuple)) else [made]
             except ValueError as exc:
                 sys.stderr.write(f"{prog}: error: {' '.join(str(exc).split())}\n")
                 return 2
             executor = make_executor(opts.executor, context)
-            executor.add_node(node)
+            for node in nodes:
+                executor.add_node(node)
             quiet_gc()
             # EventsExecutor.spin() of rclpy 7.1.6 busy-loops without running callbacks and ignores
             # signals (measured); spin_once in a loop works with both executors
@@ -135,7 +138,7 @@ def node_main(factory, args=None, prog="node", description=""):
                     executor.shutdown()
                 except Exception:  # noqa: BLE001 - teardown after Ctrl-C must not raise
                     pass
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
     return 0
