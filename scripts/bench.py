@@ -16,9 +16,11 @@ Sections (each can be skipped):
 - ``graph``: lock-step control cycles per second of the ROS 2 node graph (see octo_ros.launch.graph), and the
   milliseconds a cycle costs.
 - ``realtime``: the graph in real time (N = 20, ellipse, tracking, T = 5 s) at dt = 10 ms and 20 ms, in one
-  process and with one process per node, beside the lock-step (ROS-free) run at the same dt: rmse and max error
-  in time, late and skipped ticks, command age p50 / p99 / max, stale segment-steps, unreachable-leg steps,
-  simulated / wall time.
+  process, with one process per node and in the two-process split (``--processes split``), beside the lock-step
+  (ROS-free) run at the same dt: rmse and max error, waypoints, late and skipped ticks, command age p50 / p99 /
+  max, stale segment-steps, unreachable-leg steps, simulated / wall time. ``--realtime-trajectories all``,
+  ``--realtime-modes``, ``--realtime-dt``, ``--realtime-segments``, ``--realtime-controller`` and
+  ``--realtime-config`` (a camera, e.g. config/examples/camera_30hz.yaml) choose the runs.
 
 Timing is wall-clock (time.perf_counter) over repeated calls, median reported. Run with numpy's
 OpenBLAS unthrottled and single-threaded for the figures in the README:
@@ -375,17 +377,24 @@ def bench_startup(segments=20, repeats=2):
     return {"segments": segments, "first_step_s": times}
 
 
-def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2):
-    """Real time beside lock-step: N = ``segments``, paper preset, the ellipse, tracking over ``duration`` s, at each
-    dt in one process and with one process per node, ``repeats`` runs each.
+#: the real-time modes of the bench: launcher arguments (one process; one per node; the two-process split)
+RT_MODES = {"in-process": [], "processes": ["--processes"], "split": ["--processes", "split"]}
+
+
+def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2, trajectories=("ellipse",),
+                   modes=tuple(RT_MODES), extra=(), controller="tracking"):
+    """Real time beside lock-step: N = ``segments``, paper preset, each of ``trajectories``, ``controller``
+    (tracking over ``duration`` s), at each dt in each of ``modes`` (:data:`RT_MODES`), ``repeats`` runs each.
 
     Every real-time run is its own ``python scripts/launch_arm.py --realtime`` process, as a user runs it (runs
     made one after the other inside one process degrade: each leaves DDS participants, executor threads and
-    frozen objects behind). The lock-step reference is the ROS-free loop, which the lock-step graph equals.
+    frozen objects behind). The lock-step reference is the ROS-free loop, which the lock-step graph equals (with
+    ``extra`` launcher arguments such as a camera ``--config``, the lock-step graph itself, one run).
 
-    :return: ``{"<dt>": {"lockstep": {...}, "in-process": [runs], "processes": [runs]}}``; a run's figures are the
+    :return: ``{"<trajectory>/<dt>": {"lockstep": {...}, "<mode>": [runs]}}``; a run's figures are the
         summary's real-time figures (ticks, late share, command age p50/p99/max ms, stale / held segment-steps,
-        unreachable steps, simulated / wall time) with rmse and max error in time, mm, and converged.
+        unreachable steps, simulated / wall time) with rmse and max error (in time when tracking, to the curve
+        when switching), mm, waypoints reached and converged.
     """
     import subprocess
     import tempfile
@@ -397,29 +406,35 @@ def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2):
     except ImportError as exc:
         return {"skipped": f"octo_ros.launch unavailable: {exc}"}
     launcher = Path(__file__).resolve().parent / "launch_arm.py"
-    out = {"segments": segments, "duration_s": duration}
-    for dt in dts:
-        argv = ["--segments", str(segments), "--dt", str(dt), "--controller", "tracking", "--duration",
-                str(duration)]
-        s = settings_from_args(build_parser("benchmark", "").parse_args(argv + ["--no-output"]))
-        ref = run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config), dt=s.dt,
-                  time_limit=s.time_limit).summary
-        row = {"lockstep": {"rmse_time_mm": 1e3 * ref["rmse_time_m"], "max_error_mm": 1e3 * ref["max_error_m"]}}
-        for proc in (False, True):
-            runs = []
-            for _ in range(repeats):
-                with tempfile.TemporaryDirectory(prefix="octo_bench_") as d:
-                    cmd = [sys.executable, str(launcher), *argv, "--realtime", "--quiet", "--output", d]
-                    subprocess.run(cmd + (["--processes"] if proc else []), stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL, timeout=600)
-                    sm = json.loads((Path(d) / "summary.json").read_text())
-                fig = dict(sm.get("realtime") or {})
-                fig.update(converged=bool(sm["converged"]),
-                           rmse_time_mm=None if sm["rmse_time_m"] is None else 1e3 * sm["rmse_time_m"],
-                           max_error_mm=None if sm["max_error_m"] is None else 1e3 * sm["max_error_m"])
-                runs.append(fig)
-            row["processes" if proc else "in-process"] = runs
-        out[f"{dt:g}"] = row
+    out = {"segments": segments, "duration_s": duration, "controller": controller, "extra": list(extra)}
+    key = "rmse_time_m" if controller == "tracking" else "rmse_curve_m"
+
+    def figures(sm):
+        fig = dict(sm.get("realtime") or {})
+        fig.update(converged=bool(sm["converged"]), waypoints=sm.get("waypoints_reached"),
+                   rmse_mm=None if sm.get(key) is None else 1e3 * sm[key],
+                   max_error_mm=None if sm.get("max_error_m") is None else 1e3 * sm["max_error_m"])
+        return fig
+
+    def launch(argv):
+        with tempfile.TemporaryDirectory(prefix="octo_bench_") as d:
+            subprocess.run([sys.executable, str(launcher), *argv, "--quiet", "--output", d],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
+            return json.loads((Path(d) / "summary.json").read_text())
+
+    for name in trajectories:
+        for dt in dts:
+            argv = ["--segments", str(segments), "--dt", str(dt), "--controller", controller, "--duration",
+                    str(duration), "--trajectory", name, *extra]
+            if extra:
+                row = {"lockstep": figures(launch(argv))}
+            else:
+                s = settings_from_args(build_parser("benchmark", "").parse_args(argv + ["--no-output"]))
+                row = {"lockstep": figures(run(s.arm, ArmController(s.arm, s.trajectory, s.controller_config),
+                                               dt=s.dt, time_limit=s.time_limit).summary)}
+            for mode in modes:
+                row[mode] = [figures(launch(argv + ["--realtime", *RT_MODES[mode]])) for _ in range(repeats)]
+            out[f"{name}/{dt:g}"] = row
     return out
 
 
@@ -479,26 +494,29 @@ def print_tables(res, out):
         out.write(f"\nStart-up, --processes, N = {st['segments']}: first step after {shown} s (target 6 s)\n")
     rt = res.get("realtime")
     if rt and "skipped" not in rt:
-        out.write(f"\nReal time, N = {rt['segments']}, ellipse, tracking, T = {rt['duration_s']:g} s\n")
-        out.write(f"{'dt':>6} {'mode':>11} {'rmse mm':>9} {'max mm':>8} {'late %':>7} {'skipped':>7} "
-                  f"{'age p50/p99/max ms':>20} {'stale':>6} {'unreach':>7} {'sim/wall':>8} conv\n")
+        extra = " ".join(rt.get("extra") or [])
+        out.write(f"\nReal time, N = {rt['segments']}, {rt.get('controller', 'tracking')}, T = {rt['duration_s']:g} s"
+                  f"{', ' + extra if extra else ''} (rmse: in time when tracking, to the curve when switching)\n")
+        out.write(f"{'trajectory/dt':>14} {'mode':>10} {'rmse mm':>9} {'max mm':>8} {'wp':>3} {'late %':>7} "
+                  f"{'skipped':>7} {'age p50/p99/max ms':>20} {'stale':>6} {'unreach':>7} {'sim/wall':>8} conv\n")
+
         def f(x, spec):
             return "-" if x is None else format(x, spec)
 
-        for dt, row in rt.items():
+        for key, row in rt.items():
             if not isinstance(row, dict) or "lockstep" not in row:
                 continue
-            ls = row["lockstep"]
-            out.write(f"{dt:>6} {'lock-step':>11} {ls['rmse_time_mm']:9.3f} {ls['max_error_mm']:8.3f}\n")
-            for mode in ("in-process", "processes"):
-                for r in row[mode]:
+            for mode, runs in row.items():
+                for r in runs if isinstance(runs, list) else [runs]:
                     age = "/".join(f(r.get(k), ".3g") for k in ("command_age_p50_ms", "command_age_p99_ms",
                                                                 "command_age_max_ms"))
-                    out.write(f"{dt:>6} {mode:>11} {f(r.get('rmse_time_mm'), '9.3f'):>9} "
-                              f"{f(r.get('max_error_mm'), '8.1f'):>8} {100 * (r.get('late_share') or 0):7.2f} "
-                              f"{r.get('skipped_ticks', 0):>7} {age:>20} {r.get('stale_segment_steps', 0):>6} "
-                              f"{r.get('unreachable_steps', 0):>7} {f(r.get('sim_per_wall'), '8.3f'):>8} "
-                              f"{'yes' if r.get('converged') else 'no'}\n")
+                    rt_only = mode != "lockstep"
+                    out.write(f"{key:>14} {mode:>10} {f(r.get('rmse_mm'), '9.3f'):>9} "
+                              f"{f(r.get('max_error_mm'), '8.1f'):>8} {f(r.get('waypoints'), 'd'):>3} "
+                              f"{100 * (r.get('late_share') or 0) if rt_only else 0:7.2f} "
+                              f"{r.get('skipped_ticks', 0):>7} {age if rt_only else '':>20} "
+                              f"{r.get('stale_segment_steps', 0):>6} {r.get('unreachable_steps', 0):>7} "
+                              f"{f(r.get('sim_per_wall'), '8.3f'):>8} {'yes' if r.get('converged') else 'no'}\n")
 
 
 def main(argv=None):
@@ -511,6 +529,16 @@ def main(argv=None):
     ap.add_argument("--graph-duration", type=float, default=1.0, help="simulated seconds per graph benchmark")
     ap.add_argument("--realtime-duration", type=float, default=5.0, help="tracking duration T of the real-time runs, s")
     ap.add_argument("--realtime-repeats", type=int, default=2, help="runs per real-time configuration")
+    ap.add_argument("--realtime-trajectories", default="ellipse",
+                    help="comma-separated trajectories of the real-time runs, or all (default ellipse)")
+    ap.add_argument("--realtime-modes", default=",".join(RT_MODES),
+                    help=f"comma-separated real-time modes (default {','.join(RT_MODES)})")
+    ap.add_argument("--realtime-dt", default="0.01,0.02", help="comma-separated steps of the real-time runs, s")
+    ap.add_argument("--realtime-segments", type=int, default=20, help="N of the real-time runs (default 20)")
+    ap.add_argument("--realtime-controller", choices=["tracking", "switching"], default="tracking",
+                    help="controller of the real-time runs (default tracking)")
+    ap.add_argument("--realtime-config", type=Path, default=None,
+                    help="a parameter file for the real-time runs (e.g. config/examples/camera_30hz.yaml)")
     args = ap.parse_args(argv)
     res = {
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
@@ -523,7 +551,23 @@ def main(argv=None):
     if "control" not in args.skip:
         res["control"] = bench_control(args.repeat)
     if "realtime" not in args.skip:
-        res["realtime"] = bench_realtime(args.realtime_duration, repeats=args.realtime_repeats)
+        from octo_ros.trajectories import BUILTIN_NAMES
+
+        names = list(BUILTIN_NAMES) if args.realtime_trajectories == "all" else \
+            [t.strip() for t in args.realtime_trajectories.split(",") if t.strip()]
+        modes = [m.strip() for m in args.realtime_modes.split(",") if m.strip()]
+        bad = [m for m in modes if m not in RT_MODES] + [t for t in names if t not in BUILTIN_NAMES]
+        if bad:
+            ap.error(f"unknown real-time mode or trajectory {bad[0]!r} (modes: {', '.join(RT_MODES)}; trajectories: "
+                     f"{', '.join(BUILTIN_NAMES)}, all)")
+        try:
+            dts = [float(x) for x in args.realtime_dt.split(",") if x.strip()]
+        except ValueError:
+            ap.error(f"argument --realtime-dt: {args.realtime_dt!r} is not a comma-separated list of seconds")
+        extra = ["--config", str(args.realtime_config)] if args.realtime_config else []
+        res["realtime"] = bench_realtime(args.realtime_duration, segments=args.realtime_segments, dts=dts,
+                                         repeats=args.realtime_repeats, trajectories=names, modes=modes,
+                                         extra=extra, controller=args.realtime_controller)
     if "graph" not in args.skip:
         res["graph"] = bench_graph(args.graph_duration)
     if "startup" not in args.skip:
