@@ -38,6 +38,7 @@ setup(
             "segment = octo_ros.nodes.segment:main",
             "tip_vision = octo_ros.nodes.tip_vision:main",
             "controller = octo_ros.nodes.controller:main",
+            "container = octo_ros.launch.container:main",
             "launch_arm = octo_ros.cli.launch_arm:main",
             "simulate = octo_ros.cli.simulate:main",
         ],

@@ -173,6 +173,10 @@ def test_the_split_layout_gives_the_same_result_in_two_processes():
     assert np.array_equal(p.tip, i.tip) and np.array_equal(p.target, i.target) and p.dwell == i.dwell
     logs = {f.name for f in Path(g["log_dir"]).glob("*.log")}
     assert logs == {"segments.log", "simulator+tip_vision+controller.log"}
+    cpu = g["cpu_ms_per_step"]               # what a step cost each process once the graph ran
+    assert set(cpu) == {"launcher", "segments", "simulator+tip_vision+controller"}
+    assert all(v > 0 for v in cpu.values()), cpu
+    assert set(i.summary["graph"]["cpu_ms_per_step"]) == {"launcher"}
 
 
 def test_the_split_layout_refuses_a_fault_on_a_shared_process(capsys):

@@ -84,3 +84,27 @@ def test_a_container_that_exits_is_respawned_with_all_its_nodes(tmp_path):
         assert "segment_02" in (tmp_path / "graph_params.yaml").read_text()
     finally:
         stop_children(sup.entries())
+
+
+def test_the_cpu_meter_counts_what_a_process_spends_between_start_and_stop():
+    import os
+    import time
+
+    from octo_ros.launch.cpu import CpuMeter, process_cpu_s
+
+    child = subprocess.Popen([sys.executable, "-c", "import time\nt = time.time()\nwhile time.time() - t < 3: pass"])
+    try:
+        assert process_cpu_s(os.getpid()) > 0 and process_cpu_s(10 ** 9) is None
+        meter = CpuMeter()
+        meter.start([("busy", child.pid)])
+        t0 = time.process_time()
+        while time.process_time() - t0 < 0.3:      # this process works 0.3 s of CPU too
+            pass
+        time.sleep(0.7)
+        got = meter.stop(10, [("busy", child.pid), ("other", os.getpid())])
+    finally:
+        child.kill()
+        child.wait()
+    assert set(got) == {"launcher", "busy"}           # a process not there at the start is left out
+    assert 25.0 <= got["launcher"] <= 60.0            # >= 0.3 s / 10 steps
+    assert got["busy"] >= 10.0                        # the busy child: up to 1 s of CPU over 10 steps

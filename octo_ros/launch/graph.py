@@ -37,6 +37,7 @@ from rclpy.logging import LoggingSeverity
 from rclpy.signals import SignalHandlerOptions
 
 from octo_ros.launch.collector import make_collector
+from octo_ros.launch.cpu import CpuMeter
 from octo_ros.launch.inprocess import InProcessSupervisor, build_nodes
 from octo_ros.launch.options import GraphError, GraphOptions, discovery_scope, process_units
 from octo_ros.launch.parameters import node_parameters
@@ -166,6 +167,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                                   critical=critical),
                                     collector.report_launcher)
         collector.armed()
+        cpu = CpuMeter()
+        cpu.start([(n, p.pid) for n, p, _ in procs])
         schedule = FaultSchedule(options.faults)
         wall0 = time.monotonic()
         while not collector.future.done():
@@ -202,6 +205,10 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if bag is not None:
             bag.drain(executor)
         res = collector.result
+        # what a step cost each process once the graph ran (start-up left out): the launcher is the whole graph
+        # in one process, the collector alone with --processes
+        graph_info["cpu_ms_per_step"] = cpu.stop(int(res.summary.get("steps") or 0),
+                                                 [(n, p.pid) for n, p, _ in procs])
         graph_info["unrecorded_states"] = int(collector.record.unrecorded)
         res.summary["graph"] = graph_info      # real time: the figures are in res.summary["realtime"]
         if schedule.faults:
