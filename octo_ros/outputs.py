@@ -78,8 +78,9 @@ def write_animation_of(s, result, path, marks=None, mp4=None) -> dict:
 def write_outputs(s, result, outdir) -> dict:
     """Write a run's files into ``outdir`` (created if needed).
 
-    - ``summary.json``: ``result.summary`` (DESIGN.md section 4) with trajectory, segments, preset,
-      controller, resolution, converged, and the parameter values used; non-finite numbers as null.
+    - ``summary.json``: ``result.summary`` (DESIGN.md section 4) with trajectory, segments, preset, alpha (the
+      resolved taper, never the 0 of "follow the arm"), controller, resolution, converged, and the parameter
+      values used (``arm.alpha`` resolved too); non-finite numbers as null.
     - ``tip.csv``: ``t,x,y,z,x_d,y_d,z_d`` per control step (s, m): the tip and the reference point of
       the step (the active waypoint when switching, p_d(t) when tracking).
     - ``snapshots.png``: the arm at up to 8 instants with the reference curve (the paper's Figs. 3a-6a).
@@ -98,6 +99,7 @@ def write_outputs(s, result, outdir) -> dict:
         "trajectory": s.trajectory.name,
         "segments": s.arm.N,
         "preset": s.arm.preset,
+        "alpha": float(s.arm.alpha),
         "controller": cfg.mode,
         "resolution": cfg.resolution,
         "converged": bool(result.converged),

@@ -185,7 +185,9 @@ def print_summary(summary: dict, stream: TextIO = sys.stdout) -> None:
     mode = summary.get("controller", "?")
     dt = summary.get("dt_s")
     head = (f"{summary.get('trajectory', '?')}: {summary.get('preset', '?')} preset, "
-            f"N = {summary.get('segments', '?')}, {mode} / {summary.get('resolution', '?')}, "
+            f"N = {summary.get('segments', '?')}"
+            + (f", alpha = {summary['alpha']:.6g}" if summary.get("alpha") is not None else "")
+            + f", {mode} / {summary.get('resolution', '?')}, "
             f"K = {summary.get('gain', 0):g} 1/s")
     if mode == "switching":
         head += f", gamma = {summary.get('gamma', 0):g} m, m = {summary.get('waypoints', '?')}"

@@ -18,6 +18,55 @@ from octo_ros.kinematics.se3 import make_T
 
 PRESETS = ("paper", "equal_length")
 
+#: alpha of every arm of up to :data:`ALPHA_FOLLOW_FROM` segments (the package's 0.95, not the printed 0.095:
+#: DESIGN.md E2), and the per-segment taper whose total the longer arms keep
+ALPHA_SMALL_ARM = 0.95
+#: the largest N whose default alpha is :data:`ALPHA_SMALL_ARM`; beyond it the default alpha follows N
+ALPHA_FOLLOW_FROM = 20
+#: the value of ``alpha`` (here and in the ``arm.alpha`` parameter) that means "follow the arm": default_alpha(N)
+ALPHA_FOLLOW = 0.0
+
+
+def default_alpha(segments):
+    """The default taper alpha = r_b / r_a of an arm of ``segments`` segments (issue 13, "limits that scale
+    with the arm").
+
+    alpha = 0.95 for N <= 20, and alpha = 0.95^(19 / (N - 1)) for N > 20: the last segment's home base radius
+    r_0 alpha^(N-1) stays r_0 0.95^19 (0.38 r_0), the total taper of the 20-segment arm, instead of shrinking
+    to r_0 0.95^(N-1) (1.5e-45 m tall segments at N = 1000 from the paper preset). Every arm of up to 20
+    segments is the one a fixed alpha = 0.95 builds, bit for bit.
+
+    :param segments: N >= 1.
+    :return: alpha, in (0, 1].
+    """
+    n = int(segments)
+    if n <= ALPHA_FOLLOW_FROM:
+        return ALPHA_SMALL_ARM
+    return float(ALPHA_SMALL_ARM ** ((ALPHA_FOLLOW_FROM - 1.0) / (n - 1)))
+
+
+def resolve_alpha(alpha, segments):
+    """The alpha an arm of ``segments`` segments is built with: ``alpha`` itself when in (0, 1], or
+    :func:`default_alpha` for ``None`` or :data:`ALPHA_FOLLOW` (0, "follow the arm").
+
+    :param alpha: None, 0 or a value in (0, 1].  :param segments: N >= 1.
+    :return: alpha in (0, 1].
+    :raises ValueError: one line, for any other value.
+    """
+    if alpha is None:
+        return default_alpha(segments)
+    try:
+        value = float(alpha)
+        if isinstance(alpha, bool):
+            raise TypeError
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha must be in (0, 1] (Eq. 5), or 0 to follow the arm; got {alpha!r}") from None
+    if value == ALPHA_FOLLOW:
+        return default_alpha(segments)
+    if not np.isfinite(value) or value < 0 or value > 1.0:
+        raise ValueError(f"alpha must be in (0, 1] (Eq. 5), or 0 to follow the arm; got {value!r}")
+    return value
+
 
 def _positive(name, value):
     value = float(value)
@@ -60,7 +109,7 @@ class ArmModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_preset(cls, preset="paper", segments=20, alpha=0.95, base_radius=0.25, length=5.0,
+    def from_preset(cls, preset="paper", segments=20, alpha=ALPHA_FOLLOW, base_radius=0.25, length=5.0,
                     layout="octahedral"):
         """One of the two home presets of DESIGN.md, arm straight along +z from the origin.
 
@@ -71,16 +120,16 @@ class ArmModel:
 
         :param preset: "paper" or "equal_length".
         :param segments: N >= 1.
-        :param alpha: r_b / r_a, (0, 1] (the package uses 0.95, not the printed 0.095: DESIGN.md E2).
+        :param alpha: r_b / r_a, (0, 1] (the package uses 0.95, not the printed 0.095: DESIGN.md E2), or 0 / None
+            (default): follow the arm, :func:`default_alpha` (0.95 up to N = 20, 0.95^(19/(N-1)) beyond). A value
+            in (0, 1] wins for every N. The model's ``alpha`` is always the resolved value.
         :param base_radius: r_0, m.  :param length: L0, m.
         :return: an :class:`ArmModel`.
         """
         if isinstance(segments, bool) or int(segments) != segments or int(segments) < 1:
             raise ValueError(f"segments must be a whole number >= 1, got {segments!r}")
         n = int(segments)
-        alpha = _positive("alpha", alpha)
-        if alpha > 1.0:
-            raise ValueError(f"alpha must be in (0, 1] (Eq. 5), got {alpha}")
+        alpha = resolve_alpha(alpha, n)
         r0 = _positive("base_radius", base_radius)
         L0 = _positive("length", length)
         i = np.arange(n)

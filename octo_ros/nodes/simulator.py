@@ -260,7 +260,7 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self._check_commander)
         self.add_post_set_parameters_callback(self._apply_commander)
         wait = "waiting for the graph" if values["autostart"] else "waiting for simulator/start"
-        self.get_logger().info(f"{N} segments, dt = {self.dt:g} s, "
+        self.get_logger().info(f"{N} segments ({self.arm.preset}, alpha = {self.arm.alpha:.6g}), dt = {self.dt:g} s, "
                                f"{'real-time' if self.realtime else 'lock-step'}, commands from "
                                f"{self.ownership.commander}; {wait}")
 

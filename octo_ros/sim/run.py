@@ -203,6 +203,7 @@ def summarize(arm, controller, res, wall_time, vol_drift, fold_crossings, log=No
         **(info or {}),
         "segments": arm.N,
         "preset": arm.preset,
+        "alpha": float(arm.alpha),
         "controller": cfg.mode,
         "resolution": cfg.resolution,
         "gain": cfg.gain,

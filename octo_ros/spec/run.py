@@ -37,7 +37,7 @@ class RunSettings:
     :ivar dt: control period and simulation step, s.  :ivar time_limit: simulated seconds allowed.
     :ivar output: directory for the outputs, or None (``--no-output``).
     :ivar info: extra summary fields (trajectory, trajectory_source, preset, config_files).
-    :ivar values: every parameter value used (``{name: value}``).
+    :ivar values: every parameter value used (``{name: value}``; ``arm.alpha`` resolved, never 0).
     :ivar sources: where each value came from (file path or command-line option), for messages.
     :ivar quiet: ``--quiet`` was given.
     """
@@ -119,6 +119,9 @@ def build_run_settings(trajectory_source: str, values: dict, sources: dict, path
         arm = settings.arm_from(values)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    # arm.alpha = 0 ("follow the arm") becomes the alpha in use: the summary, the nodes' parameters and every
+    # report show the resolved value, and every node of a graph builds this very arm
+    values = settings.resolved(values, arm)
     try:
         limits = settings.leg_limits_from(values, arm)
     except ValueError as exc:

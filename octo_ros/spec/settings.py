@@ -36,7 +36,7 @@ from octo_ros.control import MODES, RESOLUTIONS, ControllerConfig, LegLimits
 from octo_ros.control.limits import L_MAX_RATIO, L_MIN_RATIO, MARGIN_RATIO
 from octo_ros.control.resolution import LIMIT_MODES
 from octo_ros.kinematics import ArmModel
-from octo_ros.kinematics.arm import PRESETS
+from octo_ros.kinematics.arm import ALPHA_FOLLOW, PRESETS
 from octo_ros.spec.params import ParamSpec, load_params_file
 
 __all__ = [
@@ -49,6 +49,7 @@ __all__ = [
     "LIMIT_SPECS",
     "SPECS_BY_NAME",
     "arm_from",
+    "resolved",
     "config_dir",
     "controller_config_from",
     "default_config_paths",
@@ -153,8 +154,9 @@ ARM_SPECS: list[ParamSpec] = [
               "Home preset: paper (equal volumes, h_i ~ alpha^-2(i-1)) or equal_length (h_i = L0/N).",
               choices=PRESETS, read_only=True),
     ParamSpec("arm.segments", 20, "Number N of Gough-Stewart segments.", min=1, max=2000, read_only=True),
-    ParamSpec("arm.alpha", 0.95, "Ratio r_b / r_a of every segment (Eq. 5).", min=1e-3, max=1.0,
-              read_only=True),
+    ParamSpec("arm.alpha", ALPHA_FOLLOW, "Ratio r_b / r_a of every segment (Eq. 5); 0: follow the arm, 0.95 for "
+              "N <= 20 and 0.95^(19/(N-1)) beyond (the 20-segment arm's total taper); a value in (0, 1] holds for "
+              "every N.", min=0.0, max=1.0, read_only=True),
     ParamSpec("arm.base_radius", 0.25, "Base radius r_0 of segment 1 at home, m.", min=1e-4, max=100.0,
               read_only=True),
     ParamSpec("arm.length", 5.0, "Initial length L0 of the straight arm, m.", min=1e-3, max=1000.0,
@@ -273,7 +275,11 @@ def _get(values: Mapping[str, Any], name: str) -> Any:
 
 
 def arm_from(values: Mapping[str, Any]) -> ArmModel:
-    """The :class:`~octo_ros.kinematics.ArmModel` of ``arm.*`` values (defaults for missing ones)."""
+    """The :class:`~octo_ros.kinematics.ArmModel` of ``arm.*`` values (defaults for missing ones).
+
+    ``arm.alpha`` = 0 (the default) follows the arm (:func:`~octo_ros.kinematics.default_alpha` of
+    ``arm.segments``); the model's ``alpha`` is the resolved value, which :func:`resolved` writes back.
+    """
     return ArmModel.from_preset(
         preset=_get(values, "arm.preset"),
         segments=int(_get(values, "arm.segments")),
@@ -281,6 +287,17 @@ def arm_from(values: Mapping[str, Any]) -> ArmModel:
         base_radius=float(_get(values, "arm.base_radius")),
         length=float(_get(values, "arm.length")),
     )
+
+
+def resolved(values: Mapping[str, Any], arm: Optional[ArmModel] = None) -> dict[str, Any]:
+    """``values`` with ``arm.alpha`` set to the alpha the arm is built with (0, "follow the arm", resolved for
+    ``arm.segments``), so that summaries, reports and the nodes of a run all see the value in use.
+
+    :param values: ``{name: value}``.  :param arm: the arm of ``values`` if already built.
+    :return: a new dict.
+    """
+    arm = arm_from(values) if arm is None else arm
+    return {**values, "arm.alpha": float(arm.alpha)}
 
 
 def leg_limits_from(values: Mapping[str, Any], arm: Optional[ArmModel] = None) -> LegLimits:
