@@ -25,8 +25,10 @@ OpenBLAS unthrottled and single-threaded for the figures in the README:
 
     env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE OPENBLAS_NUM_THREADS=1 python scripts/bench.py --json bench.json
 
-At N = 100 and 1000 a fixed per-segment taper alpha = 0.95 would shrink the last radius to 1e-5 m and
-1e-23 m; there the arm uses alpha = 0.95^(19 / (N - 1)), the total taper of the 20-segment arm.
+The arms are the package's default (``arm.alpha`` = 0, "follow the arm"): alpha = 0.95 up to N = 20 and
+0.95^(19 / (N - 1)) beyond, the total taper of the 20-segment arm (a fixed 0.95 would shrink the last radius to
+1e-5 m at N = 100 and 1e-23 m at N = 1000). The N = 20, 100 and 1000 arms are those the bench used before the
+default followed N; N = 25 and 30 used alpha = 0.95 then and use 0.95^(19/24), 0.95^(19/29) now.
 """
 import argparse
 import json
@@ -66,8 +68,8 @@ def median_time(fn, repeat, warmup=3):
 
 
 def bench_arm(n):
-    alpha = 0.95 if n <= 30 else 0.95 ** (19.0 / (n - 1))
-    return ArmModel.from_preset("paper", segments=n, alpha=alpha)
+    """The default paper arm of ``n`` segments (its alpha follows N: :func:`octo_ros.kinematics.default_alpha`)."""
+    return ArmModel.from_preset("paper", segments=n)
 
 
 def bent_pose(arm, rng):

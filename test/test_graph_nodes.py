@@ -167,13 +167,31 @@ def test_simulator_and_controller_refuse_an_arm_that_starts_outside_its_leg_limi
     from octo_ros.nodes.simulator import SimulatorNode
 
     params = [Parameter("arm.segments", value=50), Parameter("arm.preset", value="paper"),
-              Parameter("limits.l_min", value=0.08)]
+              Parameter("arm.alpha", value=0.95), Parameter("limits.l_min", value=0.08)]
     for make, name in ((SimulatorNode, "/simulator"), (ControllerNode, "/controller")):
         with pytest.raises(ValueError, match=f"^{name}: limits.l_min = 0.08 m excludes the home pose: segments "
                                              r"26..28 \(3\) of the 'paper' arm \(N = 50\)"):
             make(context=ros_context, parameter_overrides=params)
     ok = SimulatorNode(context=ros_context, parameter_overrides=params + [Parameter("limits.l_min", value=0.07)])
     ok.destroy_node()
+
+
+def test_every_node_builds_the_arm_of_the_followed_alpha(ros_context):
+    """arm.alpha = 0 (the default) follows N in every node, so a segment node started alone with the simulator's
+    parameters builds the simulator's segment: at N = 100 both use 0.95^(19/99); a given alpha holds in both."""
+    from octo_ros.kinematics import default_alpha
+
+    for extra, alpha in (([], default_alpha(100)), ([Parameter("arm.alpha", value=0.95)], 0.95)):
+        params = [Parameter("arm.segments", value=100)] + extra
+        sim = SimulatorNode(context=ros_context, parameter_overrides=params)
+        seg = SegmentNode(42, context=ros_context, parameter_overrides=params)
+        try:
+            assert sim.arm.alpha == seg.model.alpha == alpha
+            assert np.array_equal(seg.model.c, sim.arm.c[41:42])
+            assert np.array_equal(seg.model.home_legs(), sim.arm.home_legs()[41:42])
+        finally:
+            seg.destroy_node()
+            sim.destroy_node()
 
 
 @pytest.mark.parametrize("sim_dt_factor", [1, 2])

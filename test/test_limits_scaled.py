@@ -37,15 +37,16 @@ def test_every_arm_from_1_to_100_segments_starts_inside_the_default_limits(prese
 
 
 def test_the_former_absolute_limits_refused_these_arms():
-    """What the relative defaults change: l_min = 0.08 m for every leg excludes N = 50 and 100 from paper."""
+    """What the relative defaults change: l_min = 0.08 m for every leg excludes N = 50 and 100 from paper (with the
+    fixed alpha = 0.95 of before issue 13; the default alpha now follows N)."""
     for n, preset in ((50, "paper"), (100, "paper"), (100, "equal_length")):
-        arm = ArmModel.from_preset(preset, n)
+        arm = ArmModel.from_preset(preset, n, alpha=0.95)
         with pytest.raises(ValueError, match="^limits.l_min = 0.08 m excludes the home pose"):
             settings.check_home_within_limits(arm, LegLimits())
 
 
 def test_absolute_limits_win_and_a_home_they_exclude_is_refused_in_one_line():
-    values = _values(**{"arm.segments": 50, "limits.l_min": 0.08})
+    values = _values(**{"arm.segments": 50, "arm.alpha": 0.95, "limits.l_min": 0.08})     # the arm of before issue 13
     lim = settings.leg_limits_from(values)
     arm = settings.arm_from(values)
     assert np.all(np.ravel(lim.lo) == 0.08)                                 # the given value, every segment

@@ -17,6 +17,10 @@ from octo_ros.kinematics.so3 import exp_so3
 from octo_ros.sim.simulator import ArmSimulator
 from octo_ros.sim.warm_start import PoseHistory, along_motion, extrapolate
 
+#: the arm of these states: alpha = 0.95 given by the user (the default alpha follows N and makes the N = 100 arm's
+#: segments 16-113 mm tall; a fixed 0.95 gives these near-flat ones, which the simulator's fallbacks handle)
+ALPHA = 0.95
+
 #: (p, rotation vector) of the segment two steps ago, one step ago, now, and the controller's prediction for
 #: the next step; the fetch from paper at N = 100, step 314
 FETCH_314 = dict(segment=4, poses=[
@@ -50,7 +54,7 @@ def _poses(rows):
 def _one_step(case):
     """A one-segment simulator in the state of ``case`` and the commanded legs: (sim, legs (1, 6), predicted
     pose (1, 4, 4), its three last poses)."""
-    seg = ArmModel.from_preset("paper", 100).subset(case["segment"] - 1)
+    seg = ArmModel.from_preset("paper", 100, alpha=ALPHA).subset(case["segment"] - 1)
     T_prev2, T_prev, T, T_next = _poses(case["poses"])
     sim = ArmSimulator(seg, 1e-3)
     sim.history = PoseHistory(T_prev2)
@@ -79,7 +83,7 @@ def test_a_step_across_a_singular_configuration_reaches_the_commanded_pose():
 
 def test_along_motion_follows_the_direction_of_the_last_step():
     # a segment moving at a constant twist whose last two steps were 1/4 of the next one (a scaled step before)
-    seg = ArmModel.from_preset("paper", 100).subset([3, 57])
+    seg = ArmModel.from_preset("paper", 100, alpha=ALPHA).subset([3, 57])
     _, _, T, _ = _poses(FETCH_314["poses"])
     _, _, T2, _ = _poses(ELLIPSE_25["poses"])
     T = np.concatenate([T, T2])

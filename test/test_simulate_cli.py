@@ -158,7 +158,8 @@ _YAML = {
     "typo.yaml": "/**:\n  ros__parameters:\n    controller:\n      gian: 3.0\n",
     "bad_type.yaml": "/**:\n  ros__parameters:\n    arm:\n      segments: many\n",
     "crossed.yaml": "/**:\n  ros__parameters:\n    limits:\n      l_min: 0.9\n      l_max: 0.5\n",
-    "absolute_l_min.yaml": "/**:\n  ros__parameters:\n    limits:\n      l_min: 0.08\n",
+    # the package's arm and shortest leg before issue 13 (alpha = 0.95 at every N, as config/examples/ has it)
+    "absolute_l_min.yaml": "/**:\n  ros__parameters:\n    arm:\n      alpha: 0.95\n    limits:\n      l_min: 0.08\n",
     "syntax.yaml": "/**:\n  ros__parameters:\n    controller: [gain\n",
 }
 
