@@ -8,7 +8,7 @@
 # (and the bench's 1000) starts inside its limits from both presets. A value > 0 is absolute and holds for
 # every segment (it wins over the ratio); an arm whose home pose it excludes is refused in one line.
 # The ratios cover, with ~1.5x headroom, the legs of the five trajectories run without limits (0.57-4.6 x
-# home at N = 20, 0.032-6.9 x at N = 100 from the paper preset; octo_ros/control/limits.py).
+# home at N = 20, 0.032-6.9 x at N = 100 from the paper preset with alpha = 0.95; octo_ros/control/limits.py).
 # v_max is absolute: at N = 20 it slows only the first 40 ms of reach from the paper home (K |E| = 90 m/s
 # asks segment 1 for 133 m/s; every other run stays below 3.7 m/s).
 /**:

@@ -12,8 +12,8 @@ Two ways to give them:
 
 The relative defaults cover, with about 1.5x of headroom, every leg length seen in the switching runs of the
 five trajectories without limits (measured, README "Limits that scale with the arm"): legs went from 0.57 to
-4.6 x their segment's home legs at N = 20, and from 0.032 to 6.9 x at N = 100 (paper preset, whose segment 1
-is 19 um tall and deep on the squat side of the fold); hence l_min_ratio = 0.02 and l_max_ratio = 6 (the
+4.6 x their segment's home legs at N = 20, and from 0.032 to 6.9 x at N = 100 (paper preset with alpha = 0.95,
+the default before alpha followed N, whose segment 1 is 19 um tall and deep on the squat side of the fold); hence l_min_ratio = 0.02 and l_max_ratio = 6 (the
 reach checked before a run, every leg of every segment at its l_max, is then 37.8 m at N = 20 from ``paper``,
 30 m with the former absolute l_max = 1.5 m).
 
