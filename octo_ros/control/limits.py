@@ -13,9 +13,9 @@ Two ways to give them:
 The relative defaults cover, with about 1.5x of headroom, every leg length seen in the switching runs of the
 five trajectories without limits (measured, README "Limits that scale with the arm"): legs went from 0.57 to
 4.6 x their segment's home legs at N = 20, and from 0.032 to 6.9 x at N = 100 (paper preset with alpha = 0.95,
-the default before alpha followed N, whose segment 1 is 19 um tall and deep on the squat side of the fold); hence l_min_ratio = 0.02 and l_max_ratio = 6 (the
-reach checked before a run, every leg of every segment at its l_max, is then 37.8 m at N = 20 from ``paper``,
-30 m with the former absolute l_max = 1.5 m).
+the default before alpha followed N, whose segment 1 is 19 um tall and deep on the squat side of the fold);
+hence l_min_ratio = 0.02 and l_max_ratio = 6 (the reach checked before a run, every leg of every segment at its
+l_max, is then 37.8 m at N = 20 from ``paper``, 30 m with the former absolute l_max = 1.5 m).
 
 v_max = 10 m/s lets all five paper trajectories run from both presets at N = 20 and slows only the first
 40 ms of ``reach`` from the ``paper`` home, where K |E| = 90 m/s asks segment 1 for 133 m/s.
