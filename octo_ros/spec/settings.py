@@ -14,6 +14,10 @@ tools read those files with :func:`load_config` and build the objects with the b
 Names are stable: ``controller.*``, ``limits.*``, ``arm.*`` (nested YAML keys ``controller: {gain: ...}``), and
 ``dt``, the one step of the loop (the controller's control period and the simulator's step).
 
+The arm's taper follows the arm: arm.alpha = 0 (the default) is 0.95 for N <= 20 and 0.95^(19/(N-1)) beyond (the
+20-segment arm's total taper; :func:`~octo_ros.kinematics.default_alpha`), a value in (0, 1] holds for every N, and
+:func:`resolved` writes the alpha in use back into the values of a run (summaries and node parameters never say 0).
+
 Leg-limit defaults scale with the arm: limits.l_min, limits.l_max and limits.margin are 0 (relative), so each
 segment's range is limits.l_min_ratio / limits.l_max_ratio times its own home legs
 (:meth:`~octo_ros.control.LegLimits.for_arm`; the values and the runs they come from are in
