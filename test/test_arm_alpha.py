@@ -97,8 +97,9 @@ def test_the_run_settings_the_summary_and_the_nodes_see_the_resolved_alpha():
                            quiet=True)
     assert s.arm.alpha == 0.95 and s.values["arm.alpha"] == 0.95
     # an alpha out of range is refused in one line
-    with pytest.raises(UserError, match=r"^alpha must be in \(0, 1\]"):
-        build_run_settings("ellipse", _values(**{"arm.alpha": 1.5}), {}, [], no_output=True, quiet=True)
+    for bad in (1.5, 1e-4):      # below 1e-3 as before alpha could follow the arm
+        with pytest.raises(UserError, match=r"^arm.alpha = .*: must be 0 \(follow the arm\) or in \[0.001, 1\]"):
+            build_run_settings("ellipse", _values(**{"arm.alpha": bad}), {}, [], no_output=True, quiet=True)
 
 
 def test_the_summary_file_and_table_show_the_resolved_alpha(tmp_path):

@@ -153,6 +153,9 @@ LIMIT_SPECS: list[ParamSpec] = [
               "segment's l_max - l_min.", min=0.0, max=0.49),
 ]
 
+#: the smallest alpha a run accepts besides 0 (follow the arm), as before alpha could follow the arm
+ALPHA_MIN = 1e-3
+
 ARM_SPECS: list[ParamSpec] = [
     ParamSpec("arm.preset", "paper",
               "Home preset: paper (equal volumes, h_i ~ alpha^-2(i-1)) or equal_length (h_i = L0/N).",
@@ -283,11 +286,16 @@ def arm_from(values: Mapping[str, Any]) -> ArmModel:
 
     ``arm.alpha`` = 0 (the default) follows the arm (:func:`~octo_ros.kinematics.default_alpha` of
     ``arm.segments``); the model's ``alpha`` is the resolved value, which :func:`resolved` writes back.
+
+    :raises ValueError: ``arm.alpha`` neither 0 nor in [ALPHA_MIN, 1] (one line).
     """
+    alpha = float(_get(values, "arm.alpha"))
+    if alpha != ALPHA_FOLLOW and not ALPHA_MIN <= alpha <= 1.0:
+        raise ValueError(f"arm.alpha = {alpha:g}: must be 0 (follow the arm) or in [{ALPHA_MIN:g}, 1] (Eq. 5)")
     return ArmModel.from_preset(
         preset=_get(values, "arm.preset"),
         segments=int(_get(values, "arm.segments")),
-        alpha=float(_get(values, "arm.alpha")),
+        alpha=alpha,
         base_radius=float(_get(values, "arm.base_radius")),
         length=float(_get(values, "arm.length")),
     )
