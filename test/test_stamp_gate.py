@@ -44,3 +44,35 @@ def test_the_clock_is_read_once_per_state_not_per_message():
     assert clock.reads == reads + 1
     gate.forget()
     assert gate.check("joint", 210 * MS) == NEW and clock.reads == reads + 2
+
+
+def test_a_flood_of_rejections_logs_one_line_a_second_with_the_count(ros_context):
+    """InputGuard throttles its own log line (rclpy's throttle inspects the caller's frame before it decides,
+    ~0.1 ms a call): 200 rejections in a burst give one line, the next line a second later names the rest."""
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+
+    from octo_ros.ros.guard import LOG_PERIOD_NS, InputGuard
+
+    node = Node("guard_test", context=ros_context)
+    lines = []
+
+    class Logger:
+        def warning(self, text, **kw):
+            lines.append(text)
+
+    node.get_logger = lambda: Logger()
+    try:
+        guard = InputGuard(node, node.create_publisher(DiagnosticArray, "/diagnostics", 10), lambda: 0)
+        for k in range(200):
+            guard.reject("segment_03/joint_states", f"stamp {k} is from the past")
+        assert lines == ["segment_03/joint_states: message rejected: stamp 0 is from the past"]
+        assert guard.count == 200
+        time.sleep(LOG_PERIOD_NS * 1e-9 + 0.05)
+        guard.reject("segment_03/joint_states", "stamp 200 is from the past")
+        assert lines[1] == ("segment_03/joint_states: message rejected: stamp 200 is from the past (199 more "
+                            "rejected since the last line)")
+    finally:
+        node.destroy_node()

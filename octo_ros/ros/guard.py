@@ -111,6 +111,10 @@ class StampGate:
             self.newest.pop(key, None)
 
 
+#: least steady time between two logged rejections of one node, ns
+LOG_PERIOD_NS = 1_000_000_000
+
+
 class InputGuard:
     """Rejected-message bookkeeping of one node (see the module docstring).
 
@@ -136,6 +140,8 @@ class InputGuard:
         self._last_pub = None            # steady ns of the last WARN report
         self._last_reject = None         # steady ns of the last rejection
         self._pending = False
+        self._last_log = None            # steady ns of the last logged rejection
+        self._unlogged = 0               # rejections since then
         self._timer = node.create_timer(period, self._tick, clock=self._steady)
 
     def reject(self, topic: str, reason: str) -> None:
@@ -144,8 +150,16 @@ class InputGuard:
         self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
         self.last_topic, self.last_reason = topic, " ".join(str(reason).split())
         self.recent.append((topic, self.last_reason))
-        self.node.get_logger().warning(f"{topic}: message rejected: {self.last_reason}", throttle_duration_sec=1.0)
         now = self._steady.now().nanoseconds
+        # at most one line a second, throttled here: rclpy's own throttle inspects the caller's frame first
+        # (~0.1 ms a call), which a flood of bad messages (another run on the domain) turned into most of a
+        # segment's time
+        if self._last_log is None or now - self._last_log >= LOG_PERIOD_NS:
+            more = f" ({self._unlogged} more rejected since the last line)" if self._unlogged else ""
+            self.node.get_logger().warning(f"{topic}: message rejected: {self.last_reason}{more}")
+            self._last_log, self._unlogged = now, 0
+        else:
+            self._unlogged += 1
         self._last_reject = now
         if self._last_pub is None or now - self._last_pub >= self._period_ns:
             self.publish()
