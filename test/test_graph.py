@@ -222,14 +222,19 @@ def test_launch_arm_exit_statuses(capsys):
 
 # --------------------------------------------------------------------------- real time
 
-def test_realtime_graph_tracks_at_20_ms_within_its_bound():
-    """Real time, in one process, dt = 20 ms (N = 6, ellipse, tracking, T = 2 s): what a loaded 2-core machine
-    still guarantees. The run completes within the error bound (converged), no step leaves the legs without a
-    pose, every recorded tip is finite, the tip follows p_d(t) (rms in time within 10 mm; ~0.5 mm on an idle
-    machine), simulated time keeps pace with wall time, and the summary carries the real-time figures."""
+@pytest.mark.parametrize("layout", [None, "split"])
+def test_realtime_graph_tracks_at_20_ms_within_its_bound(layout):
+    """Real time, in one process and in the two-process split, dt = 20 ms (N = 6, ellipse, tracking, T = 2 s):
+    what a loaded 2-core machine still guarantees. The run completes within the error bound (converged), no step
+    leaves the legs without a pose, every recorded tip is finite, the tip follows p_d(t) (rms in time within
+    10 mm; ~0.5 mm on an idle machine), simulated time keeps pace with wall time, and the summary carries the
+    real-time figures."""
     s = settings_from_args(build_parser("t", "").parse_args(
         ["--segments", "6", "--dt", "0.02", "--controller", "tracking", "--duration", "2", "--no-output"]))
-    res = run_graph(s, GraphOptions(realtime=True, quiet=True))
+    opts = GraphOptions(realtime=True, quiet=True)
+    if layout is not None:
+        opts = GraphOptions(realtime=True, quiet=True, processes=True, layout=layout)
+    res = run_graph(s, opts)
     sm = res.summary
     assert res.converged, res.stop_reason
     assert np.all(np.isfinite(res.tip)) and len(res.t) >= 20
