@@ -129,7 +129,10 @@ def test_two_lockstep_runs_give_identical_numbers():
     assert np.array_equal(a.t, b.t) and np.array_equal(a.tip, b.tip) and np.array_equal(a.target, b.target)
     assert list(a.status) == list(b.status) and a.dwell == b.dwell
     for k, v in a.summary.items():
-        if k not in ("wall_time_s", "cycles_per_s"):
+        if k == "graph":      # what a step cost the processes (CPU) is a measurement, not a result
+            v = {g: x for g, x in v.items() if g != "cpu_ms_per_step"}
+            assert {g: x for g, x in b.summary[k].items() if g != "cpu_ms_per_step"} == v
+        elif k not in ("wall_time_s", "cycles_per_s"):
             assert b.summary[k] == v, k
 
 

@@ -348,6 +348,7 @@ def _summary(path):
     s = json.loads(Path(path).read_text())
     for k in ("wall_time_s", "cycles_per_s"):  # the replay estimates these from receive times
         s.pop(k)
+    s.get("graph", {}).pop("cpu_ms_per_step", None)   # what the live run's processes spent: not in a bag
     return s
 
 
