@@ -175,6 +175,7 @@ class ArmController:
         self.t_last = None       # reference time of the last step, s
         self._p_last = None      # (3,) the tip at that step, m
         self._paused = False
+        self._warm = None        # (N, 6) int8 the last step's saturated legs and sides: the SNS warm start
 
     def pause(self):
         """The arm was held instead of stepped (the node answered a state with zero rates: tip_vision silent, a
@@ -310,7 +311,8 @@ class ArmController:
             if cfg.resolution == "twist":
                 res = resolve_twist(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.nullspace_gain,
                                     cfg.fold_gain, epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked,
-                                    second_order=cfg.second_order, limit_mode=cfg.limit_mode)
+                                    second_order=cfg.second_order, limit_mode=cfg.limit_mode, warm=self._warm)
+                self._warm = res.side
             else:
                 res = resolve_leg_pinv(arm, local_T, G_T, legs, v_des, cfg.dt, cfg.limits, cfg.frozen_radii,
                                        epsilon=cfg.epsilon, lambda_max=cfg.lambda_max, locked=locked)

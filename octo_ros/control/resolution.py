@@ -61,6 +61,8 @@ class Resolution(NamedTuple):
                                              #: not known: leg_pinv without check_reachable)
     feasible: bool = True                    #: the whole task was realised within the limits (scale 1)
     saturated: int = 0                       #: legs held at a limit by the redistribution (SNS)
+    side: Optional[np.ndarray] = None        #: (N, 6) int8 the SNS's saturated sides (+1 hi, -1 lo), the warm
+                                             #: start of the next step (``warm``); None when nothing saturated
 
 
 def apply_twists(local_T, twists, dt):
@@ -129,7 +131,7 @@ def _lock(A, locked, width):
 
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
                   fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False,
-                  limit_mode="scale"):
+                  limit_mode="scale", warm=None):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -149,6 +151,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     :param limit_mode: "saturate": a step that would break a limit is redistributed over the other degrees of
         freedom (SNS, :func:`~octo_ros.control.saturation.saturate_in_null_space`) and the task scaled only
         when no combination fits; "scale": the whole step is scaled down at once.
+    :param warm: (N, 6) int, the previous step's :attr:`Resolution.side` (SNS warm start,
+        :func:`~octo_ros.control.saturation.saturate_in_null_space`), or None.
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
@@ -183,6 +187,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     limited = ""
     feasible = True
     saturated = 0
+    side = None
     damping = sol.damping
     if limits is not None and limit_mode == "saturate":
         pred = apply_twists(local_T, twists, dt)
@@ -197,7 +202,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
             if locked is not None and np.any(locked):
                 lam_blocks = blocks * (~np.asarray(locked, dtype=bool))[:, None, None]
             for _ in range(3):
-                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max)
+                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max,
+                                             warm=warm)
                 twists = sat.twists
                 if second_order:
                     miss = (p_tip + sat.task_scale * v_des * dt
@@ -216,6 +222,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                     hi = np.where(exact > hi_x, hi * np.clip(hi_x / exact, 0.0, 1.0) * 0.99, hi)
                     lo = np.where(exact < lo_x, lo * np.clip(lo_x / exact, 0.0, 1.0) * 0.99, lo)
             scale, feasible, saturated, damping = sat.task_scale, sat.feasible, int(sat.saturated.sum()), sat.damping
+            side = sat.side if saturated else None
             if not feasible:
                 i, k, upper = sat.critical
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
@@ -243,7 +250,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     scale *= net
     feasible = feasible and net == 1.0
     return Resolution(rates, twists * net, damping, sol.condition, scale, limited, legs_next, pred, feasible,
-                      saturated)
+                      saturated, side)
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,

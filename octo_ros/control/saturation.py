@@ -47,6 +47,10 @@ MAX_PASSES = 48
 #: The one-leg passes run after infeasible bulk passes only when those reached this task scale: a step far from
 #: feasible (the approach to a distant start, K |E| >> what the legs give) is scaled at once.
 FALLBACK_SCALE = 0.8
+#: Warm start: a leg saturated at the previous step joins the first pass while the free solution's rate is beyond its
+#: bound or within this fraction of max(|lo|, |hi|) of it (measured on the v_max = 0.5 m/s ellipse at N = 20: 2.95
+#: passes per saturated step cold, 2.03 warm with 0.2, 2.38 with 0.05)
+WARM_TIGHT = 0.2
 
 
 class Saturation(NamedTuple):
@@ -61,6 +65,9 @@ class Saturation(NamedTuple):
     damping: float           #: damping lambda of G
     iterations: int          #: passes made
     critical: tuple = ()     #: (segment, leg, upper) 0-based of the leg that set the scale when infeasible
+    side: Optional[np.ndarray] = None   #: (N, 6) int8: +1 / -1 a leg that reached hi / lo and is held there, 0 the
+                                        #: others (the warm start of the next step, :func:`saturate_in_null_space`)
+    warm: bool = False       #: the first pass took legs from the warm start
 
 
 def rate_bounds(limits, legs, dt, shrink=0.99):
@@ -104,7 +111,7 @@ def _damped_inverse(G, epsilon, lambda_max):
 
 
 def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=1e-3, lambda_max=0.05,
-                           max_iter=None, rank_tol=1e-9, bulk=True):
+                           max_iter=None, rank_tol=1e-9, bulk=True, warm=None):
     """SNS over the segment twists (module docstring): the twists closest to ``xi0`` that realise s v with every
     leg rate inside [lo, hi] and the largest s <= 1.
 
@@ -112,6 +119,15 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     P_i Lambda_i^T, z_i (and M_i times them) of those segments and G = sum_i Lambda_i P_i Lambda_i^T, Lambda z,
     and re-evaluates the leg rates Qdot = s M P Lambda^T G^-1 v + M z - M P Lambda^T G^-1 Lambda z of all legs in
     O(N) (:func:`_sns`). When every leg that can move is saturated the passes stop at once (no room is left).
+
+    **Warm start** (``warm``: the previous step's :attr:`Saturation.side`). Legs saturated at the previous step
+    very likely saturate now: the first pass saturates, besides the legs the free solution pushes past a bound,
+    those of ``warm`` whose free rate is still beyond or within :data:`WARM_TIGHT` of the same bound (a stale leg,
+    one the free solution now keeps well inside, is dropped), and the passes go on from there exactly as the cold
+    ones (every free leg inside its bounds, the saturated ones at theirs, the fold rule). A warm start that ends
+    infeasible is discarded and the cold passes run from the free solution: the task is scaled only when they
+    find no room either. A warm solution may hold a leg at its bound that the cold passes would have left just
+    inside it (it is then a different, equally valid, point of the same constraints).
 
     :param blocks: (N, 3, 6) lever-arm blocks Lambda_i (:func:`~octo_ros.kinematics.jacobian.lever_arms`).
     :param M: (N, 6, 6) segment inverse Jacobians, Qdot_i = M_i xi_i.
@@ -127,10 +143,21 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     :param bulk: each pass saturates every free leg that the full task would push past a bound (fewer passes);
         when that ends infeasible with a scale of at least :data:`FALLBACK_SCALE`, the one-leg-per-pass SNS runs
         from the start (it may find room the bulk passes gave away) and the better of the two is taken.
+    :param warm: (N, 6) int, +1 / -1 for legs saturated at hi / lo at the previous step, 0 otherwise, or None
+        (cold start). Used with ``bulk`` only.
     :return: a :class:`Saturation`.
     """
     if bulk:
-        sat = _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, True)
+        args = (blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, True)
+        sat = None
+        if warm is not None and np.any(warm):
+            sat = _sns(*args, warm=warm)
+            if sat.warm and sat.feasible:
+                return sat
+            if sat.warm:                  # the warm start found no room: the cold passes decide
+                sat = None                # (nothing taken from it: that was the cold passes already)
+        if sat is None:
+            sat = _sns(*args)
         if sat.feasible or sat.task_scale < FALLBACK_SCALE:
             return sat
         one = _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, False)
@@ -138,7 +165,8 @@ def saturate_in_null_space(blocks, M, v, lo, hi, xi0=None, locked=None, epsilon=
     return _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, False)
 
 
-def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, bulk, min_ratio=1e-2):
+def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_tol, bulk, min_ratio=1e-2,
+         warm=None):
     """The SNS passes of :func:`saturate_in_null_space`.
 
     Each segment keeps E_i = [P_i Lambda_i^T | z_i] (6 x 4) and H_i = M_i E_i, so that a pass is a handful of
@@ -151,6 +179,7 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     :param min_ratio: saturated rows with sigma_min / sigma_max below this are nearly dependent (near the fold,
         where inverting them is the trap of ``leg_pinv``): that segment is held on its current twist instead,
         scaled (if needed) into its bounds.
+    :param warm: (N, 6) int, the previous step's saturated sides (:func:`saturate_in_null_space`), or None.
     """
     N = len(M)
     M = np.asarray(M, dtype=float)
@@ -167,6 +196,10 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     E, H = B.copy(), MB.copy()
     Gr = np.einsum("nji,njk->ik", Lt, E)                       # [G | r], G = Lambda P Lambda^T, r = Lambda z
     S = np.zeros((N, 6), dtype=bool)
+    up = np.zeros((N, 6), dtype=bool)                          # saturated at hi (else lo)
+    joined = np.zeros((N, 6), dtype=bool)                      # legs saturated at a bound they reached (not
+                                                               # the other legs of a segment held near the fold)
+    warmed = False
     cS = np.zeros((N, 6))
     coef = np.zeros((4, 2))                                    # rates = H (s coef[:, 0] + coef[:, 1])
     coef[3, 1] = 1.0
@@ -194,11 +227,13 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
             j = int(np.argmin(s_leg))
             s_max = float(s_leg.flat[j])
             if s_max >= 1.0:
-                return Saturation(E @ coef.sum(axis=1), 1.0, True, S, E[:, :, :3], G_inv, lam, it)
+                return Saturation(E @ coef.sum(axis=1), 1.0, True, S, E[:, :, :3], G_inv, lam, it, (),
+                                  _sides(joined, up), warmed)
             upper = np.where(outside, above, rising)
             i, k = divmod(j, 6)
             if best is None or s_max > best[0]:
-                best = (s_max, E.copy(), coef.copy(), S.copy(), G_inv, lam, (i, k, bool(upper[i, k])))
+                best = (s_max, E.copy(), coef.copy(), S.copy(), G_inv, lam, (i, k, bool(upper[i, k])),
+                        _sides(joined, up))
             # saturate leg k of segment i at the bound it reaches (bulk: and every free leg the full task pushes
             # past a bound); only those segments' terms change
             if bulk:
@@ -208,8 +243,24 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
                 new = np.zeros((N, 6), dtype=bool)
                 new[i, k] = True
                 idx = np.array([i])
+            if it == 1 and bulk and warm is not None:
+                # warm start: the previous step's saturated legs still at (or beyond) the same bound by the free
+                # solution join the first pass
+                r1 = ca + cb
+                tol = WARM_TIGHT * np.maximum(hi, -lo)
+                cand = ((warm > 0) & (r1 >= hi - tol)) | ((warm < 0) & (r1 <= lo + tol))
+                cand &= ~new
+                if movable is not None:
+                    cand &= movable[:, None]
+                if cand.any():
+                    warmed = True
+                    upper = np.where(cand, warm > 0, upper)
+                    new = new | cand
+                    idx = np.flatnonzero(new.any(axis=1))
             cS = np.where(new, np.where(upper, hi, lo), cS)
+            up = np.where(new, upper, up)
             S |= new
+            joined |= new
             if S.all() if movable is None else S[movable].all():
                 it += 1                     # every leg that moves is saturated: no room left (G = 0)
                 break
@@ -244,11 +295,19 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
             Gr += np.einsum("nji,njk->ik", Lt[idx], E_new - E[idx])
             E[idx], H[idx] = E_new, H_new
     if best is None:                     # not even the free problem has room: hold still
-        return Saturation(np.zeros((N, 6)), 0.0, False, S, E[:, :, :3], np.zeros((3, 3)), 0.0, it, ())
-    s_best, E_b, coef_b, S_b, G_inv_b, lam_b, critical = best
+        return Saturation(np.zeros((N, 6)), 0.0, False, S, E[:, :, :3], np.zeros((3, 3)), 0.0, it, (),
+                          np.zeros((N, 6), dtype=np.int8), warmed)
+    s_best, E_b, coef_b, S_b, G_inv_b, lam_b, critical, side_b = best
     s_b = min(max(s_best, 0.0), 1.0)
     twists = E_b @ (s_b * coef_b[:, 0] + coef_b[:, 1])
-    return Saturation(twists, s_b, False, S_b, E_b[:, :, :3], G_inv_b, lam_b, it, critical)
+    return Saturation(twists, s_b, False, S_b, E_b[:, :, :3], G_inv_b, lam_b, it, critical, side_b, warmed)
+
+
+def _sides(joined, up):
+    """(N, 6) int8: +1 / -1 for the legs that reached hi / lo and joined the saturated set, 0 for the others."""
+    side = np.where(up, 1, -1).astype(np.int8)
+    side[~joined] = 0
+    return side
 
 
 def project_correction(sat: Saturation, miss, dt):
