@@ -173,14 +173,17 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         if np.any(w):
             xi0 = np.zeros((arm.N, 6)) if xi0 is None else xi0
             xi0[:, :3] += fold_gain * w[:, None] * local_T[:, :3, 3] / h[:, None]
-    if xi0 is not None:
-        if locked is not None:
-            xi0[np.asarray(locked, dtype=bool)] = 0.0
+    constrained = limits is not None and limit_mode == "saturate"
+    # legs saturated at the last step: straight to the SNS, whose first pass checks the free solution (linearised)
+    direct = constrained and warm is not None and bool(np.any(warm))
+    if xi0 is not None and locked is not None:
+        xi0[np.asarray(locked, dtype=bool)] = 0.0
+    if xi0 is not None and not direct:
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
     p_tip = G_T[-1, :3, 3]
-    if second_order:
+    if second_order and not direct:
         miss = p_tip + v_des * dt - predicted_tip(G_T[0], apply_twists(local_T, twists, dt))
         twists = twists + (Lam.T @ (sol.AAt_inv @ (miss / dt))).reshape(arm.N, 6)
     scale = 1.0
@@ -189,11 +192,13 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     saturated = 0
     side = None
     damping = sol.damping
-    if limits is not None and limit_mode == "saturate":
-        pred = apply_twists(local_T, twists, dt)
-        legs_next = arm.leg_lengths(pred)
-        rates = (legs_next - legs) / dt
-        reason = _limit_reason(limits, legs, legs_next, rates)
+    if constrained:
+        reason = "warm start"
+        if not direct:
+            pred = apply_twists(local_T, twists, dt)
+            legs_next = arm.leg_lengths(pred)
+            rates = (legs_next - legs) / dt
+            reason = _limit_reason(limits, legs, legs_next, rates)
         if reason:
             M = arm.segment_inverse_jacobian(local_T) if M is None else M
             lo, hi = rate_bounds(limits, legs, dt)
@@ -228,7 +233,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
                 limited = f"{kind} seg {i + 1} leg {k + 1}"
     net = 1.0
-    known = limits is not None and limit_mode == "saturate"     # pred, legs_next, rates, reason at net = 1
+    known = constrained     # pred, legs_next, rates, reason at net = 1
     for _ in range(12):
         if not known:
             pred = apply_twists(local_T, twists * net, dt)

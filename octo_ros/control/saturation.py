@@ -47,10 +47,11 @@ MAX_PASSES = 48
 #: The one-leg passes run after infeasible bulk passes only when those reached this task scale: a step far from
 #: feasible (the approach to a distant start, K |E| >> what the legs give) is scaled at once.
 FALLBACK_SCALE = 0.8
+_EYE6 = np.eye(6)
 #: Warm start: a leg saturated at the previous step joins the first pass while the free solution's rate is beyond its
 #: bound or within this fraction of max(|lo|, |hi|) of it (measured on the v_max = 0.5 m/s ellipse at N = 20: 2.95
 #: passes per saturated step cold, 2.03 warm with 0.2, 2.38 with 0.05)
-WARM_TIGHT = 0.2
+WARM_TIGHT = 0.1
 
 
 class Saturation(NamedTuple):
@@ -204,9 +205,9 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     coef = np.zeros((4, 2))                                    # rates = H (s coef[:, 0] + coef[:, 1])
     coef[3, 1] = 1.0
     best = None
-    rank_tol = max(rank_tol, 1e-6 * float(np.sqrt(max(np.trace(Gr[:, :3]), 0.0))))   # relative to the free task
+    trace = float(Gr[0, 0] + Gr[1, 1] + Gr[2, 2])
+    rank_tol = max(rank_tol, 1e-6 * math.sqrt(max(trace, 0.0)))   # relative to the free task
     max_iter = min(6 * N + 1, MAX_PASSES) if max_iter is None else int(max_iter)
-    eye = np.eye(6)
     it = 0
     with np.errstate(divide="ignore", invalid="ignore"):
         for it in range(1, max_iter + 1):
@@ -233,7 +234,7 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
             i, k = divmod(j, 6)
             if best is None or s_max > best[0]:
                 best = (s_max, E.copy(), coef.copy(), S.copy(), G_inv, lam, (i, k, bool(upper[i, k])),
-                        _sides(joined, up))
+                        joined.copy(), up.copy())
             # saturate leg k of segment i at the bound it reaches (bulk: and every free leg the full task pushes
             # past a bound); only those segments' terms change
             if bulk:
@@ -269,7 +270,7 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
             MMt = Mi @ np.swapaxes(Mi, 1, 2)
             A = MMt * (Si[:, :, None] & Si[:, None, :])         # C_i C_i^T, the free rows padded with the
             pad = np.einsum("nii->ni", A).max(axis=1)           # largest saturated diagonal entry (keeps the
-            A += eye * (pad[:, None] * ~Si)[:, :, None]          # extreme eigenvalues)
+            A += _EYE6 * (pad[:, None] * ~Si)[:, :, None]        # extreme eigenvalues)
             ev, V = np.linalg.eigh(A)
             ok = ev[:, 0] > (min_ratio ** 2) * ev[:, -1]
             Y = MB[idx]
@@ -285,8 +286,10 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
                 h = idx[held]
                 xi_now = E[h] @ (s_now * coef[:, 0] + coef[:, 1])
                 rates = np.einsum("nij,nj->ni", Mi[held], xi_now)
-                gamma = np.where(rates > hi[h], hi[h] / rates, np.where(rates < lo[h], lo[h] / rates, 1.0))
-                gamma = np.clip(gamma.min(axis=1), 0.0, 1.0)[:, None]
+                # the largest factor by which a leg exceeds its bound (rates / hi > 1 above, rates / lo > 1 below;
+                # 0 / 0 of a still leg at a zero bound is NaN and ignored), and gamma = 1 / that
+                over = np.fmax.reduce(np.fmax(rates / hi[h], rates / lo[h]), axis=1)
+                gamma = (1.0 / np.fmax(over, 1.0))[:, None]
                 E_new[held] = 0.0
                 E_new[held, :, 3] = gamma * xi_now
                 H_new[held] = 0.0
@@ -297,10 +300,11 @@ def _sns(blocks, M, v, lo, hi, xi0, locked, epsilon, lambda_max, max_iter, rank_
     if best is None:                     # not even the free problem has room: hold still
         return Saturation(np.zeros((N, 6)), 0.0, False, S, E[:, :, :3], np.zeros((3, 3)), 0.0, it, (),
                           np.zeros((N, 6), dtype=np.int8), warmed)
-    s_best, E_b, coef_b, S_b, G_inv_b, lam_b, critical, side_b = best
+    s_best, E_b, coef_b, S_b, G_inv_b, lam_b, critical, joined_b, up_b = best
     s_b = min(max(s_best, 0.0), 1.0)
     twists = E_b @ (s_b * coef_b[:, 0] + coef_b[:, 1])
-    return Saturation(twists, s_b, False, S_b, E_b[:, :, :3], G_inv_b, lam_b, it, critical, side_b, warmed)
+    return Saturation(twists, s_b, False, S_b, E_b[:, :, :3], G_inv_b, lam_b, it, critical, _sides(joined_b, up_b),
+                      warmed)
 
 
 def _sides(joined, up):
