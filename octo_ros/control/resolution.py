@@ -62,7 +62,8 @@ class Resolution(NamedTuple):
     feasible: bool = True                    #: the whole task was realised within the limits (scale 1)
     saturated: int = 0                       #: legs held at a limit by the redistribution (SNS)
     side: Optional[np.ndarray] = None        #: (N, 6) int8 the SNS's saturated sides (+1 hi, -1 lo), the warm
-                                             #: start of the next step (``warm``); None when nothing saturated
+                                             #: start of the next step (``warm``); None when nothing saturated or
+                                             #: the step was infeasible
 
 
 def apply_twists(local_T, twists, dt):
@@ -227,7 +228,9 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                     hi = np.where(exact > hi_x, hi * np.clip(hi_x / exact, 0.0, 1.0) * 0.99, hi)
                     lo = np.where(exact < lo_x, lo * np.clip(lo_x / exact, 0.0, 1.0) * 0.99, lo)
             scale, feasible, saturated, damping = sat.task_scale, sat.feasible, int(sat.saturated.sum()), sat.damping
-            side = sat.side if saturated else None
+            # the warm start of the next step: the legs of a feasible solution (an infeasible step's best set is
+            # partial, and its next step is most likely infeasible too: a warm start would only add a failed solve)
+            side = sat.side if saturated and feasible else None
             if not feasible:
                 i, k, upper = sat.critical
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
