@@ -121,7 +121,7 @@ def test_warm_starts_on_random_problems_are_valid_and_never_less_feasible():
             np.testing.assert_array_equal(sat.twists, cold.twists)
         if locked is not None:
             assert np.all(sat.twists[locked] == 0.0) and not sat.side[locked].any()
-    assert used >= 10     # the warm start was taken (17 of the 200)
+    assert used >= 20     # the warm start was taken (on 33 of the 200)
 
 
 def _run(ctrl, arm, lim, steps):

@@ -153,7 +153,10 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         freedom (SNS, :func:`~octo_ros.control.saturation.saturate_in_null_space`) and the task scaled only
         when no combination fits; "scale": the whole step is scaled down at once.
     :param warm: (N, 6) int, the previous step's :attr:`Resolution.side` (SNS warm start,
-        :func:`~octo_ros.control.saturation.saturate_in_null_space`), or None.
+        :func:`~octo_ros.control.saturation.saturate_in_null_space`), or None. With legs in it (the last step
+        saturated) the step goes to the SNS at once: its first pass checks the free solution against the linear
+        bounds, and the free solution's own second-order prediction and exact check are not made (a step that fits
+        comes out as the free one, its second-order correction and exact check made once, after the SNS).
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)

@@ -29,9 +29,15 @@ already outside its bounds, it broke them, the exact check after the solve caugh
 again with tightened bounds, up to three times, and then scaled although a combination existed.) The command
 stays the inverse kinematics of the predicted poses, reachable by construction.
 
+Warm start (:func:`saturate_in_null_space`, ``warm``): the legs saturated at the previous step join the first
+pass while the free solution still pushes them to (within :data:`WARM_TIGHT` of) the same bound, so that a step
+that saturates the same legs as the last one takes two passes (the free solution's check, the pass with the set)
+instead of 2-8. The state lives in the caller (:class:`~octo_ros.control.controller.ArmController`, cleared by
+its ``reset``); a warm start that ends infeasible gives way to the cold passes.
+
 Cost (README "Controller step"): a pass is about 40 small numpy calls (~0.1 ms at N = 20 on the project's
-machine), so the time of a constrained step is set by its number of passes (2-8 at N = 20 on the v_max = 0.5 m/s
-ellipse, 4 at the median).
+machine), so the time of a constrained step is set by its number of passes (cold: 2.9 on average over the
+saturated steps of the v_max = 0.5 m/s ellipse at N = 20; warm-started: 2.1).
 """
 import math
 from typing import NamedTuple, Optional
@@ -49,9 +55,10 @@ MAX_PASSES = 48
 FALLBACK_SCALE = 0.8
 _EYE6 = np.eye(6)
 #: Warm start: a leg saturated at the previous step joins the first pass while the free solution's rate is beyond its
-#: bound or within this fraction of max(|lo|, |hi|) of it (measured on the v_max = 0.5 m/s ellipse at N = 20: 2.95
-#: passes per saturated step cold, 2.03 warm with 0.2, 2.38 with 0.05)
-WARM_TIGHT = 0.1
+#: bound or within this fraction of max(|lo|, |hi|) of it, i.e. still at least half way there and on the same side.
+#: Measured on the v_max = 0.5 m/s ellipse at N = 20, closed loop: 2.95 passes per saturated step cold; warm 2.61
+#: with 0.1, 2.14 with 0.3 and 0.5. (A stricter 0.05 drops most of the legs that join at the second cold pass.)
+WARM_TIGHT = 0.5
 
 
 class Saturation(NamedTuple):
