@@ -148,7 +148,8 @@ def bench_control(repeat):
 
 def bench_constrained_run(n=20, v_max=0.5, duration=2.5):
     """Every controller step of a whole run (the ellipse, tracking, T = 2.5 s, v_max = 0.5 m/s: issue 13's
-    benchmark), timed and grouped: free steps, feasible steps with saturated legs, infeasible (scaled) steps.
+    benchmark), timed and grouped: free steps, feasible steps with saturated legs (and among them those after such a
+    step, whose SNS is warm-started), infeasible (scaled) steps.
 
     :return: dict(segments, v_max, steps, and per group the count and the median step, ms).
     """
@@ -157,14 +158,19 @@ def bench_constrained_run(n=20, v_max=0.5, duration=2.5):
     cfg = ControllerConfig(mode="tracking", dt=1e-3, duration=duration, limits=lim)
     ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
     sim = ArmSimulator(arm, cfg.dt, limits=lim)
-    groups = {"free": [], "saturated": [], "infeasible": []}
+    groups = {"free": [], "saturated": [], "infeasible": [], "saturated_warm": []}
+    warm = False                  # the last step was feasible with saturated legs: this one's SNS is warm-started
     while True:
         t0 = time.perf_counter()
         out = ctrl.step(sim.t, sim.G_T[-1], sim.local_T)
         dt_step = time.perf_counter() - t0
         if out.done or out.stopped or sim.t > 20.0:
             break
-        groups["infeasible" if not out.feasible else "saturated" if out.saturated else "free"].append(dt_step)
+        kind = "infeasible" if not out.feasible else "saturated" if out.saturated else "free"
+        groups[kind].append(dt_step)
+        if kind == "saturated" and warm:
+            groups["saturated_warm"].append(dt_step)
+        warm = kind == "saturated"
         sim.command(sim.t + sim.dt, out.leg_setpoints, out.leg_rates)
         sim.step_command()
     return {"segments": n, "v_max": v_max, **{f"{k}_steps": len(v) for k, v in groups.items()},
@@ -455,8 +461,9 @@ def print_tables(res, out):
 
             out.write(f"a whole run, N = {r['segments']}, ellipse, tracking, T = 2.5 s, v_max = {r['v_max']:g} m/s: "
                       f"{r['free_steps']} free steps {ms('free_step_ms')}, {r['saturated_steps']} with saturated legs "
-                      f"{ms('saturated_step_ms')}, {r['infeasible_steps']} infeasible {ms('infeasible_step_ms')} "
-                      f"(medians)\n")
+                      f"{ms('saturated_step_ms')} ({r['saturated_warm_steps']} of them after such a step, SNS "
+                      f"warm-started: {ms('saturated_warm_step_ms')}), {r['infeasible_steps']} infeasible "
+                      f"{ms('infeasible_step_ms')} (medians)\n")
     if "graph" in res:
         out.write("\nNode graph, lock-step\n")
         g = dict(res["graph"])
