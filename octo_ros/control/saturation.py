@@ -36,8 +36,8 @@ instead of 2-8. The state lives in the caller (:class:`~octo_ros.control.control
 its ``reset``); a warm start that ends infeasible gives way to the cold passes.
 
 Cost (README "Controller step"): a pass is about 40 small numpy calls (~0.1 ms at N = 20 on the project's
-machine), so the time of a constrained step is set by its number of passes (cold: 2.9 on average over the
-saturated steps of the v_max = 0.5 m/s ellipse at N = 20; warm-started: 2.1).
+machine), so the time of a constrained step is set by its number of passes (on the warm-started saturated steps of
+the v_max = 0.5 m/s ellipse at N = 20, scripts/profile_step.py: 2.14 warm-started, 4.15 cold on the same inputs).
 """
 import math
 from typing import NamedTuple, Optional
@@ -56,8 +56,10 @@ FALLBACK_SCALE = 0.8
 _EYE6 = np.eye(6)
 #: Warm start: a leg saturated at the previous step joins the first pass while the free solution's rate is beyond its
 #: bound or within this fraction of max(|lo|, |hi|) of it, i.e. still at least half way there and on the same side.
-#: Measured on the v_max = 0.5 m/s ellipse at N = 20, closed loop: 2.95 passes per saturated step cold; warm 2.61
-#: with 0.1, 2.14 with 0.3 and 0.5. (A stricter 0.05 drops most of the legs that join at the second cold pass.)
+#: Passes per warm-started saturated step of the v_max = 0.5 m/s ellipse at N = 20 (the run of scripts/profile_step.py
+#: with each value): 2.61 with 0.1, 2.14 with 0.3 and 0.5; a stricter value drops the legs that join at the second
+#: cold pass. (0.2 and 0.3 each moved the switching reach from paper onto a fold branch change: README,
+#: "Controller step".)
 WARM_TIGHT = 0.5
 
 
