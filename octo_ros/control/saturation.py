@@ -58,8 +58,9 @@ _EYE6 = np.eye(6)
 #: bound or within this fraction of max(|lo|, |hi|) of it, i.e. still at least half way there and on the same side.
 #: Passes per warm-started saturated step of the v_max = 0.5 m/s ellipse at N = 20 (the run of scripts/profile_step.py
 #: with each value): 2.61 with 0.1, 2.14 with 0.3 and 0.5; a stricter value drops the legs that join at the second
-#: cold pass. (0.2 and 0.3 each moved the switching reach from paper onto a fold branch change: README,
-#: "Controller step".)
+#: cold pass. (With 0.2 the switching reach from paper met a fold branch change, README "Controller step"; with 0.3
+#: the same run had 5 steps whose legs the simulator's forward kinematics met with another pose, 13 um from the
+#: predicted one, of a 5 mm tall segment 2: the tip missed by up to 1 mm.)
 WARM_TIGHT = 0.5
 
 
