@@ -61,6 +61,9 @@ class Resolution(NamedTuple):
                                              #: not known: leg_pinv without check_reachable)
     feasible: bool = True                    #: the whole task was realised within the limits (scale 1)
     saturated: int = 0                       #: legs held at a limit by the redistribution (SNS)
+    side: Optional[np.ndarray] = None        #: (N, 6) int8 the SNS's saturated sides (+1 hi, -1 lo), the warm
+                                             #: start of the next step (``warm``); None when nothing saturated or
+                                             #: the step was infeasible
 
 
 def apply_twists(local_T, twists, dt):
@@ -129,7 +132,7 @@ def _lock(A, locked, width):
 
 def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gain=0.0, fold_gain=0.0,
                   fold_band=0.02, epsilon=1e-3, lambda_max=0.05, locked=None, second_order=False,
-                  limit_mode="scale"):
+                  limit_mode="scale", warm=None):
     """The ``twist`` resolution (see module docstring).
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -149,6 +152,11 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     :param limit_mode: "saturate": a step that would break a limit is redistributed over the other degrees of
         freedom (SNS, :func:`~octo_ros.control.saturation.saturate_in_null_space`) and the task scaled only
         when no combination fits; "scale": the whole step is scaled down at once.
+    :param warm: (N, 6) int, the previous step's :attr:`Resolution.side` (SNS warm start,
+        :func:`~octo_ros.control.saturation.saturate_in_null_space`), or None. With legs in it (the last step
+        saturated) the step goes to the SNS at once: its first pass checks the free solution against the linear
+        bounds, and the free solution's own second-order prediction and exact check are not made (a step that fits
+        comes out as the free one, its second-order correction and exact check made once, after the SNS).
     :return: a :class:`Resolution`.
     """
     blocks = lever_arms(G_T)
@@ -169,26 +177,32 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
         if np.any(w):
             xi0 = np.zeros((arm.N, 6)) if xi0 is None else xi0
             xi0[:, :3] += fold_gain * w[:, None] * local_T[:, :3, 3] / h[:, None]
-    if xi0 is not None:
-        if locked is not None:
-            xi0[np.asarray(locked, dtype=bool)] = 0.0
+    constrained = limits is not None and limit_mode == "saturate"
+    # legs saturated at the last step: straight to the SNS, whose first pass checks the free solution (linearised)
+    direct = constrained and warm is not None and bool(np.any(warm))
+    if xi0 is not None and locked is not None:
+        xi0[np.asarray(locked, dtype=bool)] = 0.0
+    if xi0 is not None and not direct:
         z = xi0.reshape(-1)
         xi = xi + (z - Lam.T @ (sol.AAt_inv @ (Lam @ z)))
     twists = xi.reshape(arm.N, 6)
     p_tip = G_T[-1, :3, 3]
-    if second_order:
+    if second_order and not direct:
         miss = p_tip + v_des * dt - predicted_tip(G_T[0], apply_twists(local_T, twists, dt))
         twists = twists + (Lam.T @ (sol.AAt_inv @ (miss / dt))).reshape(arm.N, 6)
     scale = 1.0
     limited = ""
     feasible = True
     saturated = 0
+    side = None
     damping = sol.damping
-    if limits is not None and limit_mode == "saturate":
-        pred = apply_twists(local_T, twists, dt)
-        legs_next = arm.leg_lengths(pred)
-        rates = (legs_next - legs) / dt
-        reason = _limit_reason(limits, legs, legs_next, rates)
+    if constrained:
+        reason = "warm start"
+        if not direct:
+            pred = apply_twists(local_T, twists, dt)
+            legs_next = arm.leg_lengths(pred)
+            rates = (legs_next - legs) / dt
+            reason = _limit_reason(limits, legs, legs_next, rates)
         if reason:
             M = arm.segment_inverse_jacobian(local_T) if M is None else M
             lo, hi = rate_bounds(limits, legs, dt)
@@ -197,7 +211,8 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
             if locked is not None and np.any(locked):
                 lam_blocks = blocks * (~np.asarray(locked, dtype=bool))[:, None, None]
             for _ in range(3):
-                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max)
+                sat = saturate_in_null_space(lam_blocks, M, v_des, lo, hi, xi0, locked, epsilon, lambda_max,
+                                             warm=warm)
                 twists = sat.twists
                 if second_order:
                     miss = (p_tip + sat.task_scale * v_des * dt
@@ -216,12 +231,15 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
                     hi = np.where(exact > hi_x, hi * np.clip(hi_x / exact, 0.0, 1.0) * 0.99, hi)
                     lo = np.where(exact < lo_x, lo * np.clip(lo_x / exact, 0.0, 1.0) * 0.99, lo)
             scale, feasible, saturated, damping = sat.task_scale, sat.feasible, int(sat.saturated.sum()), sat.damping
+            # the warm start of the next step: the legs of a feasible solution (an infeasible step's best set is
+            # partial, and its next step is most likely infeasible too: a warm start would only add a failed solve)
+            side = sat.side if saturated and feasible else None
             if not feasible:
                 i, k, upper = sat.critical
                 kind = "speed" if speed_bound[0 if upper else 1][i, k] else ("l_max" if upper else "l_min")
                 limited = f"{kind} seg {i + 1} leg {k + 1}"
     net = 1.0
-    known = limits is not None and limit_mode == "saturate"     # pred, legs_next, rates, reason at net = 1
+    known = constrained     # pred, legs_next, rates, reason at net = 1
     for _ in range(12):
         if not known:
             pred = apply_twists(local_T, twists * net, dt)
@@ -243,7 +261,7 @@ def resolve_twist(arm, local_T, G_T, legs, v_des, dt, limits=None, nullspace_gai
     scale *= net
     feasible = feasible and net == 1.0
     return Resolution(rates, twists * net, damping, sol.condition, scale, limited, legs_next, pred, feasible,
-                      saturated)
+                      saturated, side)
 
 
 def resolve_leg_pinv(arm, local_T, G_T, legs, v_des, dt, limits=None, frozen_radii=False, epsilon=1e-3,
