@@ -123,7 +123,10 @@ class ArmSimulator:
             raise ValueError(f"blocked must be 'raise' or 'shorten', got {blocked!r}")
         guess = self.history.guess() if guess is None else guess
         try:
-            local_T = self.arm.forward_local(legs, guess=guess, fallback=False)
+            # a quick test: legs with no pose cost Newton its whole line search at every iteration (30 halvings,
+            # 40 iterations: ~0.1 s per tick at N = 20, which a real-time loop turned into a stall), and the
+            # chord below solves a reachable goal near the fold with the least-squares fallback anyway
+            local_T = self.arm.forward_local(legs, guess=guess, fallback=False, max_iter=self.QUICK_ITER)
         except UnreachableLegsError as exc:
             bad = np.zeros(self.arm.N, dtype=bool)
             bad[np.asarray(exc.segments) - 1] = True
@@ -137,6 +140,8 @@ class ArmSimulator:
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
+    #: Newton iterations of the real-time step's first solve (``blocked="shorten"``) before the chord takes over
+    QUICK_ITER = 10
 
     def _along_chord(self, legs_from, legs_to, mask):
         """How far the legs of the segments in ``mask`` get from ``legs_from`` (a pose's) toward ``legs_to``
