@@ -108,3 +108,38 @@ def test_the_cpu_meter_counts_what_a_process_spends_between_start_and_stop():
     assert set(got) == {"launcher", "busy"}           # a process not there at the start is left out
     assert 25.0 <= got["launcher"] <= 60.0            # >= 0.3 s / 10 steps
     assert got["busy"] >= 10.0                        # the busy child: up to 1 s of CPU over 10 steps
+
+
+def test_a_real_time_run_across_processes_lowers_the_collector_not_the_nodes(tmp_path, ros_subprocess_env):
+    """launch_arm.py --realtime --processes split: the launcher (the collector) lowers its own priority once the
+    node processes run; the nodes' processes, forked from the fork server, keep theirs (read from /proc while
+    the run goes on)."""
+    import json
+    import os
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "scripts/launch_arm.py", "--processes", "split", "--realtime", "--segments", "4",
+           "--controller", "tracking", "--duration", "2", "--dt", "0.02", "--quiet", "--output", str(out)]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    p = subprocess.Popen(cmd, cwd=root, env=ros_subprocess_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                         text=True)
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    seen = {}
+    t_end = time.monotonic() + 120
+    while p.poll() is None and time.monotonic() < t_end:
+        for pid in [int(x) for x in os.listdir("/proc") if x.isdigit()]:
+            try:
+                links = [os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")]
+                nice = os.getpriority(os.PRIO_PROCESS, pid)
+            except OSError:
+                continue
+            for name in ("segments.log", "simulator+tip_vision+controller.log"):
+                if any(link.endswith(name) for link in links):
+                    seen[name] = nice
+        time.sleep(0.5)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["graph"]["launcher_nice"] == base + 10
+    assert seen == {"segments.log": base, "simulator+tip_vision+controller.log": base}

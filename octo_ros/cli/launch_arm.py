@@ -140,7 +140,9 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
                            progress=progress, config_files=_node_config_files(args, s), quiet=s.quiet,
                            record=args.record, respawn=args.respawn, respawn_delay=args.respawn_delay,
                            respawn_max_retries=args.respawn_max_retries, extra=extra, faults=faults,
-                           nodes=hosted, network=args.network)
+                           nodes=hosted, network=args.network,
+                           # real time across processes: the collector yields the cores to the nodes at their ticks
+                           launcher_nice=10 if (realtime and args.processes is not None) else 0)
     if not s.quiet:
         print(f"network: {discovery_scope(args.network).text()}", flush=True)
     try:

@@ -131,6 +131,11 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         if options.processes:
             procs = spawn(params, options, names=hosted)
             sim = None
+            if options.launcher_nice > 0 and hasattr(os, "nice"):
+                # the nodes' processes (forked from the fork server, respawns too) keep their priority; this one
+                # only records: measured at N = 20, dt = 10 ms, --processes split, 3-5 % late ticks instead of
+                # 13-30 % (README, "Real time")
+                graph_info["launcher_nice"] = os.nice(int(options.launcher_nice))
         else:
             made = build_nodes(params, options, context, names=hosted)
             sim = made[0]

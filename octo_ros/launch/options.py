@@ -97,6 +97,12 @@ class GraphOptions:
     :ivar network: discovery range when the environment sets none (:func:`discovery_scope`): ``host`` or
         ``subnet``.
     :ivar layout: processes: how the nodes are put in processes (:data:`LAYOUTS`, :func:`process_units`).
+    :ivar launcher_nice: processes: once the node processes run, this process (the collector) lowers its own
+        priority by this much (``os.nice``; 0: unchanged), so that on a machine with fewer cores than busy
+        processes the scheduler gives the nodes the cores at their ticks and the collector, which only records,
+        the rest. ``launch_arm.py --realtime --processes`` sets 10. The niceness stays with the process (an
+        unprivileged one cannot take it back): leave it 0 when calling :func:`run_graph` from a process that goes
+        on working.
     """
 
     processes: bool = False
@@ -119,6 +125,7 @@ class GraphOptions:
     nodes: Optional[list] = None
     faults: list = field(default_factory=list)
     layout: str = "node"
+    launcher_nice: int = 0
 
 
 def parse_nodes(text: str, segments: int) -> list:
