@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from octo_ros.control import ArmController, ControllerConfig
-from octo_ros.kinematics import ArmModel
+from octo_ros.kinematics import ArmModel, exp_so3
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.sim import ArmSimulator
 from octo_ros.sim.proprioception import Proprioception
@@ -104,3 +104,38 @@ def test_a_segment_started_again_lands_on_the_side_of_the_fold_it_was_on(tmp_pat
     np.testing.assert_allclose(p.solve(legs), T, atol=1e-9)
     (tmp_path / "segment_01_pose.json").write_text("{")
     assert PoseMemory(memory.path, h_star).load() is None               # unreadable: start from home
+
+
+def test_a_solve_the_extrapolated_motion_misleads_walks_the_chord_from_the_last_legs():
+    """Real time can give a segment a jerky history (late commands, legs stopped short near the fold): the
+    extrapolated guess then leads Newton and least squares astray, where the simulator (which walks the chord of
+    the legs, ArmSimulator._along_chord) found the pose. The segment walks the same chord from its last legs and
+    finds the pose the new legs came from. Every trial of a seeded set whose extrapolated guess fails is
+    recovered to 1e-9, and there are such trials."""
+    m = ArmModel.from_preset("paper", 20).subset(4)
+    home = m.home_local_T()[0]
+    rng = np.random.default_rng(4)
+    misled = 0
+    for _ in range(20):
+        T = home.copy()
+        T[:3, :3] = exp_so3(rng.normal(scale=0.15, size=3)) @ home[:3, :3]
+        T[:3, 3] = home[:3, 3] * rng.uniform(0.3, 1.5) + rng.normal(scale=0.01, size=3)
+        T_next = T.copy()
+        T_next[:3, :3] = exp_so3(rng.normal(scale=0.05, size=3)) @ T[:3, :3]
+        T_next[:3, 3] = T[:3, 3] + rng.normal(scale=0.01, size=3)
+        wild = T.copy()
+        wild[:3, :3] = exp_so3(rng.normal(scale=0.6, size=3)) @ T[:3, :3]
+        wild[:3, 3] = T[:3, 3] * rng.uniform(0.2, 3)
+        legs, legs_next = m.leg_lengths(T[None])[0], m.leg_lengths(T_next[None])[0]
+        p = Proprioception(m)
+        p.push(wild)
+        p.push(wild)
+        p.push(T, legs)                  # the history extrapolates far from T
+        try:
+            m.forward_local(legs_next[None], guess=p.guess()[None])
+            continue
+        except UnreachableLegsError:
+            misled += 1
+        got = p.solve(legs_next)
+        assert np.abs(got - T_next).max() <= 1e-9
+    assert misled >= 1

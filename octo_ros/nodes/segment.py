@@ -212,7 +212,7 @@ class SegmentNode(Node):
                 self._stamps.newest["joint"] = previous
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
-        self.proprioception.push(T)      # the first state counts as unmoved before it, as ArmSimulator.reset
+        self.proprioception.push(T, legs)   # the first state counts as unmoved before it, as ArmSimulator.reset
         if self._memory is not None:
             try:
                 self._memory.update(ns * 1e-9, T)

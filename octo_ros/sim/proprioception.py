@@ -8,7 +8,8 @@ of the last three poses), so that the segment's pose is the simulator's to the s
 wrapping: about half the cost per state of the general call (``scripts/bench.py``, "segment FK"). Where the
 fast path hands over (a step to shorten, no convergence in a few iterations), the general solver runs from
 the same guess, with its line search, least-squares fallback and
-:class:`~octo_ros.kinematics.forward.UnreachableLegsError`.
+:class:`~octo_ros.kinematics.forward.UnreachableLegsError`; where that fails too, the solve walks the chord from
+the last legs (:meth:`Proprioception._along_chord`), as the simulator does for legs near the fold.
 """
 import json
 import os
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.forward_single import solve_forward_single
 
 from .warm_start import _extrapolate_one
@@ -37,9 +39,13 @@ class Proprioception:
         self._c = float(model.c[0])
         self.reset()
 
+    #: substeps of the chord fallback (:meth:`_along_chord`), as the simulator's ``ArmSimulator.CHORD_STEPS``
+    CHORD_STEPS = 8
+
     def reset(self):
         """Forget the motion: the next solve starts from the home pose, as at t = 0."""
         self.T = self.T_prev = self.T_prev2 = None
+        self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
 
     def start_from(self, T):
@@ -69,19 +75,43 @@ class Proprioception:
         m = self.model
         fast = solve_forward_single(legs, G[:3, 3], G[:3, :3], self._c, m.alpha, m.A_hat, m.B_hat)
         if fast is None:
-            return m.forward_local(legs[None], guess=G[None])[0]
+            try:
+                return m.forward_local(legs[None], guess=G[None])[0]
+            except UnreachableLegsError:
+                if self.T is None or self.legs is None:
+                    raise
+                return self._along_chord(legs)
         T = np.empty((4, 4))
         T[:3, :3] = fast[1]
         T[:3, 3] = fast[0]
         T[3] = (0.0, 0.0, 0.0, 1.0)
         return T
 
-    def push(self, T):
-        """Keep the pose of a new state ((4, 4)); the first counts as the two before it (no motion before)."""
+    def _along_chord(self, legs):
+        """The pose of ``legs`` reached from the last pose along the straight line from its legs (the simulator's
+        fallback, ``ArmSimulator._along_chord``, for one segment): where the extrapolated motion is no warm start
+        (a jerky step in real time, legs the structure stopped short near the fold), each substep starts from
+        the pose of the one before, so the solve keeps the branch the segment is on; the last substep, the legs
+        themselves, with the least-squares fallback.
+
+        :raises UnreachableLegsError: no pose along the way (the error of the substep that failed).
+        """
+        m = self.model
+        T, L0 = self.T, self.legs
+        K = self.CHORD_STEPS
+        for k in range(1, K + 1):
+            target = legs if k == K else L0 + (k / K) * (legs - L0)
+            T = m.forward_local(target[None], guess=T[None], max_iter=10 if k < K else 40, fallback=k == K)[0]
+        return T
+
+    def push(self, T, legs=None):
+        """Keep the pose of a new state ((4, 4)) and its legs ((6,), for the chord fallback); the first counts
+        as the two before it (no motion before)."""
         if self.T is None:
             self.T = self.T_prev = self.T_prev2 = T
         else:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
+        self.legs = None if legs is None else np.array(legs, dtype=float)
 
 
 class PoseMemory:
