@@ -13,7 +13,7 @@ from octo_ros.sim import ArmSimulator, run
 from octo_ros.spec import settings
 from octo_ros.trajectories import get_trajectory
 
-from kin_helpers import bent_arm
+from kin_helpers import assert_saturation_valid, bent_arm, random_saturation_problem
 
 
 def _wide(v_max):
@@ -98,24 +98,9 @@ def test_sns_does_the_task_it_reports_on_many_random_problems(bulk):
     (a held segment too)."""
     rng = np.random.default_rng(5)
     for trial in range(150):
-        N = int(rng.integers(1, 8))
-        blocks = rng.normal(size=(N, 3, 6))
-        M = rng.normal(size=(N, 6, 6)) + 3 * np.eye(6)
-        v = rng.normal(size=3)
-        locked = (rng.random(N) < 0.3) if trial % 3 == 0 else None
-        if locked is not None and locked.all():
-            locked[0] = False
-        free = np.linalg.lstsq(np.hstack(list(blocks)), v, rcond=None)[0].reshape(N, 6)
-        peak = np.max(np.abs(np.einsum("nij,nj->ni", M, free)))
-        hi = np.full((N, 6), rng.uniform(0.2, 1.2) * peak)
-        lo = -hi * rng.uniform(0.5, 1.0)
+        N, blocks, M, v, locked, lo, hi = random_saturation_problem(rng, trial)
         sat = saturate_in_null_space(blocks, M, v, lo, hi, locked=locked, epsilon=0.0, bulk=bulk)
-        moving = blocks if locked is None else blocks * ~locked[:, None, None]
-        np.testing.assert_allclose(np.einsum("nij,nj->i", moving, sat.twists), sat.task_scale * v, atol=1e-9,
-                                   err_msg=f"trial {trial}")
-        rates = np.einsum("nij,nj->ni", M, sat.twists)
-        assert np.all(rates <= hi + 1e-9) and np.all(rates >= lo - 1e-9), trial
-        assert sat.feasible == (sat.task_scale == 1.0)
+        assert_saturation_valid(sat, blocks, M, v, lo, hi, locked, trial)
 
 
 def test_rate_bounds_hold_lengths_and_speed():

@@ -12,6 +12,8 @@ from octo_ros.kinematics.jacobian import lever_arms
 from octo_ros.sim import ArmSimulator
 from octo_ros.trajectories import get_trajectory
 
+from kin_helpers import assert_saturation_valid, random_saturation_problem
+
 DT = 1e-3
 
 
@@ -91,17 +93,7 @@ def test_warm_starts_on_random_problems_are_valid_and_never_less_feasible():
     rng = np.random.default_rng(7)
     used = 0
     for trial in range(200):
-        N = int(rng.integers(1, 8))
-        blocks = rng.normal(size=(N, 3, 6))
-        M = rng.normal(size=(N, 6, 6)) + 3 * np.eye(6)
-        v = rng.normal(size=3)
-        locked = (rng.random(N) < 0.3) if trial % 3 == 0 else None
-        if locked is not None and locked.all():
-            locked[0] = False
-        free = np.linalg.lstsq(np.hstack(list(blocks)), v, rcond=None)[0].reshape(N, 6)
-        peak = np.max(np.abs(np.einsum("nij,nj->ni", M, free)))
-        hi = np.full((N, 6), rng.uniform(0.2, 1.2) * peak)
-        lo = -hi * rng.uniform(0.5, 1.0)
+        N, blocks, M, v, locked, lo, hi = random_saturation_problem(rng, trial)
         # the previous step: a nearby tip velocity; and some of its legs flipped or added at random (stale)
         prev = saturate_in_null_space(blocks, M, v + 0.2 * np.linalg.norm(v) * rng.normal(size=3), lo, hi,
                                       locked=locked, epsilon=0.0)
@@ -110,12 +102,7 @@ def test_warm_starts_on_random_problems_are_valid_and_never_less_feasible():
         cold = saturate_in_null_space(blocks, M, v, lo, hi, locked=locked, epsilon=0.0)
         sat = saturate_in_null_space(blocks, M, v, lo, hi, locked=locked, epsilon=0.0, warm=warm)
         used += sat.warm
-        moving = blocks if locked is None else blocks * ~locked[:, None, None]
-        np.testing.assert_allclose(np.einsum("nij,nj->i", moving, sat.twists), sat.task_scale * v, atol=1e-9,
-                                   err_msg=f"trial {trial}")
-        rates = np.einsum("nij,nj->ni", M, sat.twists)
-        assert np.all(rates <= hi + 1e-9) and np.all(rates >= lo - 1e-9), trial
-        assert sat.feasible == (sat.task_scale == 1.0)
+        assert_saturation_valid(sat, blocks, M, v, lo, hi, locked, trial)
         assert sat.feasible or not cold.feasible, trial
         if not sat.warm:
             np.testing.assert_array_equal(sat.twists, cold.twists)
