@@ -26,7 +26,10 @@ this model, the simulator node is meant to):
   that leaves the reachable set near the fold after lost commands, so it is not the default.
 - **Stale.** Past ``max_command_age`` a segment is reported ``stale``; it goes to its set-point and holds it
   (a ros2_control position interface) in either mode: the feed-forward is never extrapolated past L*.
-- **Within v_max, along the chord.** A segment whose step would move a leg faster than v_max moves all six
+- **A late command runs late, within v_max.** A segment whose point of the step is out of one tick's reach at
+  v_max (a command that came late asks for two ticks of motion in one) takes the latest earlier point of the
+  command that is within it: a set-point, so a pose; the arm runs the command a tick late and stays reachable.
+- **Within v_max, along the chord.** A segment whose step would still move a leg faster than v_max moves all six
   legs by the same fraction of their step (each leg on the straight line from Q to its target, the
   slowest-to-fastest ratio kept), so that its legs stay between two reachable leg sets instead of mixing
   them leg by leg.
@@ -148,6 +151,19 @@ class PositionActuators:
         self.commanded |= mask
         return mask
 
+    def _latest_within_reach(self, legs, goal, slow, h, reach):
+        """For the segments in ``slow`` whose point ``h`` is out of one tick's reach: the latest earlier point of
+        their command within it (its set-point as the goal), if any. :return: (goal, still slow, h)."""
+        goal, slow, h = goal.copy(), slow.copy(), h.copy()
+        for i in np.flatnonzero(slow & (h > 0)):
+            peaks = np.max(np.abs(self.setpoints[:h[i], i] - legs[i]), axis=1)      # points 0 .. h-1
+            ok = np.flatnonzero(peaks <= reach * (1.0 + 1e-12))
+            if len(ok):
+                h[i] = ok[-1]
+                goal[i] = self.setpoints[h[i], i]
+                slow[i] = False
+        return goal, slow, h
+
     def advance(self, t, legs, hold=None):
         """The leg lengths at t + dt from the lengths at t (pure: the commands are kept).
 
@@ -191,6 +207,13 @@ class PositionActuators:
             reach = self.limits.v_max * dt
             peak = np.max(np.abs(step), axis=1)
             slow = peak > reach * (1.0 + 1e-12)
+            if np.any(slow & ~held & (h > 0)):
+                # a late command asks a segment for more than a tick of motion: it takes the latest earlier point
+                # of the command within v_max instead (a set-point, so a pose: the arm runs the command late and
+                # stays reachable, where the chord to the later point leaves the reachable set near the fold)
+                goal, slow, h = self._latest_within_reach(legs, goal, slow & ~held, h, reach)
+                step = goal - legs
+                peak = np.max(np.abs(step), axis=1)
             if np.any(slow):
                 speed = slow[:, None] & (np.abs(step) > 0)
                 goal = np.where(slow[:, None], legs + step * (reach / np.where(slow, peak, 1.0))[:, None], goal)
