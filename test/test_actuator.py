@@ -240,3 +240,27 @@ def test_shorten_equals_raise_when_every_goal_has_a_pose():
         rep = b.step_command(blocked="shorten")
         assert not rep.blocked.any()
         np.testing.assert_array_equal(a.local_T, b.local_T)
+
+
+def test_a_late_command_runs_late_on_its_set_points_within_v_max(arm):
+    """A three-point command that comes two ticks late: its point for now is two ticks of motion away at v_max,
+    so the segment takes the latest earlier point within one tick's reach (a set-point, a pose), then the next;
+    where even the first point is out of reach the chord clamp takes over as before."""
+    limits = LegLimits(v_max=0.1)
+    act = PositionActuators(arm.N, DT, limits)
+    Q = arm.home_legs()
+    step = 0.1 * DT                                    # one tick of motion at v_max
+    pts = np.stack([Q + step * (h + 1) for h in range(3)])
+    act.command(DT * np.arange(1, 4), pts, np.full((3,) + Q.shape, 0.1))
+    legs, rep = act.advance(2 * DT, Q)                 # the step [2 dt, 3 dt): its point is the third
+    assert np.array_equal(legs, pts[0]) and not rep.speed_clamped.any()     # the first instead, exactly
+    legs, rep = act.advance(3 * DT, legs)             # every stamp in the past: the last point, one tick away
+    assert np.allclose(legs, pts[1], atol=1e-15) and not rep.speed_clamped.any()
+    legs, _ = act.advance(4 * DT, legs)
+    assert np.allclose(legs, pts[2], atol=1e-15)
+    # a command whose every point is farther than a tick: along the chord toward its point, at v_max
+    far = np.stack([legs + 3 * step * (h + 1) for h in range(3)])
+    act.command(DT * np.arange(6, 9), far, np.zeros_like(far))
+    nxt, rep = act.advance(7 * DT, legs)
+    assert rep.speed_clamped.all()
+    assert np.all(np.abs(nxt - legs) <= step * (1 + 1e-9))
