@@ -106,7 +106,7 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     s = settings_from_args(args)
     try:   # rclpy is imported only when a graph runs, so that a missing ROS install is one line, not a traceback
         from octo_ros.launch import GraphError, GraphOptions, run_graph
-        from octo_ros.launch.options import LAYOUTS, discovery_scope, parse_nodes
+        from octo_ros.launch.options import LAYOUTS, check_process_layout, discovery_scope, parse_nodes
         from octo_ros.launch.worker import WorkerResult
     except ImportError as exc:   # rclpy / message packages missing
         raise UserError(f"the ROS 2 node graph needs rclpy and common_interfaces ({exc}); install with "
@@ -126,9 +126,10 @@ def _launch(argv: Optional[Sequence[str]]) -> int:
     layout = args.processes or "node"
     if layout not in LAYOUTS:
         raise UserError(f"argument --processes: {layout!r} is not a process layout; valid: {', '.join(LAYOUTS)}")
-    if faults and layout != "node":
-        raise UserError(f"argument --fault: with --processes {layout}, {faults[0].node} shares its process with "
-                        "other nodes; a fault acts on one node in one process or with --processes (one per node)")
+    try:
+        check_process_layout(layout, faults)
+    except ValueError as exc:
+        raise UserError(f"argument --fault: {exc}") from None
     try:
         hosted = None if args.nodes.strip() == "all" else parse_nodes(args.nodes, s.arm.N)
     except ValueError as exc:

@@ -65,10 +65,6 @@ class TipFusion:
         if oMtip is not None:
             self._update(ns, oMtip)
 
-    def chain_of(self, ns: int):
-        """(N, 4, 4) the chain kept for the stamp ``ns``, or None."""
-        return self._chains.get(ns)
-
     def add_tip(self, ns: int, oMtip) -> None:
         """A camera tip pose ((4, 4) oMtip) stamped ``ns``: used now if its chain is known, else when it comes."""
         oMtip = np.asarray(oMtip, dtype=float)

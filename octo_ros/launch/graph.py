@@ -39,7 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 from octo_ros.launch.collector import make_collector
 from octo_ros.launch.cpu import CpuMeter
 from octo_ros.launch.inprocess import InProcessSupervisor, build_nodes
-from octo_ros.launch.options import GraphError, GraphOptions, discovery_scope, process_units
+from octo_ros.launch.options import GraphError, GraphOptions, check_process_layout, discovery_scope, process_units
 from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
 from octo_ros.launch.processes import dead as dead_child
@@ -82,12 +82,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
     :raises KeyboardInterrupt: on Ctrl-C, after every node was destroyed and every child ended.
     """
     options = options or GraphOptions()
-    if options.processes and options.layout != "node":
-        process_units([], options.layout)        # raises ValueError on an unknown layout
-        if options.faults:
-            raise ValueError(f"fault on {options.faults[0].node}: with --processes {options.layout} it shares its "
-                             "process with other nodes; a fault acts on one node in one process or with "
-                             "--processes node (one process per node)")
+    if options.processes:
+        check_process_layout(options.layout, options.faults)     # before anything is made
     if not options.namespace.startswith("/"):
         options.namespace = "/" + options.namespace
     made_log_dir = None
@@ -118,7 +114,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         graph_info["network"]["node_transport"] = node_transport(scope.range)[1]
         graph_info["log_dir"] = str(options.log_dir)       # every node process's log, respawns appended
         graph_info["layout"] = options.layout
-        graph_info["node_processes"] = len(process_units(params, options.layout))
+        units = process_units(params, options.layout)     # [(process, its nodes)]
+        graph_info["node_processes"] = len(units)
     hosted = [n for n in params if options.nodes is None or n in options.nodes]
     graph_info["hosted"] = "all" if len(hosted) == len(params) else hosted
     try:
@@ -166,7 +163,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
             # from the first step on, a node process that exits is supervised (respawned, left dead, or the
             # end of the run), no longer a failure of the start-up
             # the process that runs the simulator ends the run when it exits (a container with it too)
-            critical = [u for u, m in process_units(params, options.layout) if "simulator" in m]
+            critical = [u for u, m in units if "simulator" in m]
             supervisor = Supervisor(procs, params, options,
                                     RespawnPolicy(options.respawn, options.respawn_delay, options.respawn_max_retries,
                                                   critical=critical),

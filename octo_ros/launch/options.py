@@ -8,8 +8,8 @@ from typing import Callable, Mapping, NamedTuple, Optional
 
 from octo_ros.ros.names import DEFAULT_NAMESPACE
 
-__all__ = ["DiscoveryScope", "GraphError", "GraphOptions", "LAYOUTS", "NETWORKS", "discovery_scope", "parse_nodes",
-           "process_units"]
+__all__ = ["DiscoveryScope", "GraphError", "GraphOptions", "LAYOUTS", "NETWORKS", "check_process_layout",
+           "discovery_scope", "parse_nodes", "process_units"]
 
 #: ``--network``: ``host`` (discovery on this machine only, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) or
 #: ``subnet`` (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET: Jazzy's default, for a graph split across machines).
@@ -175,3 +175,15 @@ def process_units(names, layout: str = "node") -> list:
     if segments:
         units.append(("segments", segments))
     return units
+
+
+def check_process_layout(layout: str, faults=()) -> None:
+    """A process layout a run can use with its ``faults``.
+
+    :raises ValueError: an unknown layout (:func:`process_units`), or a fault on a node that shares its process
+        with others (a fault acts on one node: in one process, or with one process per node).
+    """
+    process_units([], layout)
+    if faults and layout != "node":
+        raise ValueError(f"with --processes {layout}, {faults[0].node} shares its process with other nodes; a fault "
+                         "acts on one node in one process or with --processes (one per node)")

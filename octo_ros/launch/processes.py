@@ -56,7 +56,7 @@ def spawn(params, options, names=None):
     procs = []
     try:
         for name, members in process_units(params if names is None else names, getattr(options, "layout", "node")):
-            if len(members) > 1 or members != [name]:
+            if members != [name]:
                 module = "octo_ros.launch.container"
                 cmd = [sys.executable, "-m", module, "--nodes", ",".join(members), "--executor", options.executor,
                        "--ros-args", "-r", f"__ns:={options.namespace}", "--params-file", str(pfile)]

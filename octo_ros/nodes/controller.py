@@ -655,9 +655,9 @@ class ControllerNode(Node):
             self._report_commands(diag.OK, text)
 
     # ------------------------------------------------------------------ control
-    def control(self, ns, chain, tip, tip_ns=None):
+    def control(self, ns, chain, tip, tip_ns):
         """One control step on the state stamped ``ns`` (chain: (pq (N, 7), gaps (N,)); tip: its (7,) pose row,
-        stamped ``tip_ns``, default ``ns``): ArmController.step, then publish the answer.
+        stamped ``tip_ns``): ArmController.step, then publish the answer.
 
         A tip pose of an older stamp (a camera with latency or a lower rate, ``tip_max_age`` > 0) is carried to
         ``ns`` through the chain (:class:`~octo_ros.control.tip_fusion.TipFusion`), and so is every tip pose
@@ -666,9 +666,10 @@ class ControllerNode(Node):
         pq, gaps = chain
         G_T_tip = pq_matrix(tip)
         if self.max_age_ns > 0 and not gaps.any():
-            self.fusion.add_chain(ns, pq_to_matrices(pq))
-            if (tip_ns is not None and tip_ns != ns) or self.fusion.tau > 0.0:
-                fused = self.fusion.tip(self.fusion.chain_of(ns))
+            chain_T = pq_to_matrices(pq)
+            self.fusion.add_chain(ns, chain_T)
+            if tip_ns != ns or self.fusion.tau > 0.0:
+                fused = self.fusion.tip(chain_T)
                 if fused is not None:
                     G_T_tip = fused
         measured = pq                        # NaN rows at the gaps (the chain's own)

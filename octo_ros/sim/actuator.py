@@ -152,17 +152,18 @@ class PositionActuators:
         return mask
 
     def _latest_within_reach(self, legs, goal, slow, h, reach):
-        """For the segments in ``slow`` whose point ``h`` is out of one tick's reach: the latest earlier point of
-        their command within it (its set-point as the goal), if any. :return: (goal, still slow, h)."""
-        goal, slow, h = goal.copy(), slow.copy(), h.copy()
-        for i in np.flatnonzero(slow & (h > 0)):
-            peaks = np.max(np.abs(self.setpoints[:h[i], i] - legs[i]), axis=1)      # points 0 .. h-1
-            ok = np.flatnonzero(peaks <= reach * (1.0 + 1e-12))
-            if len(ok):
-                h[i] = ok[-1]
-                goal[i] = self.setpoints[h[i], i]
-                slow[i] = False
-        return goal, slow, h
+        """For the segments in ``slow`` ((N,) bool) whose point ``h`` ((N,) int) is out of one tick's ``reach``
+        (m): the latest earlier point of their command within it (its set-point as the goal), if any.
+
+        :return: (goal (N, 6), (N,) bool the segments still out of reach).
+        """
+        H = self.setpoints.shape[0]
+        within = np.max(np.abs(self.setpoints - legs), axis=2) <= reach * (1.0 + 1e-12)    # (H, N)
+        within &= (np.arange(H)[:, None] < h) & slow                                     # earlier points only
+        found = within.any(axis=0)
+        latest = H - 1 - np.argmax(within[::-1], axis=0)
+        goal = np.where(found[:, None], self.setpoints[latest, np.arange(self.N)], goal)
+        return goal, slow & ~found
 
     def advance(self, t, legs, hold=None):
         """The leg lengths at t + dt from the lengths at t (pure: the commands are kept).
@@ -207,11 +208,13 @@ class PositionActuators:
             reach = self.limits.v_max * dt
             peak = np.max(np.abs(step), axis=1)
             slow = peak > reach * (1.0 + 1e-12)
-            if np.any(slow & ~held & (h > 0)):
+            late = slow & ~held & (h > 0)
+            if np.any(late):
                 # a late command asks a segment for more than a tick of motion: it takes the latest earlier point
                 # of the command within v_max instead (a set-point, so a pose: the arm runs the command late and
                 # stays reachable, where the chord to the later point leaves the reachable set near the fold)
-                goal, slow, h = self._latest_within_reach(legs, goal, slow & ~held, h, reach)
+                goal, still = self._latest_within_reach(legs, goal, late, h, reach)
+                slow &= ~late | still
                 step = goal - legs
                 peak = np.max(np.abs(step), axis=1)
             if np.any(slow):
