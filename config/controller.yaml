@@ -23,6 +23,8 @@
       duration: 5.0            # T, duration of the tracking phase (mode tracking), s, [0.001, 3600]
       start_tolerance: 1.0e-05 # tracking starts (regulate ends) this close to the point, m, [1e-09, 1]
       regulate_timeout: 10.0   # give up regulating to the start point after this long, s, [0.001, 3600]
+      approach_speed: 5.0      # tracking: the largest tip speed of the approach to p_d(0), m/s, [0, 10000];
+                               # 0 = unlimited (Eq. 17 as it is; from paper, fetch starts 7.1 m away: 140 m/s)
 
       ## Secondary tasks in the null space of the tip task (twist resolution)
       nullspace_gain: 5.0      # pushes legs back inside [l_min + margin, l_max - margin], 1/s, [0, 10000]; 0 = off

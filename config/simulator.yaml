@@ -18,6 +18,7 @@
     start_match_timeout: 5.0  # On start, wait at most this long for every joint_states, leg command and tip pose link of this node to be matched before state 0 is published, wall s. (>= 0)
     first_resend_period: 0.2  # Lock-step: until the first state is answered, publish it again after this long (links matched after the start; start-up, not a fault: logged at info), wall s. (>= 0.01)
     command_timeout: 1.5  # Lock-step: a segment whose command has not come this long after the state was published is held still and stepped without (0: wait for ever); real time: the start-up grace before a segment never commanded is reported as held, wall s. (>= 0)
+    realtime_start_wait: 2.0  # Real time: the wall-clock schedule starts once every segment has its first command (the controller's answer to state 0, which the arm waits for at rest), or after this long (0: at once); state 0 is published again every first_resend_period meanwhile, wall s. (>= 0)
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)

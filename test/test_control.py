@@ -54,13 +54,13 @@ def _no_nan(result):
 
 # --------------------------------------------------------------------------- acceptance
 
-def _check_default_limits(preset, name, s):
-    """The default leg limits (v_max = 10 m/s) touch only the first ~0.4 s of reach from the paper home,
-    where K |E| = 90 m/s asks segment 1 for 133 m/s: the controller redistributes those steps over the other
+def _check_default_limits(preset, name, s, mode="switching"):
+    """The default leg limits (v_max = 10 m/s) touch only the first ~0.4 s of switching on reach from the paper
+    home, where K |E| = 90 m/s asks segment 1 for 133 m/s: the controller redistributes those steps over the other
     legs and scales the ones nothing fits (infeasible, reported), the actuators never clamp, and every other run
-    is untouched."""
+    is untouched (tracking approaches p_d(0) at most at approach_speed = 5 m/s)."""
     assert s["clamped_leg_steps"] == 0
-    if (preset, name) == ("paper", "reach"):
+    if (preset, name, mode) == ("paper", "reach", "switching"):
         assert 0 < s["limited_steps"] < 600
     else:
         assert s["limited_steps"] == 0
@@ -90,7 +90,7 @@ def test_tracking_follows_the_timed_reference(preset, name):
     assert s["rmse_time_m"] <= 1e-4
     assert s["max_error_m"] <= 1e-3
     assert s["volume_drift_max"] <= 1e-9
-    _check_default_limits(preset, name, s)
+    _check_default_limits(preset, name, s, "tracking")
     # the tracking phase lasts T = 5 s and ends on the curve's end point
     tracking = np.flatnonzero(np.isin(np.asarray(res.status), ("tracking", "done")))
     assert res.t[tracking[-1]] - res.t[tracking[0]] == pytest.approx(5.0, abs=2e-3)
@@ -328,3 +328,26 @@ def test_a_slow_actuator_is_respected_not_broken(limit_mode):
     assert s["clamped_leg_steps"] == 0  # by the controller, so the actuators never had to clamp
     assert peak[0] <= lim.v_max * (1 + 1e-9)
     assert s["rmse_curve_m"] <= 0.020
+
+
+def test_the_approach_to_the_start_is_capped_at_approach_speed():
+    """Tracking fetch from the paper home (p_d(0) 7.1 m from the tip): the approach moves the tip at most at
+    approach_speed, which binds, and tracking then starts as usual; with 0 (unlimited) Eq. 17 asks K |E| =
+    140 m/s at the first step."""
+    arm = ArmModel.from_preset("paper", segments=20)
+    dt = 0.01
+    peak = {}
+    for cap in (5.0, 0.0):
+        cfg = ControllerConfig(mode="tracking", dt=dt, duration=1.0, approach_speed=cap)
+        res = run(arm, ArmController(arm, get_trajectory("fetch"), cfg), time_limit=10.0)
+        assert res.converged, res.stop_reason
+        approach = np.flatnonzero(np.asarray(res.status) == "regulating")
+        speed = np.linalg.norm(np.diff(res.tip[approach[0]:approach[-1] + 2], axis=0), axis=1) / dt
+        peak[cap] = float(speed.max())
+    assert 0.98 * 5.0 <= peak[5.0] <= 1.01 * 5.0
+    assert peak[0.0] > 50.0
+
+
+def test_a_bad_approach_speed_is_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"approach_speed must be a finite number >= 0 m/s \(0: unlimited\), got -1"):
+        ControllerConfig(approach_speed=-1.0)

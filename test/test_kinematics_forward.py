@@ -83,3 +83,54 @@ def test_subset_keeps_segment_numbers():
     bad = legs[11:12] * 0.0 + 1e-3
     with pytest.raises(UnreachableLegsError, match="segment 12"):
         seg.forward_local(bad)
+
+
+def test_a_quick_test_of_legs_with_no_pose_stops_its_line_search_early(monkeypatch):
+    """A quick test (no fallback, QUICK_HALVINGS) refuses the same segments as the full solve, with the same
+    shortfall reported for them as the full solve's quick stage, at most max_iter * QUICK_HALVINGS + 1 evaluations
+    of the legs instead of max_iter * 30 + 1; and it still finds the pose of reachable legs."""
+    import octo_ros.kinematics.forward as fwd
+
+    arm = ArmModel.from_preset("paper", segments=20)
+    home = arm.home_legs()
+    bad = home.copy()
+    bad[[0, 1]] *= 0.5                     # far below the shortest legs segments 1 and 2 have a pose for
+    calls = []
+    real = fwd.leg_geometry_pR
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fwd, "leg_geometry_pR", counted)
+    refused = {}
+    for halvings in (30, fwd.QUICK_HALVINGS):
+        calls.clear()
+        with pytest.raises(UnreachableLegsError) as info:
+            arm.forward_local(bad, fallback=False, max_iter=10, max_halvings=halvings)
+        refused[halvings] = (info.value.segments, len(calls))
+    assert refused[30][0] == refused[fwd.QUICK_HALVINGS][0] == [1, 2]
+    assert refused[fwd.QUICK_HALVINGS][1] <= 10 * fwd.QUICK_HALVINGS + 1 < refused[30][1]
+    legs = arm.leg_lengths(random_local_T(arm, np.random.default_rng(3)))
+    T = arm.forward_local(legs, guess=arm.forward_local(legs), fallback=False, max_iter=10,
+                          max_halvings=fwd.QUICK_HALVINGS)
+    assert np.abs(arm.leg_lengths(T) - legs).max() <= 1e-12
+
+
+def test_the_unreachable_legs_message_is_written_when_shown_and_survives_pickling():
+    """The message is built on first use (a real-time step raises and catches this error several times a
+    tick) and reads as before; the error pickles with its fields (it may cross a process boundary)."""
+    import pickle
+
+    arm = ArmModel.from_preset("paper", segments=20)
+    bad = arm.home_legs()
+    bad[5] -= 0.002                        # segment 6 sits on the fold: no shorter legs have a pose
+    with pytest.raises(UnreachableLegsError) as info:
+        arm.forward_local(bad)
+    exc = info.value
+    assert exc._message is None
+    text = str(exc)
+    assert text.startswith("unreachable leg lengths: segment 6: legs ") and " too short by up to " in text
+    assert "nearest reachable [" in text and "\n" not in text and f"{exc}" == text
+    back = pickle.loads(pickle.dumps(exc))
+    assert str(back) == text and back.segments == [6] and np.array_equal(back.closest, exc.closest)

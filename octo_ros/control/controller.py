@@ -50,6 +50,13 @@ class ControllerConfig:
     :ivar duration: T of the tracking phase, s.  :ivar dt: control period, s.
     :ivar start_tolerance: tracking starts once the tip is this close to p_d(0), m.
     :ivar regulate_timeout: give up regulating to the start after this long, s.
+    :ivar approach_speed: tracking mode: the largest tip speed of the approach to p_d(0) before the tracking phase,
+        m/s (0: unlimited, Eq. 17 as it is). The approach is v = -K (p_tip - p_d(0)) with its length cut to this:
+        from the paper home, reach and fetch start 4.5 and 7.1 m away, where K |E| asks 90-140 m/s of the tip (2.8
+        m in one 20 ms tick), folds the lower segments flat and, in real time, left the graph's solves behind the
+        arm; at 5 m/s they converge in real time as in lock-step. Within approach_speed / K (0.25 m) of p_d(0) the
+        approach is Eq. 17 again, so the tracking phase starts as before (README "Real time" for what it changes in
+        lock-step). Switching (Eq. 21) and regulate (Eq. 17) are not limited: their dwell times are Eq. 25's.
     :ivar limits: leg limits (None: unlimited).
     :ivar limit_mode: "saturate" (twist resolution: a step that would break a limit is redistributed over the
         other degrees of freedom, saturation in the null space, and the task scaled only when nothing fits) |
@@ -75,6 +82,7 @@ class ControllerConfig:
     dt: float = 1e-3
     start_tolerance: float = 1e-5
     regulate_timeout: float = 10.0
+    approach_speed: float = 5.0
     limits: Optional[LegLimits] = field(default_factory=LegLimits)
     limit_mode: str = "saturate"
     nullspace_gain: float = 5.0
@@ -99,6 +107,9 @@ class ControllerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise ValueError(f"controller {name} must be a finite number > 0, got {v!r}")
+        a = self.approach_speed
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not np.isfinite(a) or a < 0:
+            raise ValueError(f"controller approach_speed must be a finite number >= 0 m/s (0: unlimited), got {a!r}")
         if isinstance(self.waypoints, bool) or int(self.waypoints) != self.waypoints or self.waypoints < 2:
             raise ValueError(f"controller waypoints must be a whole number >= 2, got {self.waypoints!r}")
         if self.gain * self.dt >= 1.0:
@@ -245,13 +256,19 @@ class ArmController:
                     raise ResolutionError(f"tip did not reach the start point within {cfg.regulate_timeout:g} s "
                                           f"(still {np.linalg.norm(p_tip - p0):.3g} m away; start_tolerance = "
                                           f"{cfg.start_tolerance:g} m must exceed the tip measurement noise)")
-                return p0, -K * (p_tip - p0)
+                return p0, self._approach(-K * (p_tip - p0))
         tau = t - self.t_track0
         if tau >= cfg.duration - 1e-12:
             self.finished = True
         s = np.clip(np.array([tau, tau + cfg.dt]) / cfg.duration, 0.0, 1.0)
         p_d, p_next = self.trajectory.position(s)
         return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
+
+    def _approach(self, v):
+        """The approach velocity v (3,), m/s, with its length cut to ``approach_speed`` (direction kept)."""
+        cap = self.config.approach_speed
+        speed = float(np.linalg.norm(v))
+        return v * (cap / speed) if 0.0 < cap < speed else v
 
     def _predicted_dwell(self, p_tip, i):
         """Eq. 25: T_i = -(1/K) log(gamma / ||E_ti||), s (0 when already inside the ball)."""

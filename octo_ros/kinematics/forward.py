@@ -28,6 +28,22 @@ class UnreachableLegsError(ValueError):
         self.legs = np.asarray(legs, dtype=float)
         self.closest = np.asarray(closest, dtype=float)
         self.shortfall = np.max(np.abs(self.legs - self.closest), axis=-1)
+        self._message = None
+        super().__init__()
+
+    def __reduce__(self):
+        return type(self), (self.segments, self.legs, self.closest)
+
+    def __str__(self):
+        # written when first shown: a real-time step that meets legs with no pose raises and catches this several
+        # times a tick, and formatting the arrays cost 0.2 ms each time
+        if self._message is None:
+            self._message = self._text()
+        return self._message
+
+    def _text(self):
+        """The one-line message: per segment (the first three), which legs are off, by how much, and the nearest
+        reachable lengths."""
         parts = []
         for s, L, C, m in zip(self.segments[:3], self.legs, self.closest, self.shortfall):
             diff = L - C
@@ -39,7 +55,11 @@ class UnreachableLegsError(ValueError):
                 f" by up to {1e3 * m:.3g} mm (commanded {np.array2string(L, precision=4, separator=' ')} m,"
                 f" nearest reachable {np.array2string(C, precision=4, separator=' ')} m)")
         more = f" (+{len(self.segments) - 3} more segments)" if len(self.segments) > 3 else ""
-        super().__init__("unreachable leg lengths: " + "; ".join(parts) + more)
+        return "unreachable leg lengths: " + "; ".join(parts) + more
+
+
+#: line-search halvings of a quick test (:func:`solve_forward` ``max_halvings``): a step of 1/256 of Newton's
+QUICK_HALVINGS = 8
 
 
 def _step_limits(xi, h):
@@ -59,7 +79,7 @@ def _apply(p, R, xi):
 
 
 def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None,
-                  fallback=True):
+                  fallback=True, max_halvings=30):
     """Newton-Raphson on the local poses of all segments at once.
 
     :param legs: (N, 6) leg lengths, m.
@@ -73,6 +93,9 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
     :param fallback: run the least-squares fallback on segments Newton leaves above ``tol`` (default); False:
         those raise at once (a quick test of legs that may have no pose; near the fold, where Newton is only
         linear, reachable legs may then be refused).
+    :param max_halvings: halvings of the line search before a segment counts as stalled (no step along the
+        Newton direction lowers its residual). Legs with no pose stall at every iteration, so a quick test
+        passes fewer (:data:`QUICK_HALVINGS`): a stalled segment needs no step of 1e-9 of Newton's to say so.
     :return: (p (N, 3), R (N, 3, 3), iterations).
     :raises UnreachableLegsError: when no pose reproduces some segment's legs to accept_tol.
 
@@ -103,7 +126,7 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
         xi[~active] = 0.0
         xi = _step_limits(xi, geom.h)
         step = np.ones(len(legs))
-        for _ in range(30):
+        for _ in range(max_halvings):
             p_c, R_c = _apply(p, R, xi * step[:, None])
             g_c = leg_geometry_pR(p_c, R_c, c, alpha, A_hat, B_hat)
             e_c = legs - g_c.l

@@ -419,14 +419,16 @@ class ControllerNode(Node):
         """The tick the command answering the state ``ns`` will act from, t_a = t_k + d dt.
 
         Lock-step: ``ns`` itself (the simulator waits for the command). Real time: the simulator's time now,
-        extrapolated on the wall clock from its newest /clock (or tip pose) and when that arrived, plus a tenth
+        extrapolated on the wall clock from its newest /clock after t = 0 (or tip pose) and when that arrived, plus a tenth
         of a tick for the command's way to the simulator, rounded down to a tick: the state the simulator
         will have published when the command gets there. The latency d is recorded
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
             return ns
         now = self.bypass.newest_tip_ns
-        if self._clock_seen is not None:
+        if self._clock_seen is not None and self._clock_seen[0] > 0:
+            # not from t = 0: the simulator waits there for the first commands before its clock runs (its
+            # realtime_start_wait), so the time since that /clock is not the arm's
             stamp, wall = self._clock_seen
             now = max(now, stamp + (self._steady.now().nanoseconds - wall))
         d = max(0, (now + self.dt_ns // 10 - ns) // self.dt_ns)

@@ -133,6 +133,9 @@ SIMULATOR_SPECS = [
     ParamSpec("command_timeout", 1.5, "Lock-step: a segment whose command has not come this long after the "
               "state was published is held still and stepped without (0: wait for ever); real time: the start-up "
               "grace before a segment never commanded is reported as held, wall s.", min=0.0),
+    ParamSpec("realtime_start_wait", 2.0, "Real time: the wall-clock schedule starts once every segment has its "
+              "first command (the controller's answer to state 0, which the arm waits for at rest), or after this "
+              "long (0: at once); state 0 is published again every first_resend_period meanwhile, wall s.", min=0.0),
     ParamSpec("autostart", True, "Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is "
               "matched (false: wait for the simulator/start service).", read_only=True),
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
@@ -222,6 +225,8 @@ class SimulatorNode(Node):
         self._held_prev = ()
         self.rt = RealTimeStats(N, self.dt)           # real time: ticks, late ticks, command ages
         self._schedule = None                         # real time: the wall-clock tick schedule
+        self._first_wait = None                       # real time: (wall ns, wait ns) waiting for the first commands
+        self._first_timer = None
         self._rt_wall0 = None
         self._held_cond = Condition()                 # real time: segments stale or never commanded
         self._late_cond = Condition(hysteresis=10)    # real time: skipped ticks
@@ -321,10 +326,45 @@ class SimulatorNode(Node):
         self.get_logger().info(f"starting at t = {self.sim.t:g} s")
         self.publish_state()
         if self.realtime:
-            now = self._steady.now().nanoseconds      # tick 0 is the state just published
-            self._schedule = TickSchedule(self.dt, now)
-            self._rt_wall0 = now
-            self._timer = self.create_timer(self.dt, self._on_tick, clock=self._steady)
+            wait = float(self.values["realtime_start_wait"])
+            if wait <= 0:
+                self._run_clock()
+                return
+            # the first pass of a graph just built (first deliveries and first solves of 23 nodes) takes several
+            # ticks: the arm waits for its first command at rest, and its clock starts then (_run_clock), instead
+            # of holding through those ticks while the controller's first answers fall behind the arm
+            self._first_wait = (self._steady.now().nanoseconds, int(wait * 1e9))
+            self._first_timer = self.create_timer(float(self.values["first_resend_period"]), self._wait_first,
+                                                  clock=self._steady)
+
+    def _wait_first(self):
+        """Real time, before the clock runs: publish state 0 again (links matched late), or start without the
+        segments still silent once ``realtime_start_wait`` has passed."""
+        if self._first_wait is None:
+            return
+        since, wait = self._first_wait
+        waited = self._steady.now().nanoseconds - since
+        if waited < wait:
+            self.publish_state(resend=True)
+            return
+        missing = [segment_name(i + 1) for i in range(self.arm.N) if i not in self._pending]
+        self.get_logger().warning(f"no first command from {_shown(missing)} after {waited * 1e-9:.2f} s: the real-time "
+                                  "clock starts without them")
+        self._run_clock()
+
+    def _run_clock(self):
+        """Start the real-time schedule: tick 0, the state published, is now."""
+        if self._first_wait is not None:
+            since = self._first_wait[0]
+            self._first_wait = None
+            self.destroy_timer(self._first_timer)
+            self._first_timer = None
+            self.get_logger().info(f"first commands after {(self._steady.now().nanoseconds - since) * 1e-6:.0f} ms: "
+                                   "the real-time clock starts")
+        now = self._steady.now().nanoseconds
+        self._schedule = TickSchedule(self.dt, now)
+        self._rt_wall0 = now
+        self._timer = self.create_timer(self.dt, self._on_tick, clock=self._steady)
 
     # ------------------------------------------------------------------ state
     def publish_state(self, resend=False):
@@ -464,6 +504,8 @@ class SimulatorNode(Node):
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
+            if self._first_wait is not None and len(self._pending) == self.arm.N:
+                self._run_clock()       # every segment has its first command: the arm's clock starts
             return
         if not self.started:
             return

@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, UnreachableLegsError
 from octo_ros.kinematics.legs import inverse_jacobian
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -63,6 +63,7 @@ class ArmSimulator:
         self.k = 0
         self.t = 0.0
         self.actuators.clear()
+        self._blocked_goal = None     # (N, 6) goals of the segments stopped short last step (NaN: the others)
 
     def step(self, leg_rates, hold=None):
         """Advance one step: legs += rates dt (clamped to the limits), then forward kinematics.
@@ -121,22 +122,66 @@ class ArmSimulator:
             return rep
         if blocked != "shorten":
             raise ValueError(f"blocked must be 'raise' or 'shorten', got {blocked!r}")
-        guess = self.history.guess() if guess is None else guess
-        try:
-            # a quick test: legs with no pose cost Newton its whole line search at every iteration (30 halvings,
-            # 40 iterations: ~0.1 s per tick at N = 20, which a real-time loop turned into a stall), and the
-            # chord below solves a reachable goal near the fold with the least-squares fallback anyway
-            local_T = self.arm.forward_local(legs, guess=guess, fallback=False, max_iter=self.QUICK_ITER)
-        except UnreachableLegsError as exc:
-            bad = np.zeros(self.arm.N, dtype=bool)
-            bad[np.asarray(exc.segments) - 1] = True
-            legs, T_bad, short = self._along_chord(self.legs, legs, bad)
-            guess = guess.copy()
-            guess[bad] = T_bad
-            local_T = self.arm.forward_local(legs, guess=guess)
+        goal = legs
+        # a segment stopped short last step that heads for the same goal again (no new command: a held or stale
+        # set-point, the ticks a late callback catches up) stops where it stopped: not solved again (a blocked
+        # step costs ~8 ms at N = 20, and a loop catching up on them starved every other node of the process)
+        again = np.zeros(self.arm.N, dtype=bool)
+        if self._blocked_goal is not None:
+            again = np.all(goal == self._blocked_goal, axis=1)
+            legs = np.where(again[:, None], self.legs, goal)
+        local_T, ok = self._quick_solve(legs, guess)
+        short = again.copy()
+        if not ok.all():
+            # legs with no pose from either warm start: the structure stops them on the way (the chord); its
+            # poses are solved for the legs it stops at
+            legs, local_T[~ok], short_now = self._along_chord(self.legs, legs, ~ok)
+            short |= short_now
+        if short.any():
             rep = rep._replace(blocked=short)
+            self._blocked_goal = np.where(short[:, None], goal, np.nan)
+        else:
+            self._blocked_goal = None
         self._store(legs, local_T)
         return rep
+
+    def _quick_solve(self, legs, guess=None):
+        """The real-time step's solve: lock-step's warm starts with quick Newton (:data:`QUICK_ITER` iterations,
+        a line search of :data:`~octo_ros.kinematics.forward.QUICK_HALVINGS`, no least squares), each segment
+        from the first that gives it a pose: the extrapolated motion, then the last poses (or ``guess`` alone);
+        kept on the pose the motion continues to (:meth:`_nearest`), as in lock-step.
+
+        Legs with no pose cost Newton its whole line search at every iteration: 40 iterations of 30 halvings
+        were ~0.1 s a tick at N = 20 (a stall in a real-time loop), 10 of 30 still 10 ms, 10 of 8 2.5 ms. Where
+        lock-step's solve finds a pose so does this one, the same pose (checked step by step on the five
+        trajectories at 10 and 20 ms from paper: only the first step of fetch at 20 ms needs the last poses, in
+        both). Before, a segment the extrapolation misled went to the chord at once, which near the fold stopped
+        it short of reachable legs (fetch in real time from its third tick).
+
+        :param legs: (N, 6) m.  :param guess: (N, 4, 4) the one warm start, or None (the two above).
+        :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
+        """
+        arm = self.arm
+        predicted = self.history.guess() if guess is None else guess
+        local_T = predicted.copy()
+        todo = np.ones(arm.N, dtype=bool)
+        for start in ((predicted, self.local_T) if guess is None else (guess,)):
+            idx = np.flatnonzero(todo)
+            while len(idx):
+                sub = arm if len(idx) == arm.N else arm.subset(idx)
+                try:
+                    local_T[idx] = sub.forward_local(legs[idx], guess=start[idx], fallback=False,
+                                                     max_iter=self.QUICK_ITER, max_halvings=QUICK_HALVINGS)
+                except UnreachableLegsError as exc:
+                    idx = idx[~np.isin(sub.index, exc.segments)]      # the others from this start
+                    continue
+                todo[idx] = False
+                break
+            if not todo.any():
+                break
+        if guess is None:
+            local_T = self._nearest(legs, local_T, predicted)
+        return local_T, ~todo
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
@@ -148,7 +193,7 @@ class ArmSimulator:
         (none, possibly) along the straight line between them: forward kinematics continued in
         :data:`CHORD_STEPS` substeps, each from the last pose found, so that it keeps the branch; a segment
         stops at its last substep with a pose (the structure stops its legs: at the fold the set of leg lengths
-        with a pose has an edge). Substeps are quick Newton solves (10 iterations, no least squares), the last
+        with a pose has an edge). Substeps are quick Newton solves (10 iterations, a short line search, no least squares), the last
         one (the goal itself) with the least-squares fallback, so a reachable goal near the fold is reached.
 
         :return: (legs (N, 6) with the rows of ``mask`` moved as far as they got, (n, 4, 4) their poses,
@@ -167,7 +212,7 @@ class ArmSimulator:
                 sub = self.arm.subset(idx[a])
                 try:
                     T[a] = sub.forward_local(Q[a] + f * (G[a] - Q[a]), guess=T[a], max_iter=10,
-                                             fallback=k == K)
+                                             fallback=k == K, max_halvings=30 if k == K else QUICK_HALVINGS)
                 except UnreachableLegsError as exc:
                     active[np.isin(self.arm.index[idx], exc.segments)] = False
                     continue
@@ -183,6 +228,7 @@ class ArmSimulator:
         """Forward kinematics of the new legs (warm start ``guess``, default :func:`extrapolate`), then advance
         the clock."""
         arm = self.arm
+        self._blocked_goal = None
         if guess is None:
             predicted = self.history.guess()
             try:

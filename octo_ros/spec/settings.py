@@ -92,6 +92,9 @@ CONTROLLER_SPECS: list[ParamSpec] = [
               "the target, m.", min=1e-9, max=1.0),
     ParamSpec("controller.regulate_timeout", _C.regulate_timeout,
               "Give up regulating to the start point after this long, s.", min=1e-3, max=3600.0),
+    ParamSpec("controller.approach_speed", _C.approach_speed,
+              "Tracking: the largest tip speed of the approach to p_d(0) before the tracking phase (Eq. 17 with "
+              "its speed cut to this; 0 = unlimited), m/s.", min=0.0, max=1e4),
     ParamSpec("controller.nullspace_gain", _C.nullspace_gain,
               "Gain of the null-space task keeping legs inside [l_min + margin, l_max - margin] "
               "(twist resolution; 0 = off), 1/s.", min=0.0, max=1e4),
@@ -382,6 +385,7 @@ def controller_config_from(values: Mapping[str, Any], limits: Optional[LegLimits
         dt=float(_get(values, "dt")),
         start_tolerance=float(_get(values, "controller.start_tolerance")),
         regulate_timeout=float(_get(values, "controller.regulate_timeout")),
+        approach_speed=float(_get(values, "controller.approach_speed")),
         limits=limits,
         nullspace_gain=float(_get(values, "controller.nullspace_gain")),
         fold_gain=float(_get(values, "controller.fold_gain")),
