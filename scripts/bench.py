@@ -144,6 +144,7 @@ def bench_control(repeat):
         "targets_ms": {"controller_step": 0.2, "simulated_step": 1.0, "constrained_step_20": 0.3,
                        "constrained_step_1000": 5.0},
         **bench_segment_fk(repeat),
+        **bench_blocked_step(max(5, repeat // 20)),
         "constrained": [bench_constrained_step(n, v_max, repeat if n <= 100 else max(20, repeat // 10))
                         for n in (20, 1000) for v_max in (10.0, 0.1 if n == 20 else 0.05)],
         "constrained_run": bench_constrained_run(),
@@ -207,6 +208,37 @@ def bench_constrained_step(n, v_max, repeat, warmup=200):
         sim.step_command()
     return {"segments": n, "v_max": v_max, "controller_step_ms": 1e3 * float(np.median(times)),
             "saturated_share": saturated / repeat, "infeasible_share": infeasible / repeat}
+
+
+def bench_blocked_step(repeat, segments=20, dt=0.02):
+    """The real-time simulator step (``ArmSimulator.step_command(blocked="shorten")``) when two segments' legs have
+    no pose (every leg of segments 1 and 2 commanded to half its home length): the first such step (both quick
+    warm starts fail, the chord stops the legs short) and the next ones toward the same goal (not solved again).
+
+    :return: dict(blocked_step_ms, blocked_again_step_ms), medians.
+    """
+    arm = bench_arm(segments)
+    home = arm.home_legs()
+    goal = home.copy()
+    goal[:2] *= 0.5
+
+    def fresh():
+        sim = ArmSimulator(arm, dt)
+        sim.command(dt, goal, (goal - home) / dt)
+        return sim
+
+    first, again = [], []
+    for _ in range(repeat):
+        sim = fresh()
+        t0 = time.perf_counter()
+        rep = sim.step_command(blocked="shorten")
+        first.append(time.perf_counter() - t0)
+        if not rep.blocked[:2].all():
+            raise RuntimeError("the blocked-step benchmark's goal has a pose: it no longer measures a blocked step")
+        t0 = time.perf_counter()
+        sim.step_command(blocked="shorten")
+        again.append(time.perf_counter() - t0)
+    return {"blocked_step_ms": 1e3 * float(np.median(first)), "blocked_again_step_ms": 1e3 * float(np.median(again))}
 
 
 def bench_segment_fk(repeat, steps=1500):
@@ -465,6 +497,9 @@ def print_tables(res, out):
                   f"(Proprioception) {1e3 * c['segment_proprioception_ms']:.0f} us; Newton iterations "
                   f"per segment solve {it['constant_acceleration']:.2f} from the constant-acceleration guess, "
                   f"{it['constant_velocity']:.2f} from the constant-velocity one\n")
+        if "blocked_step_ms" in c:
+            out.write(f"real-time simulator step with two segments' legs without a pose: {c['blocked_step_ms']:.2f} ms "
+                      f"the first time, {c['blocked_again_step_ms']:.2f} ms again toward the same goal\n")
         for r in c.get("constrained", []):
             target = 0.3 if r["segments"] <= 20 else 5.0
             out.write(f"controller step with the limits as constraints, N = {r['segments']}, "

@@ -227,6 +227,42 @@ def test_legs_with_no_pose_raise_or_stop_short_along_the_chord():
     np.testing.assert_allclose(arm.leg_lengths(sim.local_T), sim.legs, atol=1e-9)   # the legs have that pose
 
 
+def test_a_segment_blocked_at_the_same_goal_again_stays_where_it_stopped_without_a_solve(monkeypatch):
+    """Real time: the segment the structure stopped short heads for the same goal at the next tick (no new
+    command): it stays where it stopped, reported blocked, and is not solved again (only the others are, from
+    where they are); a new goal with a pose moves it on."""
+    arm = ArmModel.from_preset("paper", segments=3)
+    dt = 0.01
+    sim = ArmSimulator(arm, dt)
+    Q = sim.legs.copy()
+    T = arm.home_local_T()
+    T[:, 2, 3] *= 1.01
+    goal = arm.leg_lengths(T)
+    goal[1, 0] = 3.0 * Q[1, 0]                       # segment 2: no pose has this leg
+    sim.command(dt, goal, (goal - Q) / dt)
+    assert sim.step_command(blocked="shorten").blocked.tolist() == [False, True, False]
+    stopped_legs, stopped_T = sim.legs[1].copy(), sim.local_T[1].copy()
+    solved = []
+    real = ArmModel.forward_local
+
+    def counted(model, legs, *args, **kwargs):
+        solved.append(np.asarray(legs).copy())
+        return real(model, legs, *args, **kwargs)
+
+    monkeypatch.setattr(ArmModel, "forward_local", counted)
+    rep = sim.step_command(blocked="shorten")        # the command is stale now: the same set-points again
+    assert rep.blocked.tolist() == [False, True, False]
+    assert np.array_equal(sim.legs[1], stopped_legs) and np.array_equal(sim.local_T[1], stopped_T)
+    assert len(solved) == 1 and np.array_equal(solved[0][1], stopped_legs)   # one solve, it from where it is
+    T2 = sim.local_T.copy()
+    T2[1, 0, 3] += 1e-4                               # a reachable goal for segment 2
+    goal2 = arm.leg_lengths(T2)
+    sim.command(3 * dt, goal2, np.zeros_like(goal2))
+    rep = sim.step_command(blocked="shorten")
+    assert not rep.blocked.any()
+    np.testing.assert_allclose(sim.legs, goal2, atol=1e-12)
+
+
 def test_shorten_equals_raise_when_every_goal_has_a_pose():
     arm = ArmModel.from_preset("paper", segments=4)
     a, b = ArmSimulator(arm, 0.01), ArmSimulator(arm, 0.01)

@@ -248,3 +248,19 @@ def test_realtime_graph_tracks_at_20_ms_within_its_bound(layout):
     assert 0.9 <= rt["sim_per_wall"] <= 1.05, rt
     assert rt["command_age_p50_ms"] is not None and rt["command_age_max_ms"] >= rt["command_age_p50_ms"]
     assert sm["error_bound_m"] == s.controller_config.error_bound
+
+
+def test_realtime_fetch_from_the_paper_home_converges_at_20_ms():
+    """The issue's arm in real time (N = 20, paper, fetch, tracking, T = 5 s, dt = 20 ms, one process): fetch
+    starts 7.1 m from the tip, where it used to fail (a stall at the first pass through the graph, then legs with
+    no pose and 1.9 m rms). Now the arm waits for its first commands at rest, the approach is capped at
+    approach_speed: the run converges with no step leaving legs without a pose (0.05-0.14 mm on an idle machine;
+    the bound here is what a loaded machine still guarantees)."""
+    s = settings_from_args(build_parser("t", "").parse_args(
+        ["--trajectory", "fetch", "--dt", "0.02", "--controller", "tracking", "--duration", "5", "--no-output"]))
+    res = run_graph(s, GraphOptions(realtime=True, quiet=True))
+    sm = res.summary
+    assert res.converged, res.stop_reason
+    assert np.all(np.isfinite(res.tip))
+    assert sm["rmse_time_m"] <= 0.010, sm["rmse_time_m"]
+    assert sm["realtime"]["unreachable_steps"] == 0

@@ -296,10 +296,11 @@ def _diag_listener(node, reports):
 
 
 def test_realtime_simulator_holds_segments_without_commands(ros_context):
-    """Real time: no controller, so every segment's command is missing: held still and reported."""
+    """Real time: no controller, so every segment's command is missing: the clock waits at state 0 for the
+    first commands (realtime_start_wait), then runs without them; the segments are held still and reported."""
     # N = 3 of the 5 m arm: home legs of 1.85 m, so l_max is raised above them
     params = {"arm.segments": 3, "limits.l_max": 2.0, "realtime": True, "dt": 0.01, "autostart": False,
-              "trajectory": "reach"}
+              "trajectory": "reach", "realtime_start_wait": 0.5}
     sim = SimulatorNode(context=ros_context, namespace="/octo",
                         parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     io = Node("io", context=ros_context)
@@ -310,7 +311,10 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
     ex.add_node(io)
     try:
         legs0 = sim.sim.legs.copy()
+        t0 = time.monotonic()
         sim.start()
+        assert spin_until(ex, lambda: sim.sim.k >= 1)
+        assert time.monotonic() - t0 >= 0.5              # no clock before the first commands, for the wait
         assert spin_until(ex, lambda: sim.sim.k >= 10)
         assert spin_until(ex, lambda: any(lvl == b"\x01" or lvl == 1 for _, lvl, _, _ in reports))
         warn = [r for r in reports if r[1] in (b"\x01", 1)][0]

@@ -116,7 +116,8 @@ def test_a_tight_speed_limit_is_tracked_within_the_bound():
     feasible, the legs saturate and never break the limit (the actuators never clamp), and the tip follows p_d(t)
     as closely as without the limit (2x its rms at most)."""
     values = settings.defaults()
-    values.update({"controller.mode": "tracking", "controller.duration": 2.5})
+    # the approach to the start unlimited (Eq. 17 as it is): its K |E| is what the tight legs cannot give
+    values.update({"controller.mode": "tracking", "controller.duration": 2.5, "controller.approach_speed": 0.0})
     arm = settings.arm_from(values)
 
     def tracked(v_max):

@@ -128,7 +128,8 @@ def test_the_warm_start_is_per_controller_cleared_by_reset_and_repeatable():
     reset one repeats its first run exactly (reset clears the warm set)."""
     arm = ArmModel.from_preset("paper", 20)
     lim = LegLimits.for_arm(arm, v_max=0.5)
-    cfg = ControllerConfig(mode="tracking", dt=DT, duration=2.5, limits=lim)
+    # the approach to the start unlimited: its steps are the saturated ones the warm start is taken on
+    cfg = ControllerConfig(mode="tracking", dt=DT, duration=2.5, limits=lim, approach_speed=0.0)
     a = ArmController(arm, get_trajectory("ellipse"), cfg)
     b = ArmController(arm, get_trajectory("ellipse"), cfg)
     first, warm = _run(a, arm, lim, 120)

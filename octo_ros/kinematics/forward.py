@@ -36,7 +36,7 @@ class UnreachableLegsError(ValueError):
 
     def __str__(self):
         # written when first shown: a real-time step that meets legs with no pose raises and catches this several
-        # times a tick, and formatting the arrays cost 0.2 ms each time
+        # times a tick, and nobody reads most of them (formatting two arrays per segment each time added up)
         if self._message is None:
             self._message = self._text()
         return self._message

@@ -20,7 +20,12 @@ Timing modes:
   ``resend_period`` wall seconds (start-up discovery, a lost message) it publishes state k again; every
   node answers a repeated stamp with its cached answer.
 - **real-time** (``realtime: true``): it steps on a timer at 1/dt; a segment whose newest command is older
-  than ``max_command_age`` (sim s) is held still and reported on /diagnostics.
+  than ``max_command_age`` (sim s) is held still and reported on /diagnostics. The clock starts once every
+  segment has its first command, the controller's answer to state 0 (the arm waits for it at rest, state 0
+  published again every ``first_resend_period``), or after ``realtime_start_wait`` wall s without it (a
+  warning naming the silent segments): the first pass through a graph just built takes one or two ticks of 20 ms
+  (19 and 39 ms, N = 20, one process), during which the arm used to move on the first command's later points while
+  the controller's first answer came late.
 
 A segment without a command (lock-step): once the run has started (every segment commanded once), a
 segment whose command for the current state has not come ``command_timeout`` wall s after the state was

@@ -125,7 +125,7 @@ class ArmSimulator:
         goal = legs
         # a segment stopped short last step that heads for the same goal again (no new command: a held or stale
         # set-point, the ticks a late callback catches up) stops where it stopped: not solved again (a blocked
-        # step costs ~8 ms at N = 20, and a loop catching up on them starved every other node of the process)
+        # step costs several ms, scripts/bench.py, and a loop catching up on them starved the other nodes)
         again = np.zeros(self.arm.N, dtype=bool)
         if self._blocked_goal is not None:
             again = np.all(goal == self._blocked_goal, axis=1)
@@ -151,12 +151,12 @@ class ArmSimulator:
         from the first that gives it a pose: the extrapolated motion, then the last poses (or ``guess`` alone);
         kept on the pose the motion continues to (:meth:`_nearest`), as in lock-step.
 
-        Legs with no pose cost Newton its whole line search at every iteration: 40 iterations of 30 halvings
-        were ~0.1 s a tick at N = 20 (a stall in a real-time loop), 10 of 30 still 10 ms, 10 of 8 2.5 ms. Where
-        lock-step's solve finds a pose so does this one, the same pose (checked step by step on the five
-        trajectories at 10 and 20 ms from paper: only the first step of fetch at 20 ms needs the last poses, in
-        both). Before, a segment the extrapolation misled went to the chord at once, which near the fold stopped
-        it short of reachable legs (fetch in real time from its third tick).
+        Legs with no pose cost Newton its whole line search at every iteration (40 iterations of 30 halvings
+        were ~0.1 s a tick at N = 20, a stall in a real-time loop), hence the short one. On the five trajectories
+        from paper at 10 and 20 ms, lock-step's first solve fails only at the first step of fetch at 20 ms, where
+        both take the last poses (``test_actuator.py``: the real-time step stays on lock-step's poses there).
+        Before, a segment the extrapolation misled went to the chord at once, which near the fold could stop it
+        short of reachable legs.
 
         :param legs: (N, 6) m.  :param guess: (N, 4, 4) the one warm start, or None (the two above).
         :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
@@ -193,8 +193,9 @@ class ArmSimulator:
         (none, possibly) along the straight line between them: forward kinematics continued in
         :data:`CHORD_STEPS` substeps, each from the last pose found, so that it keeps the branch; a segment
         stops at its last substep with a pose (the structure stops its legs: at the fold the set of leg lengths
-        with a pose has an edge). Substeps are quick Newton solves (10 iterations, a short line search, no least squares), the last
-        one (the goal itself) with the least-squares fallback, so a reachable goal near the fold is reached.
+        with a pose has an edge). Substeps are quick Newton solves (10 iterations, a short line search, no least
+        squares), the last one (the goal itself) with the least-squares fallback, so a reachable goal near the fold
+        is reached.
 
         :return: (legs (N, 6) with the rows of ``mask`` moved as far as they got, (n, 4, 4) their poses,
             (N,) bool segments stopped short of ``legs_to``).
