@@ -119,7 +119,7 @@ def bench_kinematics(repeat):
 
 def bench_control(repeat):
     arm = ArmModel.from_preset("paper", segments=20)
-    cfg = ControllerConfig(mode="tracking", dt=1e-3)
+    cfg = ControllerConfig(mode="tracking", dt=1e-3, approach_speed=0.0)   # as the README's figures were measured
     ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
     sim = ArmSimulator(arm, cfg.dt, limits=cfg.limits)
     # move off home first, so the timed steps are typical ones
@@ -160,7 +160,9 @@ def bench_constrained_run(n=20, v_max=0.5, duration=2.5):
     """
     arm = bench_arm(n)
     lim = LegLimits.for_arm(arm, v_max=v_max)
-    cfg = ControllerConfig(mode="tracking", dt=1e-3, duration=duration, limits=lim)
+    # the approach to the start unlimited (approach_speed 0), as the figures in the README were measured: its
+    # steps are the infeasible ones of the run
+    cfg = ControllerConfig(mode="tracking", dt=1e-3, duration=duration, limits=lim, approach_speed=0.0)
     ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
     sim = ArmSimulator(arm, cfg.dt, limits=lim)
     groups = {"free": [], "saturated": [], "infeasible": [], "saturated_warm": []}
@@ -190,7 +192,7 @@ def bench_constrained_step(n, v_max, repeat, warmup=200):
     """
     arm = bench_arm(n)
     lim = LegLimits.for_arm(arm, v_max=v_max)
-    cfg = ControllerConfig(mode="tracking", dt=1e-3, limits=lim)
+    cfg = ControllerConfig(mode="tracking", dt=1e-3, limits=lim, approach_speed=0.0)   # as bench_constrained_run
     ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
     sim = ArmSimulator(arm, cfg.dt, limits=lim)
     for _ in range(warmup):

@@ -278,17 +278,20 @@ def test_shorten_equals_raise_when_every_goal_has_a_pose():
         np.testing.assert_array_equal(a.local_T, b.local_T)
 
 
-def test_the_real_time_step_finds_the_poses_lock_step_finds_on_the_violent_start_of_fetch():
-    """fetch from the paper home at dt = 20 ms starts 7 m from its first waypoint: in its first step the
-    extrapolated motion misleads Newton for segment 6, and lock-step solves it from the last poses. The real-time
-    step ("shorten") takes the same warm starts, quick: it stays on lock-step's poses through the start (before, the
-    chord stopped six segments short of reachable set-points from the third tick), and no segment is blocked."""
+@pytest.mark.parametrize("name", ["line", "ellipse", "sinusoid", "reach", "fetch"])
+def test_the_real_time_step_keeps_the_poses_lock_step_finds(name):
+    """Given the same commands, the real-time step ("shorten": lock-step's warm starts, quick) gives lock-step's
+    poses, to 1e-9 m, at every step of the five trajectories from the paper home at dt = 20 ms, approach included
+    (at the first step of fetch the extrapolated motion misleads Newton for segment 6 and both take the last poses),
+    and no segment is blocked."""
     arm = ArmModel.from_preset("paper", segments=20)
     dt = 0.02
-    ctrl = ArmController(arm, get_trajectory("fetch"), ControllerConfig(mode="tracking", dt=dt, duration=5.0))
+    ctrl = ArmController(arm, get_trajectory(name), ControllerConfig(mode="tracking", dt=dt, duration=5.0))
     lock, quick = ArmSimulator(arm, dt, limits=ctrl.config.limits), ArmSimulator(arm, dt, limits=ctrl.config.limits)
-    for _ in range(40):
+    for _ in range(400):
         out = ctrl.step(lock.t, lock.G_T[-1], lock.local_T)
+        if out.done or out.stopped:
+            break
         for s in (lock, quick):
             s.command(s.t + dt, out.leg_setpoints, out.leg_rates)
         lock.step_command()
@@ -296,6 +299,7 @@ def test_the_real_time_step_finds_the_poses_lock_step_finds_on_the_violent_start
         assert not rep.blocked.any()
         assert np.abs(quick.local_T - lock.local_T).max() < 1e-9
         assert np.array_equal(quick.legs, lock.legs)
+    assert out.done
 
 
 def test_a_late_command_runs_late_on_its_set_points_within_v_max(arm):

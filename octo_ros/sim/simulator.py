@@ -154,7 +154,7 @@ class ArmSimulator:
         Legs with no pose cost Newton its whole line search at every iteration (40 iterations of 30 halvings
         were ~0.1 s a tick at N = 20, a stall in a real-time loop), hence the short one. On the five trajectories
         from paper at 10 and 20 ms, lock-step's first solve fails only at the first step of fetch at 20 ms, where
-        both take the last poses (``test_actuator.py``: the real-time step stays on lock-step's poses there).
+        both take the last poses (``test_actuator.py``: the real-time step keeps lock-step's poses on the five).
         Before, a segment the extrapolation misled went to the chord at once, which near the fold could stop it
         short of reachable legs.
 
