@@ -677,3 +677,23 @@ def test_recorder_learns_the_segments_from_run_info(ros_context, tmp_path):
     assert [m.transforms[1].transform.translation.z for m in tf] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])
     assert [(t.header.frame_id, t.child_frame_id) for t in tf[0].transforms] == [
         ("world", "base"), ("base", "segment_01"), ("segment_01", "segment_02")]
+
+
+def test_the_collector_counts_the_steps_commanded_for_a_later_tick():
+    """Each controller report says by how many ticks its command acts after its state (delay_ticks); the run
+    record counts the steps with one or more (``realtime.delayed_steps``), once per state."""
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.recording.replay import RunRebuilder
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+
+    s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
+    rb = RunRebuilder(s)
+    for k, d in enumerate([0, 1, 0, 2, 0]):
+        rep = ControllerReport(step=k, delay_ticks=d)
+        msg = diag.array((k + 1) * 10_000_000, diag.status("controller", "controller", diag.OK, "", rep.values()))
+        rb.on_diag(msg)
+        rb.on_diag(msg)                  # the same report again changes nothing
+    assert rb.delayed_steps == 2
+    st = diag.status("controller", "controller", diag.OK, "", ControllerReport(delay_ticks=3).values())
+    assert ControllerReport.parse(diag.values_of(st)).delay_ticks == 3

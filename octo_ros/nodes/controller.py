@@ -232,6 +232,7 @@ class ControllerNode(Node):
         self.realtime = bool(values["realtime"])
         self.latency = LatencyEstimator(self.dt, window=50, quantile=0.5)   # measured ticks, for the report
         self._clock_seen = None                  # real time: (newest /clock ns, steady ns it arrived)
+        self._delay = 0                          # the last step's d (ticks between its state and t_a)
         self.compensator = LatencyCompensator(self.controller, latency=0, horizon=int(values["command_horizon"]))
         self.max_age_ns = int(round(float(values["tip_max_age"]) * 1e9))
         qos = state_qos(int(values["qos_depth"]))
@@ -424,6 +425,7 @@ class ControllerNode(Node):
         will have published when the command gets there. The latency d is recorded
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
+            self._delay = 0
             return ns
         now = self.bypass.newest_tip_ns
         if self._clock_seen is not None and self._clock_seen[0] > 0:
@@ -433,6 +435,7 @@ class ControllerNode(Node):
             now = max(now, stamp + (self._steady.now().nanoseconds - wall))
         d = max(0, (now + self.dt_ns // 10 - ns) // self.dt_ns)
         self.latency.add(ns * 1e-9, (ns + d * self.dt_ns) * 1e-9)
+        self._delay = int(d)
         return ns + d * self.dt_ns
 
     def _hold_setpoints(self, pq):
@@ -795,7 +798,7 @@ class ControllerNode(Node):
             lost_residual_m=float(self.loss.residual), vision_silent=self.vision_silent,
             unreachable=self.unreachable, dt_problem=self.dt_problem,
             latency_ticks=int(self.latency.ticks) if self.latency.samples else -1,
-            feasible=bool(out.feasible), saturated=int(out.saturated))
+            delay_ticks=self._delay, feasible=bool(out.feasible), saturated=int(out.saturated))
         st = diag.status("controller", "controller", level, message, rep.values())
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

@@ -32,6 +32,8 @@ class ControllerReport:
     :ivar dt_problem: the states come at another step than ``dt``, or "".
     :ivar latency_ticks: the command latency d the controller measured, ticks (median of the last 50 states;
         its command acts from t_a = t_k + d dt, the time this report is stamped with); -1: not measured.
+    :ivar delay_ticks: this step's d: its command acts from t_a = t_k + d dt (0 in lock-step). With d >= 1 the
+        ticks in between run on the previous command's later points (its twists applied again).
     :ivar feasible: the step's task was realised within the leg limits (not scaled; ``ControlOutput.feasible``).
     :ivar saturated: legs the step held at a limit while the others did the task (SNS; ``ControlOutput.saturated``).
     """
@@ -57,6 +59,7 @@ class ControllerReport:
     unreachable: bool = False
     dt_problem: str = ""
     latency_ticks: int = -1
+    delay_ticks: int = 0
     feasible: bool = True
     saturated: int = 0
 

@@ -96,6 +96,8 @@ class RunRebuilder:
         self.sim_realtime: dict = {}      # the simulator's newest real-time figures (rt_* of its report)
         self.sim_realtime_ns = -1
         self.latency_p50 = None           # the controller's measured command latency, ticks (its reports)
+        self.delayed_steps = 0            # control steps whose command acts a tick or more after their state
+        self._delay_ns = -1               # the newest state counted in delayed_steps
         self.neighbour_reports: dict = {}  # segment name -> last (level, message)
         self.log = RunLog()
         self.last_pq = None               # the chain last recorded (for the gaps of a bridged segment)
@@ -157,6 +159,9 @@ class RunRebuilder:
                     self._entry(ns)["ctrl"] = rep
                     if rep.latency_ticks >= 0:
                         self.latency_p50 = rep.latency_ticks
+                    if ns > self._delay_ns:       # once per state (a report sent again is not a step)
+                        self._delay_ns = ns
+                        self.delayed_steps += int(rep.delay_ticks > 0)
             elif st.name == "simulator":
                 v = dict(st.values)
                 if "clamped_leg_steps" in v:
@@ -278,5 +283,6 @@ class RunRebuilder:
             # controller's measured latency
             rt = dict(self.sim_realtime)      # sim_per_wall as the simulator measured it on its own wall clock
             rt["latency_ticks_p50"] = self.latency_p50
+            rt["delayed_steps"] = self.delayed_steps
             res.summary["realtime"] = rt
         return res
