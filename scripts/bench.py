@@ -557,7 +557,7 @@ def print_tables(res, out):
                     age = "/".join(f(r.get(k), ".3g") for k in ("command_age_p50_ms", "command_age_p99_ms",
                                                                 "command_age_max_ms"))
                     rt_only = mode != "lockstep"
-                    out.write(f"{key:>14} {mode:>10} {f(r.get('rmse_mm'), '9.3f'):>9} "
+                    out.write(f"{key:>14} {mode:>10} {f(r.get('rmse_mm'), '9.4g'):>9} "
                               f"{f(r.get('max_error_mm'), '8.1f'):>8} {f(r.get('waypoints'), 'd'):>3} "
                               f"{100 * (r.get('late_share') or 0) if rt_only else 0:7.2f} "
                               f"{r.get('skipped_ticks', 0):>7} {age if rt_only else '':>20} "
