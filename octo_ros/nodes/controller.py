@@ -420,9 +420,9 @@ class ControllerNode(Node):
         """The tick the command answering the state ``ns`` will act from, t_a = t_k + d dt.
 
         Lock-step: ``ns`` itself (the simulator waits for the command). Real time: the simulator's time now,
-        extrapolated on the wall clock from its newest /clock after t = 0 (or tip pose) and when that arrived, plus a tenth
-        of a tick for the command's way to the simulator, rounded down to a tick: the state the simulator
-        will have published when the command gets there. The latency d is recorded
+        extrapolated on the wall clock from its newest /clock after t = 0 (or tip pose) and when that arrived,
+        plus a tenth of a tick for the command's way to the simulator, rounded down to a tick: the state the
+        simulator will have published when the command gets there. The latency d is recorded
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
             self._delay = 0
