@@ -329,3 +329,23 @@ def test_fault_summary_names_who_detected_it_when_it_resumed_and_the_errors():
                                                                    ("controller", 1.2)]
     assert row["ended_s"] == 2.0 and row["resumed_s"] == 2.2
     assert row["tip_error_during_mm"] == 2.0 and row["tip_error_after_mm"] == 0.1
+
+
+def test_the_real_time_clock_starts_on_every_first_command_or_after_the_wait():
+    """The arm waits at rest for its first commands: state 0 is sent again while some segment is silent; the
+    clock starts once every segment has a command (the same segment twice is one), or at the end of the wait
+    with the silent ones named; a wait of 0 starts at once, a negative one is refused."""
+    from octo_ros.policy import FirstCommands
+
+    first = FirstCommands(3, 2.0, start_ns=1_000)
+    assert first.due(1_000 + 10**9) == "resend"
+    assert not first.offer(0) and not first.offer(0) and not first.offer(2)
+    assert first.missing().tolist() == [1]
+    assert first.offer(1) and first.complete and first.due(1_000) == "start"
+    late = FirstCommands(3, 2.0, start_ns=0)
+    late.offer(1)
+    assert late.due(2 * 10**9 - 1) == "resend" and late.due(2 * 10**9) == "start"
+    assert late.missing().tolist() == [0, 2] and late.waited_s(5 * 10**8) == 0.5
+    assert FirstCommands(3, 0.0, start_ns=0).due(0) == "start"
+    with pytest.raises(ValueError, match="first commands must be >= 0 s"):
+        FirstCommands(3, -1.0, start_ns=0)

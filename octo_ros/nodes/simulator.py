@@ -77,7 +77,7 @@ from visualization_msgs.msg import MarkerArray
 
 from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.quaternion import matrix_pq
-from octo_ros.policy import CommandOwnership, Condition, LockStepBarrier, resolve_node_name
+from octo_ros.policy import CommandOwnership, Condition, FirstCommands, LockStepBarrier, resolve_node_name
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, ns_to_time
 from octo_ros.ros.executor import node_main
@@ -230,7 +230,7 @@ class SimulatorNode(Node):
         self._held_prev = ()
         self.rt = RealTimeStats(N, self.dt)           # real time: ticks, late ticks, command ages
         self._schedule = None                         # real time: the wall-clock tick schedule
-        self._first_wait = None                       # real time: (wall ns, wait ns) waiting for the first commands
+        self._first_wait = None                       # real time: policy.FirstCommands while the clock waits
         self._first_timer = None
         self._rt_wall0 = None
         self._held_cond = Condition()                 # real time: segments stale or never commanded
@@ -331,41 +331,40 @@ class SimulatorNode(Node):
         self.get_logger().info(f"starting at t = {self.sim.t:g} s")
         self.publish_state()
         if self.realtime:
-            wait = float(self.values["realtime_start_wait"])
-            if wait <= 0:
+            # the arm waits at rest for its first commands, and its clock starts then (policy.FirstCommands)
+            first = FirstCommands(self.arm.N, float(self.values["realtime_start_wait"]),
+                                  self._steady.now().nanoseconds)
+            if first.due(first.start_ns) == "start":
                 self._run_clock()
                 return
-            # the first pass of a graph just built (first deliveries and first solves of 23 nodes) takes several
-            # ticks: the arm waits for its first command at rest, and its clock starts then (_run_clock), instead
-            # of holding through those ticks while the controller's first answers fall behind the arm
-            self._first_wait = (self._steady.now().nanoseconds, int(wait * 1e9))
+            self._first_wait = first
             self._first_timer = self.create_timer(float(self.values["first_resend_period"]), self._wait_first,
                                                   clock=self._steady)
 
     def _wait_first(self):
         """Real time, before the clock runs: publish state 0 again (links matched late), or start without the
         segments still silent once ``realtime_start_wait`` has passed."""
-        if self._first_wait is None:
+        first = self._first_wait
+        if first is None:
             return
-        since, wait = self._first_wait
-        waited = self._steady.now().nanoseconds - since
-        if waited < wait:
+        now = self._steady.now().nanoseconds
+        if first.due(now) == "resend":
             self.publish_state(resend=True)
             return
-        missing = [segment_name(i + 1) for i in range(self.arm.N) if i not in self._pending]
-        self.get_logger().warning(f"no first command from {_shown(missing)} after {waited * 1e-9:.2f} s: the real-time "
-                                  "clock starts without them")
+        missing = [segment_name(i + 1) for i in first.missing()]
+        self.get_logger().warning(f"no first command from {_shown(missing)} after {first.waited_s(now):.2f} s: the "
+                                  "real-time clock starts without them")
         self._run_clock()
 
     def _run_clock(self):
         """Start the real-time schedule: tick 0, the state published, is now."""
-        if self._first_wait is not None:
-            since = self._first_wait[0]
+        first = self._first_wait
+        if first is not None:
             self._first_wait = None
             self.destroy_timer(self._first_timer)
             self._first_timer = None
-            self.get_logger().info(f"first commands after {(self._steady.now().nanoseconds - since) * 1e-6:.0f} ms: "
-                                   "the real-time clock starts")
+            self.get_logger().info(f"first commands after {1e3 * first.waited_s(self._steady.now().nanoseconds):.0f} "
+                                   "ms: the real-time clock starts")
         now = self._steady.now().nanoseconds
         self._schedule = TickSchedule(self.dt, now)
         self._rt_wall0 = now
@@ -509,7 +508,7 @@ class SimulatorNode(Node):
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
-            if self._first_wait is not None and len(self._pending) == self.arm.N:
+            if self._first_wait is not None and self._first_wait.offer(i - 1):
                 self._run_clock()       # every segment has its first command: the arm's clock starts
             return
         if not self.started:
