@@ -318,7 +318,7 @@ class LatencyCompensator:
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1 set-point, got {horizon!r}")
         self.predictor = StatePredictor(controller.arm, self.dt, controller.config.limits, actuators, legs_after)
-        self._last = None
+        self.reset()
 
     def reset(self):
         """Forget the commands in flight (the controller's own progress is reset by controller.reset())."""

@@ -161,27 +161,17 @@ class ArmSimulator:
         :param legs: (N, 6) m.  :param guess: (N, 4, 4) the one warm start, or None (the two above).
         :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
         """
-        arm = self.arm
+        quick = dict(fallback=False, max_iter=self.QUICK_ITER, max_halvings=QUICK_HALVINGS)
         predicted = self.history.guess() if guess is None else guess
-        local_T = predicted.copy()
-        todo = np.ones(arm.N, dtype=bool)
-        for start in ((predicted, self.local_T) if guess is None else (guess,)):
-            idx = np.flatnonzero(todo)
-            while len(idx):
-                sub = arm if len(idx) == arm.N else arm.subset(idx)
-                try:
-                    local_T[idx] = sub.forward_local(legs[idx], guess=start[idx], fallback=False,
-                                                     max_iter=self.QUICK_ITER, max_halvings=QUICK_HALVINGS)
-                except UnreachableLegsError as exc:
-                    idx = idx[~np.isin(sub.index, exc.segments)]      # the others from this start
-                    continue
-                todo[idx] = False
-                break
-            if not todo.any():
-                break
+        local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
+        if guess is None and not ok.all():
+            idx = np.flatnonzero(~ok)                                  # these from their last poses
+            T, got = _solve_where(self.arm.subset(idx), legs[idx], self.local_T[idx], **quick)
+            local_T[idx[got]] = T[got]
+            ok[idx[got]] = True
         if guess is None:
             local_T = self._nearest(legs, local_T, predicted)
-        return local_T, ~todo
+        return local_T, ok
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
@@ -385,17 +375,19 @@ def _warm_starts(model, legs, history, idx, predicted):
             yield _pinv_step(model, start, legs, rcond)
 
 
-def _solve_where(model, legs, guess):
+def _solve_where(model, legs, guess, **solve):
     """Forward kinematics of some segments from ``guess``, those without a pose from there left out.
 
+    :param solve: options of :meth:`~octo_ros.kinematics.ArmModel.forward_local` (e.g. a quick test's).
     :return: ((n, 4, 4) poses, (n,) bool solved); the rows not solved hold the guess.
     """
     T = np.array(guess, dtype=float, copy=True)
     ok = np.ones(len(legs), dtype=bool)
     while np.any(ok):
         i = np.flatnonzero(ok)
+        sub = model if len(i) == len(legs) else model.subset(i)
         try:
-            T[i] = model.subset(i).forward_local(legs[i], guess=guess[i])
+            T[i] = sub.forward_local(legs[i], guess=guess[i], **solve)
             break
         except UnreachableLegsError as exc:
             ok &= ~np.isin(model.index, exc.segments)
