@@ -60,6 +60,8 @@ class UnreachableLegsError(ValueError):
 
 #: line-search halvings of a quick test (:func:`solve_forward` ``max_halvings``): a step of 1/256 of Newton's
 QUICK_HALVINGS = 8
+#: Newton iterations of a quick solve (the real-time solves of the simulator and of a segment node)
+QUICK_ITER = 10
 
 
 def _step_limits(xi, h):

@@ -49,7 +49,7 @@ from octo_ros.launch.worker import serve
 from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
 from octo_ros.recording.recorder import add_recorder, run_info_dict
-from octo_ros.ros.executor import StopFlag, make_executor, quiet_gc
+from octo_ros.ros.executor import StopFlag, make_executor, prime_log_callers, quiet_gc
 
 __all__ = ["run_graph"]
 
@@ -150,6 +150,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                run_info=run_info_dict(settings, graph=graph_info))
             bag.wait_until_ready(timeout=options.discovery_timeout)
         quiet_gc()                  # the graph is up: what was built until now is never collected again
+        prime_log_callers()
         if sim is not None:
             sim.start()
             supervisor = InProcessSupervisor({n.get_name(): n for n in made}, executor, params, options, context,

@@ -204,7 +204,7 @@ class SegmentNode(Node):
             self._stamps.newest["joint"] = ns
             self._nb_ns = {j: -1 for j in self._neighbours}
         try:
-            T = self.proprioception.solve(legs)
+            T = self.proprioception.solve(legs, ns)
         except (UnreachableLegsError, ValueError) as exc:
             if previous is None:
                 self._stamps.forget("joint")
@@ -212,7 +212,7 @@ class SegmentNode(Node):
                 self._stamps.newest["joint"] = previous
             self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
-        self.proprioception.push(T, legs)   # the first state counts as unmoved before it, as ArmSimulator.reset
+        self.proprioception.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
         if self._memory is not None:
             try:
                 self._memory.update(ns * 1e-9, T)

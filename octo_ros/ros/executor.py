@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import inspect
 import signal
 import sys
 import threading
@@ -16,7 +17,8 @@ from rclpy.utilities import remove_ros_args
 
 from octo_ros.ros.names import EXECUTORS
 
-__all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "quiet_gc", "StopFlag", "node_main"]
+__all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "quiet_gc", "prime_log_callers", "StopFlag",
+           "node_main"]
 
 
 
@@ -51,6 +53,18 @@ def quiet_gc() -> None:
     """
     gc.collect()
     gc.freeze()
+
+
+def prime_log_callers() -> None:
+    """Pay once, before the loop runs, what rclpy's logger pays at its first call in a process.
+
+    rclpy's logger names its caller through ``inspect.getframeinfo``, whose first call maps every module loaded
+    to its file (``inspect.getmodule``): 33 ms with the ~1400 modules of a graph process on the 2-core machine.
+    The first warning of a real-time run (a condition that starts) stalled the simulator's process for three
+    ticks of 10 ms, and the late commands that followed set off more. Later calls cost ~0.05 ms. Call it once a
+    process has built its nodes, with :func:`quiet_gc`.
+    """
+    inspect.getframeinfo(sys._getframe())
 
 
 def default_use_sim_time(node) -> None:
@@ -126,6 +140,7 @@ def node_main(factory, args=None, prog="node", description=""):
             for node in nodes:
                 executor.add_node(node)
             quiet_gc()
+            prime_log_callers()
             # EventsExecutor.spin() of rclpy 7.1.6 busy-loops without running callbacks and ignores
             # signals (measured); spin_once in a loop works with both executors
             while context.ok() and not stop.flag:

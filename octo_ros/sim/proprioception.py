@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, UnreachableLegsError
 from octo_ros.kinematics.forward_single import solve_forward_single
 
-from .warm_start import _extrapolate_one
+from .warm_start import _extrapolate_one, extrapolate_timed
 
 __all__ = ["PoseMemory", "Proprioception"]
 
@@ -45,6 +45,7 @@ class Proprioception:
     def reset(self):
         """Forget the motion: the next solve starts from the home pose, as at t = 0."""
         self.T = self.T_prev = self.T_prev2 = None
+        self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
 
@@ -54,28 +55,34 @@ class Proprioception:
         (DESIGN.md), takes the one on the side it was on."""
         self._start = np.array(T, dtype=float)
 
-    def guess(self):
-        """(4, 4) the warm start of the next solve: the extrapolated motion, or the home pose at first."""
+    def guess(self, t=None):
+        """(4, 4) the warm start of the next solve: the extrapolated motion (to the stamp ``t`` where the poses
+        kept have stamps: :func:`~.warm_start.extrapolate_timed`), or the home pose at first."""
         if self.T is None:
             return self._home if self._start is None else self._start
-        return _extrapolate_one(self.T_prev2, self.T_prev, self.T)
+        if t is None or self.stamps is None:
+            return _extrapolate_one(self.T_prev2, self.T_prev, self.T)
+        return extrapolate_timed(self.T_prev2, self.T_prev, self.T, self.stamps, t)
 
-    def solve(self, legs):
+    def solve(self, legs, t=None):
         """The local pose of the six leg lengths ``legs`` (not yet kept: see :meth:`push`).
 
         :param legs: (6,) leg lengths, m, finite and > 0.
+        :param t: the state's stamp (as given to :meth:`push`), or None: the warm start is one step on.
         :return: (4, 4) local pose i-1_T_i.
         :raises UnreachableLegsError: no pose reproduces the legs (naming the segment and the shortfall).
         :raises ValueError: legs not finite or not > 0.
         """
         legs = np.asarray(legs, dtype=float)
         if legs.shape != (6,) or not (legs.min() > 0.0 and legs.max() < np.inf):
-            return self.model.forward_local(legs.reshape(1, 6), guess=self.guess()[None])[0]   # its error
-        G = self.guess()
+            return self.model.forward_local(legs.reshape(1, 6), guess=self.guess(t)[None])[0]   # its error
+        G = self.guess(t)
         m = self.model
         fast = solve_forward_single(legs, G[:3, 3], G[:3, :3], self._c, m.alpha, m.A_hat, m.B_hat)
         if fast is None:
             try:
+                if self._irregular(t):
+                    return self._quick(legs, G)
                 return m.forward_local(legs[None], guess=G[None])[0]
             except UnreachableLegsError:
                 if self.T is None or self.legs is None:
@@ -86,6 +93,30 @@ class Proprioception:
         T[:3, 3] = fast[0]
         T[3] = (0.0, 0.0, 0.0, 1.0)
         return T
+
+    def _irregular(self, t):
+        """Whether the state of stamp ``t`` follows the poses kept by another gap than theirs (real time: ticks
+        the simulator stepped unpublished, states this segment missed); False in lock-step."""
+        if t is None or self.stamps is None:
+            return False
+        t2, t1, t0 = self.stamps
+        return t1 > t2 and t - t0 != t0 - t1
+
+    def _quick(self, legs, G):
+        """The solve after an irregular gap, where the fast path failed: quick Newton (as the simulator's real-time
+        step: :data:`~octo_ros.kinematics.forward.QUICK_ITER` iterations, a line search of
+        :data:`~octo_ros.kinematics.forward.QUICK_HALVINGS`, no least squares) from the extrapolated pose ``G``,
+        then from the last pose. The full solve's 40 iterations of 30 halvings and its least squares cost ~40 ms
+        where the legs have no pose from ``G``: on a real-time `reach` at 10 ms such solves took most of the
+        process's time once ticks were skipped, and skipped more.
+
+        :raises UnreachableLegsError: neither start gives a pose (the caller walks the chord).
+        """
+        quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
+        try:
+            return self.model.forward_local(legs[None], guess=G[None], **quick)[0]
+        except UnreachableLegsError:
+            return self.model.forward_local(legs[None], guess=self.T[None], **quick)[0]
 
     def _along_chord(self, legs):
         """The pose of ``legs`` reached from the last pose along the straight line from its legs (the simulator's
@@ -101,16 +132,20 @@ class Proprioception:
         K = self.CHORD_STEPS
         for k in range(1, K + 1):
             target = legs if k == K else L0 + (k / K) * (legs - L0)
-            T = m.forward_local(target[None], guess=T[None], max_iter=10 if k < K else 40, fallback=k == K)[0]
+            T = m.forward_local(target[None], guess=T[None], max_iter=QUICK_ITER if k < K else 40, fallback=k == K,
+                                max_halvings=QUICK_HALVINGS if k < K else 30)[0]
         return T
 
-    def push(self, T, legs=None):
-        """Keep the pose of a new state ((4, 4)) and its legs ((6,), for the chord fallback); the first counts
-        as the two before it (no motion before)."""
+    def push(self, T, legs=None, t=None):
+        """Keep the pose of a new state ((4, 4)), its legs ((6,), for the chord fallback) and its stamp ``t`` (any
+        unit, e.g. ns; None: the states are a step apart); the first counts as the two before it (no motion
+        before)."""
         if self.T is None:
             self.T = self.T_prev = self.T_prev2 = T
+            self.stamps = None if t is None else (t, t, t)
         else:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
+            self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
 
 

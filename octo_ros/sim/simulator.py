@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, UnreachableLegsError
 from octo_ros.kinematics.legs import inverse_jacobian
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -170,13 +170,13 @@ class ArmSimulator:
             local_T[idx[got]] = T[got]
             ok[idx[got]] = True
         if guess is None:
-            local_T = self._nearest(legs, local_T, predicted)
+            local_T = self._nearest(legs, local_T, predicted, quick=quick)
         return local_T, ok
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
     #: Newton iterations of the real-time step's first solve (``blocked="shorten"``) before the chord takes over
-    QUICK_ITER = 10
+    QUICK_ITER = QUICK_ITER
 
     def _along_chord(self, legs_from, legs_to, mask):
         """How far the legs of the segments in ``mask`` get from ``legs_from`` (a pose's) toward ``legs_to``
@@ -300,7 +300,12 @@ class ArmSimulator:
     JUMP_ROTATION = 1e-3
     JUMP_FACTOR = 3.0
 
-    def _nearest(self, legs, local_T, predicted):
+    #: two solves from different warm starts found the same pose when their rotations differ by less than this
+    #: (Frobenius norm) and their positions by less than this times the segment's height: far below a jump's
+    #: 1e-3 (:data:`JUMP_ROTATION`), far above the 1e-12 m the solves converge to
+    SAME_POSE = 1e-6
+
+    def _nearest(self, legs, local_T, predicted, quick=None):
         """Keep each segment on the pose its motion continues to: where the solve jumped to another pose with the
         same legs, the pose nearest to the extrapolated one among the solves from several warm starts.
 
@@ -314,21 +319,35 @@ class ArmSimulator:
         pose whose rotation is nearest to the extrapolated one, if it is at most half as far as the first solve's
         (a solve that was off the extrapolation only because the motion changed finds the same pose again).
 
+        In real time (``quick``: the quick solve's options) the motion changes whenever a command comes late or
+        a segment starts again from a held set-point, and the test above then fires on healthy solves too: there
+        a segment whose solve from its last pose (one quick solve) finds the same pose (:data:`SAME_POSE`) keeps
+        it, and only the others are searched, with quick solves. Lock-step's search, every warm start solved in
+        full, cost 15-170 ms a tick on a real-time `reach` at 10 ms, where the test fired on most ticks of the
+        approach and the overrun fed itself (late commands, a jerkier motion, more tests firing).
+
         :param legs: (N, 6) the new legs, m.  :param local_T: (N, 4, 4) their solved poses.
         :param predicted: (N, 4, 4) the extrapolated poses (the solve's first warm start).
+        :param quick: options of the real-time step's quick solves (:meth:`_quick_solve`), or None (lock-step).
         :return: (N, 4, 4) the poses kept.
         """
         R_g = predicted[:, :3, :3]
         off = np.linalg.norm(local_T[:, :3, :3] - R_g, axis=(1, 2))
         turn = np.linalg.norm(R_g - self.local_T[:, :3, :3], axis=(1, 2))
         idx = np.flatnonzero((off > self.JUMP_ROTATION) & (off > self.JUMP_FACTOR * turn))
+        solve = quick or {}
+        if len(idx) and quick is not None:
+            T, ok = _solve_where(self.arm.subset(idx), legs[idx], self.local_T[idx], **solve)
+            same = ok & (np.linalg.norm(T[:, :3, :3] - local_T[idx, :3, :3], axis=(1, 2)) < self.SAME_POSE) & (
+                np.linalg.norm(T[:, :3, 3] - local_T[idx, :3, 3], axis=1) < self.SAME_POSE * self.arm.home_heights[idx])
+            idx = idx[~same]
         if not len(idx):
             return local_T
         local_T = local_T.copy()
         sub = self.arm.subset(idx)
         best = 0.5 * off[idx]        # another pose, not the same one again to round-off
         for guess in _warm_starts(sub, legs[idx], self.history, idx, predicted[idx]):
-            T, ok = _solve_where(sub, legs[idx], guess)
+            T, ok = _solve_where(sub, legs[idx], guess, **solve)
             d = np.where(ok, np.linalg.norm(T[:, :3, :3] - R_g[idx], axis=(1, 2)), np.inf)
             better = d < best
             local_T[idx[better]] = T[better]

@@ -12,7 +12,7 @@ import numpy as np
 from octo_ros.kinematics.legs import leg_geometry_pR
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
-__all__ = ["SMOOTH_RATIO", "extrapolate", "along_motion", "PoseHistory"]
+__all__ = ["SMOOTH_RATIO", "extrapolate", "extrapolate_timed", "along_motion", "PoseHistory"]
 
 #: largest change of the step, relative to the step, for which :func:`extrapolate` predicts with constant
 #: acceleration (above it, constant velocity)
@@ -83,6 +83,34 @@ def _extrapolate_one(T_prev2, T_prev, T):
     out = np.empty((4, 4))
     out[:3, :3] = 1.5 * X - 0.5 * (X @ (X.T @ X))
     out[:3, 3] = p_next
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
+    """The next pose of one segment from its last three, for states not equally spaced in time.
+
+    A segment node's states come a tick apart in lock-step, but in real time the simulator publishes only the
+    newest of the ticks a late callback steps, and a node that falls behind takes the newest state: the next
+    state may be two or three ticks on. :func:`_extrapolate_one` would guess one step ahead there, where the
+    segment moved three (on a real-time `reach` at 10 ms, ~10 % of the solves after such a gap left Newton's
+    fast path, 0.2 % of the others, and their slow solves fed the overrun). Where the gaps differ, the guess
+    is the constant-velocity one over the new gap: p + r (p - p_prev), exp(r log D) R with D = R R_prev^T and
+    r = (t_next - t) / (t - t_prev). Equal gaps (and the first states, counted as unmoved) give
+    :func:`_extrapolate_one` exactly, so lock-step is unchanged.
+
+    :param T_prev2: (4, 4) pose two states ago.  :param T_prev: (4, 4) one state ago.  :param T: (4, 4) current.
+    :param stamps: (t_prev2, t_prev, t) their stamps (any unit, e.g. ns).  :param t_next: the next state's stamp.
+    :return: (4, 4) the predicted pose.
+    """
+    t_prev2, t_prev, t = stamps
+    g0, g1, g2 = t_next - t, t - t_prev, t_prev - t_prev2
+    if g1 <= 0 or g0 <= 0 or (g0 == g1 and g2 in (g1, 0)):
+        return _extrapolate_one(T_prev2, T_prev, T)
+    r = g0 / g1
+    out = np.empty((4, 4))
+    out[:3, :3] = exp_so3(r * log_so3(T[:3, :3] @ T_prev[:3, :3].T)) @ T[:3, :3]
+    out[:3, 3] = T[:3, 3] + r * (T[:3, 3] - T_prev[:3, 3])
     out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
 
