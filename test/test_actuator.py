@@ -324,3 +324,45 @@ def test_a_late_command_runs_late_on_its_set_points_within_v_max(arm):
     nxt, rep = act.advance(7 * DT, legs)
     assert rep.speed_clamped.all()
     assert np.all(np.abs(nxt - legs) <= step * (1 + 1e-9))
+
+
+def test_the_real_time_jump_search_runs_only_where_the_last_pose_disagrees(monkeypatch):
+    """A motion that changes (a late command, a segment started again) sets off the jump test of ArmSimulator.
+    _nearest on every segment: lock-step searches them all (ten warm starts each, in full); the real-time step
+    (quick) first solves them from their last poses and searches only the one that landed elsewhere, here
+    segment 4 put on its mirror across the fold (the same legs). Both keep the poses the legs came from."""
+    import octo_ros.sim.simulator as simulator
+    from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER
+
+    arm = ArmModel.from_preset("paper", segments=10)
+    sim = ArmSimulator(arm, DT)
+    xi, turn = np.zeros((arm.N, 6)), np.zeros((arm.N, 6))
+    xi[:, 2], xi[:, 3] = 0.05, 0.05            # up, turning about x
+    turn[:, 2], turn[:, 4] = -0.3, 0.3         # then down, turning about y
+    for _ in range(2):
+        T = apply_twists(sim.local_T, xi, DT)
+        sim._store(arm.leg_lengths(T), T)
+    predicted = sim.history.guess()
+    T_new = apply_twists(sim.local_T, turn, DT)
+    legs = arm.leg_lengths(T_new)
+    solved = arm.forward_local(legs, guess=predicted)
+    assert np.abs(solved - T_new).max() <= 1e-10
+    j = 3
+    G = solved[j].copy()
+    G[2, 3] = 2 * arm.fold_height()[j] - G[2, 3]
+    G[:2, 3] *= 0.5
+    mirror = arm.subset(j).forward_local(legs[j][None], guess=G[None])[0]
+    assert abs(mirror[2, 3] - solved[j][2, 3]) > 0.1                      # another pose with the same legs
+    jumped = solved.copy()
+    jumped[j] = mirror
+    searched = []
+    starts = simulator._warm_starts
+    monkeypatch.setattr(simulator, "_warm_starts", lambda model, *a: (searched.append(list(model.index)),
+                                                                     starts(model, *a))[1])
+    quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
+    for poses, lock_step, real_time in [(solved, list(range(1, 11)), None), (jumped, list(range(1, 11)), [4])]:
+        for opts, expected in [(None, lock_step), (quick, real_time)]:
+            searched.clear()
+            kept = sim._nearest(legs, poses, predicted, quick=opts)
+            assert np.abs(kept - T_new).max() <= 1e-10
+            assert searched == ([] if expected is None else [expected])

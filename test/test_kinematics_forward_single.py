@@ -12,6 +12,7 @@ from octo_ros.kinematics.forward import solve_forward
 from octo_ros.kinematics.forward_single import solve_forward_single
 from octo_ros.sim import extrapolate
 from octo_ros.sim.simulator import SMOOTH_RATIO
+from octo_ros.sim.warm_start import _extrapolate_one, extrapolate_timed
 
 from kin_helpers import random_local_T
 
@@ -139,3 +140,26 @@ def test_predictor_of_one_segment_equals_the_batched_one():
         for i in range(arm.N):
             one = extrapolate(*[t[i:i + 1] for t in T])
             assert np.abs(one - batched[i:i + 1]).max() <= 1e-15
+
+
+def test_predictor_over_unequal_gaps_follows_the_stamps():
+    """States that come 1 and 3 ticks apart (real time: ticks the simulator stepped unpublished): a motion of
+    constant velocity and constant turn is predicted exactly at the stamp of the next state, where the
+    predictor of equal steps guesses one step on. Equal gaps, and the first states (the same pose and stamp
+    three times), give the predictor of equal steps bit for bit."""
+    v, w, p0 = np.array([0.03, -0.01, 0.02]), np.array([0.02, -0.04, 0.01]), np.array([0.0, 0.0, 0.4])
+
+    def pose(k):
+        return make_T(exp_so3(w[None] * k), (p0 + v * k)[None])[0]
+
+    T = [pose(k) for k in (0, 3, 4)]
+    got = extrapolate_timed(*T, stamps=(0, 3, 4), t_next=7)
+    assert np.abs(got - pose(7)).max() <= 1e-14
+    assert np.abs(_extrapolate_one(*T) - pose(7)).max() > 0.05                 # one step on: 3 steps short
+    R = got[:3, :3]
+    assert np.abs(R @ R.T - np.eye(3)).max() <= 1e-15
+    rng = np.random.default_rng(2)
+    arm = ArmModel.from_preset("paper", segments=3)
+    T = [random_local_T(arm, rng)[0] for _ in range(3)]
+    for stamps, t_next in [((10, 20, 30), 40), ((10, 10, 20), 30), ((10, 10, 10), 20), ((5, 5, 5), 20)]:
+        assert np.array_equal(extrapolate_timed(*T, stamps=stamps, t_next=t_next), _extrapolate_one(*T))

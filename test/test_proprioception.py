@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+import octo_ros.sim.proprioception as proprioception
 from octo_ros.control import ArmController, ControllerConfig
 from octo_ros.kinematics import ArmModel, exp_so3
 from octo_ros.kinematics.forward import UnreachableLegsError
@@ -139,3 +140,54 @@ def test_a_solve_the_extrapolated_motion_misleads_walks_the_chord_from_the_last_
         got = p.solve(legs_next)
         assert np.abs(got - T_next).max() <= 1e-9
     assert misled >= 1
+
+
+def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch):
+    """In real time a segment's states can come 1 and 3 ticks apart (ticks the simulator stepped unpublished,
+    states a busy node missed). With their stamps, each segment of the reach's approach from the paper home
+    (N = 20, dt = 10 ms, 5 m/s) guesses over the gap the states came at: every state gets a pose with its legs,
+    the simulator's on all but a handful (two poses with the same legs: at the fold, on a segment pressed
+    flat), and Newton's fast path takes all but a few. Guessing one step on instead (no stamps) loses
+    states for good (segment 1 found no pose for its legs, as a real-time graph's segment_01 did once) and
+    lands others on poses far from the simulator's."""
+    arm = ArmModel.from_preset("paper", segments=20)
+    cfg = ControllerConfig(mode="tracking", dt=1e-2)
+    ctrl = ArmController(arm, get_trajectory("reach"), cfg)
+    sim = ArmSimulator(arm, cfg.dt, limits=cfg.limits)
+    states = []
+    for k in range(120):
+        if k < 3 or k % 4 in (0, 1):
+            states.append((k, sim.legs.copy(), sim.local_T.copy()))
+        sim.step(ctrl.step(sim.t, sim.G_T[-1], sim.local_T).leg_rates)
+    solve_fast = proprioception.solve_forward_single
+    result = {}
+    for stamped in (True, False):
+        fast_failed = []
+
+        def counted(*a, failed=fast_failed, **k):
+            r = solve_fast(*a, **k)
+            if r is None:
+                failed.append(1)
+            return r
+
+        monkeypatch.setattr(proprioception, "solve_forward_single", counted)
+        segs = [Proprioception(arm.subset(i)) for i in range(arm.N)]
+        lost, off, legs_err = 0, [], 0.0
+        for k, legs, T_sim in states:
+            for i, s in enumerate(segs):
+                t = k if stamped else None
+                try:
+                    T = s.solve(legs[i], t)
+                except UnreachableLegsError:
+                    lost += 1
+                    continue
+                s.push(T, legs[i], t)
+                off.append(float(np.abs(T - T_sim[i]).max()))
+                legs_err = max(legs_err, float(np.abs(arm.subset(i).leg_lengths(T[None])[0] - legs[i]).max()))
+        result[stamped] = lost, np.array(off), len(fast_failed), legs_err
+    lost, off, fast_failed, legs_err = result[True]
+    assert lost == 0 and legs_err <= 1e-9
+    assert np.count_nonzero(off > 1e-9) <= 3 and off.max() <= 1e-3
+    assert fast_failed <= 5
+    lost, off, fast_failed, _ = result[False]
+    assert lost > 0 and off.max() > 0.1 and fast_failed > 50
