@@ -7,12 +7,12 @@ for the motions it models and fall back to constant velocity where the motion ju
 import numpy as np
 import pytest
 
-from octo_ros.kinematics import ArmModel, exp_so3, make_T
+from octo_ros.kinematics import ArmModel, exp_so3, log_so3, make_T
 from octo_ros.kinematics.forward import solve_forward
 from octo_ros.kinematics.forward_single import solve_forward_single
 from octo_ros.sim import extrapolate
 from octo_ros.sim.simulator import SMOOTH_RATIO
-from octo_ros.sim.warm_start import _extrapolate_one, extrapolate_timed
+from octo_ros.sim.warm_start import _extrapolate_one, _power, extrapolate_timed
 
 from kin_helpers import random_local_T
 
@@ -163,3 +163,15 @@ def test_predictor_over_unequal_gaps_follows_the_stamps():
     T = [random_local_T(arm, rng)[0] for _ in range(3)]
     for stamps, t_next in [((10, 20, 30), 40), ((10, 10, 20), 30), ((10, 10, 10), 20), ((5, 5, 5), 20)]:
         assert np.array_equal(extrapolate_timed(*T, stamps=stamps, t_next=t_next), _extrapolate_one(*T))
+
+
+def test_the_power_of_a_rotation_is_exp_of_its_scaled_log():
+    """The timed guess's D^r (scalar arithmetic) against exp(r log D) of the batched so3 maps, small turns to
+    turns near pi (where it hands over to them)."""
+    rng = np.random.default_rng(7)
+    for angle in (0.0, 1e-9, 1e-5, 0.01, 0.5, 2.0, 3.0, np.pi - 1e-5):
+        for _ in range(20):
+            w = rng.normal(size=3)
+            w *= angle / np.linalg.norm(w)
+            D, r = exp_so3(w), rng.uniform(0.0, 4.0)
+            assert np.abs(_power(D, r) - exp_so3(r * log_so3(D))).max() <= 1e-10

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from octo_ros.kinematics.forward_single import _exp
 from octo_ros.kinematics.legs import leg_geometry_pR
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
@@ -109,10 +110,24 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
         return _extrapolate_one(T_prev2, T_prev, T)
     r = g0 / g1
     out = np.empty((4, 4))
-    out[:3, :3] = exp_so3(r * log_so3(T[:3, :3] @ T_prev[:3, :3].T)) @ T[:3, :3]
+    out[:3, :3] = _power(T[:3, :3] @ T_prev[:3, :3].T, r) @ T[:3, :3]
     out[:3, 3] = T[:3, 3] + r * (T[:3, 3] - T_prev[:3, 3])
     out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
+
+
+def _power(D, r):
+    """D^r = exp(r log D) of one rotation D (3, 3), in scalar arithmetic (a segment node's guess: a third of the
+    batched :func:`~octo_ros.kinematics.so3.log_so3` and :func:`~octo_ros.kinematics.so3.exp_so3` on one
+    rotation); turns within 1e-4 of pi go through those."""
+    x, y, z = float(D[2, 1] - D[1, 2]), float(D[0, 2] - D[2, 0]), float(D[1, 0] - D[0, 1])
+    c = 0.5 * (float(D[0, 0] + D[1, 1] + D[2, 2]) - 1.0)
+    s = 0.5 * math.sqrt(x * x + y * y + z * z)                # sin of the angle
+    th = math.atan2(s, c)
+    if th > math.pi - 1e-4:
+        return exp_so3(r * log_so3(D))
+    f = r * (0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * s))
+    return _exp(np.array([f * x, f * y, f * z]))
 
 
 _I3 = np.eye(3)
