@@ -29,6 +29,7 @@ ROWS = [
     ("set-points, controller predicts (H = 1)", dict(semantics="setpoints", predict=True, horizon=1)),
     ("set-points, controller predicts (H = 2)", dict(semantics="setpoints", predict=True, horizon=2)),
     ("set-points, controller predicts (H = 3)", dict(semantics="setpoints", predict=True, horizon=3)),
+    ("set-points, controller predicts (H = 5)", dict(semantics="setpoints", predict=True, horizon=5)),
     ("set-points, feed-forward actuators, predicts (H = 1)",
      dict(semantics="setpoints", predict=True, horizon=1, actuator_mode="feedforward")),
 ]

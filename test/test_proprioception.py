@@ -191,3 +191,45 @@ def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch):
     assert fast_failed <= 5
     lost, off, fast_failed, _ = result[False]
     assert lost > 0 and off.max() > 0.1 and fast_failed > 50
+
+
+def test_a_lost_segment_finds_its_pose_again_and_searches_only_now_and_then(monkeypatch):
+    """A segment whose legs once got no pose is lost: the poses it kept no longer describe its legs (in a real-time
+    graph the arm moved on while it rejected its states; its segment_07 once rejected every state for 30 s). Its
+    next state is searched afresh (quick solves from the guess, the last pose, home and their mirrors across the
+    fold) and gets its pose; while its legs still have none, the full search runs at the first state and every
+    RECOVER_EVERY after, and the states between cost no solve beyond Newton's fast path."""
+    m = ArmModel.from_preset("paper", 20).subset(6)
+    home = m.home_local_T()[0]
+    legs0 = m.leg_lengths(home[None])[0]
+    bad = legs0.copy()
+    bad[0] *= 3.0                                           # no pose has these legs
+    far = home.copy()
+    far[:3, :3] = exp_so3(np.array([0.3, -0.2, 0.1])) @ home[:3, :3]
+    far[:3, 3] = (0.05, 0.0, 1.6 * m.fold_height()[0])
+    legs_far = m.leg_lengths(far[None])[0]
+    p = Proprioception(m)
+    p.push(home, legs0)
+    with pytest.raises(UnreachableLegsError):
+        p.solve(bad)
+    assert p.failures == 1
+    np.testing.assert_allclose(p.solve(legs_far), far, atol=1e-9)
+    p.push(far, legs_far)
+    assert p.failures == 0
+    solves = []
+    full = type(m).forward_local
+
+    def counted(self, *a, **k):
+        solves.append(p.failures)
+        return full(self, *a, **k)
+
+    monkeypatch.setattr(type(m), "forward_local", counted)
+    with pytest.raises(UnreachableLegsError):
+        p.solve(bad)                                        # lost: the normal path, then the chord
+    solves.clear()
+    for _ in range(9):
+        with pytest.raises(UnreachableLegsError) as exc:
+            p.solve(bad)
+        assert "segment 7" in str(exc.value)
+    assert sorted(set(solves)) == [2, 5, 10]                # searched at those states only
+    assert len(solves) == 3 * 5                             # five starts each

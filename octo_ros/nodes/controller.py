@@ -171,9 +171,10 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
               "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
     STAMP_TOLERANCE_SPEC,
-    ParamSpec("command_horizon", 3, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one tick "
-              "apart): the first for the tick the command acts over, the others the step's twists applied again, so "
-              "that a later set-point covers a lost or late command.", min=1, max=10),
+    ParamSpec("command_horizon", 5, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one tick "
+              "apart): the first for the tick the command acts over, the others the step's twists continued along "
+              "their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
+              "commands.", min=1, max=10),
     ParamSpec("latency_compensation", True, "Step the controller on the arm predicted at the tick its command will "
               "act (the measured latency and the commands in flight: a Smith predictor, "
               "octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step "

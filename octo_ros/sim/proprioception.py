@@ -37,6 +37,7 @@ class Proprioception:
         self.model = model
         self._home = model.home_local_T()[0]
         self._c = float(model.c[0])
+        self._fold = float(model.fold_height()[0])
         self.reset()
 
     #: substeps of the chord fallback (:meth:`_along_chord`), as the simulator's ``ArmSimulator.CHORD_STEPS``
@@ -45,6 +46,8 @@ class Proprioception:
     def reset(self):
         """Forget the motion: the next solve starts from the home pose, as at t = 0."""
         self.T = self.T_prev = self.T_prev2 = None
+        self.failures = 0                # states since the last pose kept that got none (0: not lost)
+        self._lost = None                # the error of the first of them
         self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
@@ -77,22 +80,85 @@ class Proprioception:
         if legs.shape != (6,) or not (legs.min() > 0.0 and legs.max() < np.inf):
             return self.model.forward_local(legs.reshape(1, 6), guess=self.guess(t)[None])[0]   # its error
         G = self.guess(t)
+        T = self._fast(legs, G)
+        if T is not None:
+            return T
+        if self.failures:
+            return self._while_lost(legs, G)
+        m = self.model
+        try:
+            if self._irregular(t):
+                return self._quick(legs, G)
+            return m.forward_local(legs[None], guess=G[None])[0]
+        except UnreachableLegsError as exc:
+            if self.T is None or self.legs is None:
+                raise
+            try:
+                return self._along_chord(legs)
+            except UnreachableLegsError:
+                self.failures, self._lost = 1, exc
+                raise exc from None
+
+    def _fast(self, legs, G):
+        """Newton's fast path (:func:`~octo_ros.kinematics.forward_single.solve_forward_single`) from ``G``:
+        the (4, 4) pose, or None where it hands over."""
         m = self.model
         fast = solve_forward_single(legs, G[:3, 3], G[:3, :3], self._c, m.alpha, m.A_hat, m.B_hat)
         if fast is None:
-            try:
-                if self._irregular(t):
-                    return self._quick(legs, G)
-                return m.forward_local(legs[None], guess=G[None])[0]
-            except UnreachableLegsError:
-                if self.T is None or self.legs is None:
-                    raise
-                return self._along_chord(legs)
+            return None
         T = np.empty((4, 4))
         T[:3, :3] = fast[1]
         T[:3, 3] = fast[0]
         T[3] = (0.0, 0.0, 0.0, 1.0)
         return T
+
+    #: a segment lost (its last solve found no pose) searches afresh (:meth:`_recover`) at its next state and at
+    #: every this many states after; the states between try only the fast path from the guess and the last pose
+    RECOVER_EVERY = 5
+
+    def _while_lost(self, legs, G):
+        """A state after one whose legs got no pose: the poses kept no longer describe the legs (the arm moved on
+        while this segment rejected its states), so the solves from them and the chord from their legs are not
+        tried again (each ~40 ms where they fail, at every state). Newton's fast path from the last pose, then,
+        at the first such state and every :data:`RECOVER_EVERY` after, :meth:`_recover`.
+
+        :raises UnreachableLegsError: still no pose (the first failure's error).
+        """
+        self.failures += 1
+        T = self._fast(legs, self.T)
+        if T is not None:
+            return T
+        if self.failures == 2 or self.failures % self.RECOVER_EVERY == 0:
+            return self._recover(legs, G)
+        raise self._lost.with_traceback(None)
+
+    def _recover(self, legs, G):
+        """A pose for legs the segment's history does not lead to: quick solves (as :meth:`_quick`) from the
+        guess ``G``, the last pose, the home pose and the two mirrored across the fold (height 2 h* - h, DESIGN.md:
+        a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``.
+
+        Before, a segment that once found no pose (legs the simulator's structure stopped at the edge of the
+        reachable set, then jerky real-time states) rejected every later state for good: a real-time run's
+        segment_07 for 30 s, until the run was called stalled.
+
+        :raises UnreachableLegsError: no start gives a pose (the first failure's error).
+        """
+        quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
+        found = []
+        for start in (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home)):
+            try:
+                found.append(self.model.forward_local(legs[None], guess=start[None], **quick)[0])
+            except UnreachableLegsError:
+                continue
+        if not found:
+            raise self._lost.with_traceback(None)
+        return min(found, key=lambda T: float(np.abs(T - G).sum()))
+
+    def _mirrored(self, T):
+        """(4, 4) the pose ``T`` with its height mirrored across the fold height h* (2 h* - h, at least h* / 2)."""
+        out = T.copy()
+        out[2, 3] = max(2.0 * self._fold - T[2, 3], 0.5 * self._fold)
+        return out
 
     def _irregular(self, t):
         """Whether the state of stamp ``t`` follows the poses kept by another gap than theirs (real time: ticks
@@ -147,6 +213,7 @@ class Proprioception:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
             self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
+        self.failures, self._lost = 0, None
 
 
 class PoseMemory:
