@@ -419,6 +419,35 @@ def bench_startup(segments=20, repeats=2):
     return {"segments": segments, "first_step_s": times}
 
 
+#: a process that loads what a graph process loads, then times its first rclpy log call (argv[1]: "primed" first
+#: calls ros.executor.prime_log_callers); the warnings go to the bench's /dev/null
+_FIRST_LOG = """
+import sys, time
+import octo_ros.launch.graph, octo_ros.nodes.controller, octo_ros.nodes.segment, octo_ros.nodes.simulator
+import rclpy.logging
+from octo_ros.ros.executor import prime_log_callers
+if sys.argv[1] == "primed":
+    prime_log_callers()
+log = rclpy.logging.get_logger("bench")
+t0 = time.perf_counter()
+log.warning("first")
+print(1e3 * (time.perf_counter() - t0))
+"""
+
+
+def bench_first_log(repeats=3):
+    """The first rclpy log call of a fresh process that has loaded the graph's modules, ms: as it comes, and after
+    ``ros.executor.prime_log_callers`` (what every node process now does before its loop; issue 11: the first
+    warning of a real-time run stalled its process). ``repeats`` processes each."""
+    import subprocess
+
+    out = {}
+    for mode in ("as it comes", "primed"):
+        out[mode] = [float(subprocess.run([sys.executable, "-c", _FIRST_LOG, mode.split()[0]], check=True,
+                                          capture_output=True, text=True).stdout) for _ in range(repeats)]
+    return out
+
+
 #: the real-time modes of the bench: launcher arguments (one process; one per node; the two-process split)
 RT_MODES = {"in-process": [], "processes": ["--processes"], "split": ["--processes", "split"]}
 
@@ -538,6 +567,8 @@ def print_tables(res, out):
         st = res["startup"]
         shown = ", ".join("-" if x is None else f"{x:.1f}" for x in st["first_step_s"])
         out.write(f"\nStart-up, --processes, N = {st['segments']}: first step after {shown} s (target 6 s)\n")
+        for mode, ms in st.get("first_log_ms", {}).items():
+            out.write(f"first rclpy log call of a process, {mode}: {', '.join(f'{x:.1f}' for x in ms)} ms\n")
     rt = res.get("realtime")
     if rt and "skipped" not in rt:
         extra = " ".join(rt.get("extra") or [])
@@ -618,6 +649,7 @@ def main(argv=None):
         res["graph"] = bench_graph(args.graph_duration)
     if "startup" not in args.skip:
         res["startup"] = bench_startup()
+        res["startup"]["first_log_ms"] = bench_first_log()
     print_tables(res, sys.stdout)
     if args.json:
         args.json.write_text(json.dumps(res, indent=2))

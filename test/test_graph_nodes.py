@@ -364,7 +364,10 @@ def test_realtime_graph_runs(ros_context):
     assert res.summary["graph"]["timing"] == "realtime"
     # real time: the simulator steps every 5 ms of wall time whether or not the graph keeps up, so on a
     # loaded machine only some of the 60 states are answered in full and recorded (7 seen at load 8)
-    assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 1e-9
+    # the last states may be answered for a later tick (a delayed step: the report is stamped with the tick the
+    # command acts at, past the time limit, and no tip of that tick comes), so they are not recorded: the record
+    # ends within the last few ticks of the limit (one run in six of session 7 ended at 0.265 s)
+    assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 10 * 0.005 - 1e-9
     assert res.stop_reason.startswith("time limit 0.3 s reached")
     assert res.summary["dt_s"] == 0.005        # the step, not the spacing of the recorded (answered) states
     rt = res.summary["realtime"]    # the simulator's figures: every tick of the 0.3 s is counted, published or not

@@ -116,9 +116,12 @@ def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_pa
     on /diagnostics, the run resumes and converges, and summary.json says what each fault did."""
     out = tmp_path / "run"
     cmd = [sys.executable, str(REPO / "scripts" / "launch_arm.py"), "--processes", "--segments", "4",
-           "--controller", "tracking", "--duration", "7", "--dt", "0.01", "--output", str(out),
-           "--on-segment-loss", "continue", "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@3.5+1.0",
+           "--controller", "tracking", "--duration", "8", "--dt", "0.01", "--output", str(out),
+           "--on-segment-loss", "continue", "--fault", "kill:segment_02@1.5", "--fault", "freeze:segment_03@5.0+1.0",
            "--respawn-delay", "0.5"]
+    # the freeze 3.5 s of simulated time after the kill: segment_02's new process must be up and have heard
+    # segment_03 before it (a neighbour never heard is reported only after startup_grace, 3 s), and on a loaded
+    # machine the respawn took long enough to miss a freeze 2 s after the kill (2 full runs in 6 of session 7)
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ros_subprocess_env)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "fault kill:segment_02@1.5 at t = " in p.stderr and "segment_02: SIGKILL sent" in p.stderr
@@ -127,8 +130,8 @@ def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_pa
     assert summary["converged"] is True
     kill, freeze = summary["faults"]
     assert kill["fault"] == "kill:segment_02@1.5" and 1.5 <= kill["applied_s"] < 1.7
-    assert freeze["fault"] == "freeze:segment_03@3.5+1" and 3.5 <= freeze["applied_s"] < 3.7
-    assert 4.5 <= freeze["ended_s"] < 4.7
+    assert freeze["fault"] == "freeze:segment_03@5+1" and 5.0 <= freeze["applied_s"] < 5.2
+    assert 6.0 <= freeze["ended_s"] < 6.2
     for row, neighbours in ((kill, {"segment_01", "segment_03"}), (freeze, {"segment_02", "segment_04"})):
         by = {d["by"]: d["after_s"] for d in row["detected"]}
         assert neighbours <= set(by), row["detected"]

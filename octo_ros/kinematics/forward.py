@@ -62,6 +62,9 @@ class UnreachableLegsError(ValueError):
 QUICK_HALVINGS = 8
 #: Newton iterations of a quick solve (the real-time solves of the simulator and of a segment node)
 QUICK_ITER = 10
+#: the options of a quick solve (:meth:`~octo_ros.kinematics.ArmModel.forward_local`): a few Newton iterations, a
+#: short line search, no least squares; it gives up on legs with no pose at a small fraction of the full solve's cost
+QUICK_SOLVE = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
 
 
 def _step_limits(xi, h):

@@ -59,9 +59,9 @@ def prime_log_callers() -> None:
     """Pay once, before the loop runs, what rclpy's logger pays at its first call in a process.
 
     rclpy's logger names its caller through ``inspect.getframeinfo``, whose first call maps every module loaded
-    to its file (``inspect.getmodule``): 33 ms with the ~1400 modules of a graph process on the 2-core machine.
-    The first warning of a real-time run (a condition that starts) stalled the simulator's process for three
-    ticks of 10 ms, and the late commands that followed set off more. Later calls cost ~0.05 ms. Call it once a
+    to its file (``inspect.getmodule``), ~1400 modules in a graph process (``scripts/bench.py``'s start-up section
+    times that first call as it comes and primed). The first warning of a real-time run (a condition that starts)
+    stalled the simulator's process for ticks, and the late commands that followed set off more. Call it once a
     process has built its nodes, with :func:`quiet_gc`.
     """
     inspect.getframeinfo(sys._getframe())

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.forward_single import solve_forward_single
 
 from .warm_start import _extrapolate_one, extrapolate_timed
@@ -119,8 +119,8 @@ class Proprioception:
     def _while_lost(self, legs, G):
         """A state after one whose legs got no pose: the poses kept no longer describe the legs (the arm moved on
         while this segment rejected its states), so the solves from them and the chord from their legs are not
-        tried again (each ~40 ms where they fail, at every state). Newton's fast path from the last pose, then,
-        at the first such state and every :data:`RECOVER_EVERY` after, :meth:`_recover`.
+        tried again (each costs several ticks where it fails, at every state). Newton's fast path from the last
+        pose, then, at the first such state and every :data:`RECOVER_EVERY` after, :meth:`_recover`.
 
         :raises UnreachableLegsError: still no pose (the first failure's error).
         """
@@ -143,11 +143,10 @@ class Proprioception:
 
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
-        quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
         found = []
         for start in (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home)):
             try:
-                found.append(self.model.forward_local(legs[None], guess=start[None], **quick)[0])
+                found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
         if not found:
@@ -172,17 +171,16 @@ class Proprioception:
         """The solve after an irregular gap, where the fast path failed: quick Newton (as the simulator's real-time
         step: :data:`~octo_ros.kinematics.forward.QUICK_ITER` iterations, a line search of
         :data:`~octo_ros.kinematics.forward.QUICK_HALVINGS`, no least squares) from the extrapolated pose ``G``,
-        then from the last pose. The full solve's 40 iterations of 30 halvings and its least squares cost ~40 ms
-        where the legs have no pose from ``G``: on a real-time `reach` at 10 ms such solves took most of the
+        then from the last pose. The full solve's 40 iterations of 30 halvings and its least squares cost several
+        ticks where the legs have no pose from ``G``: on a real-time `reach` at 10 ms such solves took most of the
         process's time once ticks were skipped, and skipped more.
 
         :raises UnreachableLegsError: neither start gives a pose (the caller walks the chord).
         """
-        quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
         try:
-            return self.model.forward_local(legs[None], guess=G[None], **quick)[0]
+            return self.model.forward_local(legs[None], guess=G[None], **QUICK_SOLVE)[0]
         except UnreachableLegsError:
-            return self.model.forward_local(legs[None], guess=self.T[None], **quick)[0]
+            return self.model.forward_local(legs[None], guess=self.T[None], **QUICK_SOLVE)[0]
 
     def _along_chord(self, legs):
         """The pose of ``legs`` reached from the last pose along the straight line from its legs (the simulator's

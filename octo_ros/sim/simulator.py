@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import inverse_jacobian
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -161,7 +161,7 @@ class ArmSimulator:
         :param legs: (N, 6) m.  :param guess: (N, 4, 4) the one warm start, or None (the two above).
         :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
         """
-        quick = dict(fallback=False, max_iter=self.QUICK_ITER, max_halvings=QUICK_HALVINGS)
+        quick = dict(QUICK_SOLVE, max_iter=self.QUICK_ITER)
         predicted = self.history.guess() if guess is None else guess
         local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
         if guess is None and not ok.all():
@@ -323,7 +323,7 @@ class ArmSimulator:
         a segment starts again from a held set-point, and the test above then fires on healthy solves too: there
         a segment whose solve from its last pose (one quick solve) finds the same pose (:data:`SAME_POSE`) keeps
         it, and only the others are searched, with quick solves. Lock-step's search, every warm start solved in
-        full, cost 15-170 ms a tick on a real-time `reach` at 10 ms, where the test fired on most ticks of the
+        full, overran tick after tick of a real-time `reach` at 10 ms, where the test fired on most ticks of the
         approach and the overrun fed itself (late commands, a jerkier motion, more tests firing).
 
         :param legs: (N, 6) the new legs, m.  :param local_T: (N, 4, 4) their solved poses.
