@@ -366,3 +366,31 @@ def test_the_real_time_jump_search_runs_only_where_the_last_pose_disagrees(monke
             kept = sim._nearest(legs, poses, predicted, quick=opts)
             assert np.abs(kept - T_new).max() <= 1e-10
             assert searched == ([] if expected is None else [expected])
+
+
+def test_a_segment_blocked_again_at_a_new_goal_with_no_pose_stays_and_walks_the_chord_now_and_then(monkeypatch):
+    """Real time: a segment the structure stopped short gets a new goal that has no pose either (a command computed
+    for where the arm was meant to be): it stays where it stopped, reported blocked, with one quick solve and no
+    walk along the chord, but for every RECHORD-th step blocked in a row, where it walks the chord as at first; the
+    other segments move as commanded throughout."""
+    arm = ArmModel.from_preset("paper", segments=3)
+    dt = 0.01
+    sim = ArmSimulator(arm, dt)
+    Q = sim.legs.copy()
+    T = arm.home_local_T()
+    walks = []
+    chord = ArmSimulator._along_chord
+    monkeypatch.setattr(ArmSimulator, "_along_chord", lambda self, *a: (walks.append(self.k), chord(self, *a))[1])
+    for k in range(1, 10):
+        T[:, 2, 3] *= 1.001                           # the others: reachable goals, a new one every step
+        goal = arm.leg_lengths(T)
+        goal[1, 0] = (3.0 + 0.01 * k) * Q[1, 0]       # segment 2: a new goal, no pose has it
+        sim.command(k * dt, goal, np.zeros_like(goal))
+        before = sim.legs[1].copy()
+        rep = sim.step_command(blocked="shorten")
+        assert rep.blocked.tolist() == [False, True, False]
+        np.testing.assert_allclose(sim.legs[[0, 2]], goal[[0, 2]], atol=1e-12)
+        if sim.k - 1 not in walks:
+            assert np.array_equal(sim.legs[1], before)
+    assert walks == [0, 4, 8]                          # the first blocked step, then every RECHORD = 4th
+    np.testing.assert_allclose(arm.leg_lengths(sim.local_T), sim.legs, atol=1e-9)

@@ -309,7 +309,7 @@ class ArmModel:
 
     # ------------------------------------------------------------------ kinematics
     def forward_local(self, legs, guess=None, tol=1e-12, max_iter=40, return_iterations=False, fallback=True,
-                      max_halvings=30):
+                      max_halvings=30, slow_ratio=None):
         """Local poses from leg lengths by Newton-Raphson (forward kinematics of every segment).
 
         :param legs: (N, 6) leg lengths, m.
@@ -321,6 +321,7 @@ class ArmModel:
         :param fallback: least squares where Newton does not converge (default); False: raise at once
             (:func:`~.forward.solve_forward`).
         :param max_halvings: line-search halvings before a segment counts as stalled (:func:`~.forward.solve_forward`).
+        :param slow_ratio: a segment whose residual falls slower than this counts as stalled (the same; None: never).
         :return: (N, 4, 4) local poses i-1_T_i (and the iteration count).
         :raises UnreachableLegsError: legs that no pose can reach, naming segment, legs and shortfall.
         """
@@ -328,7 +329,7 @@ class ArmModel:
         guess = self.home_local_T() if guess is None else self.check_local_T(guess, "guess")
         p, R, it = solve_forward(legs, guess[:, :3, 3], guess[:, :3, :3], self.c, self.alpha, self.A_hat,
                                  self.B_hat, tol=tol, max_iter=max_iter, index=self.index, fallback=fallback,
-                                 max_halvings=max_halvings)
+                                 max_halvings=max_halvings, slow_ratio=slow_ratio)
         T = make_T(R, p)
         return (T, it) if return_iterations else T
 

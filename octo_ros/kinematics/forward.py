@@ -64,7 +64,7 @@ QUICK_HALVINGS = 8
 QUICK_ITER = 10
 #: the options of a quick solve (:meth:`~octo_ros.kinematics.ArmModel.forward_local`): a few Newton iterations, a
 #: short line search, no least squares; it gives up on legs with no pose at a small fraction of the full solve's cost
-QUICK_SOLVE = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
+QUICK_SOLVE = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS, slow_ratio=0.5)
 
 
 def _step_limits(xi, h):
@@ -84,7 +84,7 @@ def _apply(p, R, xi):
 
 
 def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None,
-                  fallback=True, max_halvings=30):
+                  fallback=True, max_halvings=30, slow_ratio=None):
     """Newton-Raphson on the local poses of all segments at once.
 
     :param legs: (N, 6) leg lengths, m.
@@ -101,6 +101,10 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
     :param max_halvings: halvings of the line search before a segment counts as stalled (no step along the
         Newton direction lowers its residual). Legs with no pose stall at every iteration, so a quick test
         passes fewer (:data:`QUICK_HALVINGS`): a stalled segment needs no step of 1e-9 of Newton's to say so.
+    :param slow_ratio: from the third iteration on, a segment whose residual falls by less than this factor in an
+        iteration counts as stalled too (None: never). Newton from a warm start converges quadratically; legs with
+        no pose creep toward the edge of the leg map instead, and a quick test (:data:`QUICK_SOLVE`) need not follow
+        them for all its iterations (near the fold, where Newton is only linear, reachable legs may be refused).
     :return: (p (N, 3), R (N, 3, 3), iterations).
     :raises UnreachableLegsError: when no pose reproduces some segment's legs to accept_tol.
 
@@ -149,6 +153,8 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, ac
             g_c = _regeom(g_c, geom, keep)
             e_c = np.where(keep[:, None], e, e_c)
             err_c = np.where(keep, err, err_c)
+        if slow_ratio is not None and it >= 3:
+            stalled |= active & (err_c > tol) & (err_c > slow_ratio * err)
         p, R, geom, e, err = p_c, R_c, g_c, e_c, err_c
     bad = err > tol
     if np.any(bad) and not fallback:

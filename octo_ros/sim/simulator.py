@@ -64,6 +64,7 @@ class ArmSimulator:
         self.t = 0.0
         self.actuators.clear()
         self._blocked_goal = None     # (N, 6) goals of the segments stopped short last step (NaN: the others)
+        self._blocked_ticks = np.zeros(self.arm.N, dtype=int)   # consecutive steps each segment stopped short
 
     def step(self, leg_rates, hold=None):
         """Advance one step: legs += rates dt (clamped to the limits), then forward kinematics.
@@ -127,16 +128,27 @@ class ArmSimulator:
         # set-point, the ticks a late callback catches up) stops where it stopped: not solved again (a blocked
         # step costs several ms, scripts/bench.py, and a loop catching up on them starved the other nodes)
         again = np.zeros(self.arm.N, dtype=bool)
+        was_short = self._blocked_ticks > 0
         if self._blocked_goal is not None:
             again = np.all(goal == self._blocked_goal, axis=1)
             legs = np.where(again[:, None], self.legs, goal)
-        local_T, ok = self._quick_solve(legs, guess)
+        local_T, ok = self._quick_solve(legs, guess, retry=~was_short)
         short = again.copy()
+        # a segment stopped short last step whose new goal has no pose from where it stopped either (a command
+        # computed for where the arm was meant to be) stays where it stopped, but at every RECHORD-th such step,
+        # where it walks the chord: a blocked step costs several ms, and one at every tick overran the next
+        stay = ~ok & was_short & (self._blocked_ticks % self.RECHORD != 0)
+        if stay.any():
+            legs = np.where(stay[:, None], self.legs, legs)
+            local_T[stay] = self.local_T[stay]
+            short |= stay
+            ok |= stay
         if not ok.all():
             # legs with no pose from either warm start: the structure stops them on the way (the chord); its
             # poses are solved for the legs it stops at
             legs, local_T[~ok], short_now = self._along_chord(self.legs, legs, ~ok)
             short |= short_now
+        self._blocked_ticks = np.where(short, self._blocked_ticks + 1, 0)
         if short.any():
             rep = rep._replace(blocked=short)
             self._blocked_goal = np.where(short[:, None], goal, np.nan)
@@ -145,7 +157,11 @@ class ArmSimulator:
         self._store(legs, local_T)
         return rep
 
-    def _quick_solve(self, legs, guess=None):
+    #: a segment stopped short at every step since this many walks the chord toward its goal again (the steps
+    #: between it stays where it stopped unless its goal has a pose from there)
+    RECHORD = 4
+
+    def _quick_solve(self, legs, guess=None, retry=None):
         """The real-time step's solve: lock-step's warm starts with quick Newton (:data:`QUICK_ITER` iterations,
         a line search of :data:`~octo_ros.kinematics.forward.QUICK_HALVINGS`, no least squares), each segment
         from the first that gives it a pose: the extrapolated motion, then the last poses (or ``guess`` alone);
@@ -159,13 +175,15 @@ class ArmSimulator:
         short of reachable legs.
 
         :param legs: (N, 6) m.  :param guess: (N, 4, 4) the one warm start, or None (the two above).
+        :param retry: (N,) bool, the segments tried from their last poses where the first start fails (default
+            all; a segment stopped short last step did not move, so its extrapolated pose is its last).
         :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
         """
         quick = dict(QUICK_SOLVE, max_iter=self.QUICK_ITER)
         predicted = self.history.guess() if guess is None else guess
         local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
-        if guess is None and not ok.all():
-            idx = np.flatnonzero(~ok)                                  # these from their last poses
+        if guess is None and not ok.all() and (retry is None or np.any(~ok & retry)):
+            idx = np.flatnonzero(~ok if retry is None else ~ok & retry)   # these from their last poses
             T, got = _solve_where(self.arm.subset(idx), legs[idx], self.local_T[idx], **quick)
             local_T[idx[got]] = T[got]
             ok[idx[got]] = True
@@ -220,6 +238,7 @@ class ArmSimulator:
         the clock."""
         arm = self.arm
         self._blocked_goal = None
+        self._blocked_ticks[:] = 0
         if guess is None:
             predicted = self.history.guess()
             try:
