@@ -145,8 +145,8 @@ def test_predictor_of_one_segment_equals_the_batched_one():
 def test_predictor_over_unequal_gaps_follows_the_stamps():
     """States that come 1 and 3 ticks apart (real time: ticks the simulator stepped unpublished): a motion of
     constant velocity and constant turn is predicted exactly at the stamp of the next state, where the
-    predictor of equal steps guesses one step on. Equal gaps, and the first states (the same pose and stamp
-    three times), give the predictor of equal steps bit for bit."""
+    predictor of equal steps guesses one step on. Equal gaps, the first states (the same pose and stamp three
+    times) and gaps longer than MAX_GAP_RATIO give the predictor of equal steps bit for bit."""
     v, w, p0 = np.array([0.03, -0.01, 0.02]), np.array([0.02, -0.04, 0.01]), np.array([0.0, 0.0, 0.4])
 
     def pose(k):
@@ -161,8 +161,12 @@ def test_predictor_over_unequal_gaps_follows_the_stamps():
     rng = np.random.default_rng(2)
     arm = ArmModel.from_preset("paper", segments=3)
     T = [random_local_T(arm, rng)[0] for _ in range(3)]
-    for stamps, t_next in [((10, 20, 30), 40), ((10, 10, 20), 30), ((10, 10, 10), 20), ((5, 5, 5), 20)]:
+    # equal gaps, the first states, and a gap of more than MAX_GAP_RATIO (= 4) gaps (a segment frozen for a second:
+    # its last motion says nothing of the time since) give the predictor of equal steps
+    for stamps, t_next in [((10, 20, 30), 40), ((10, 10, 20), 30), ((10, 10, 10), 20), ((5, 5, 5), 20),
+                           ((10, 20, 30), 30 + 10 * 100), ((10, 20, 30), 71)]:
         assert np.array_equal(extrapolate_timed(*T, stamps=stamps, t_next=t_next), _extrapolate_one(*T))
+    assert not np.array_equal(extrapolate_timed(*T, stamps=(10, 20, 30), t_next=70), _extrapolate_one(*T))
 
 
 def test_the_power_of_a_rotation_is_exp_of_its_scaled_log():

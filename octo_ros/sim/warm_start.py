@@ -88,6 +88,11 @@ def _extrapolate_one(T_prev2, T_prev, T):
     return out
 
 
+#: the longest gap, in gaps of the last two states, that :func:`extrapolate_timed` extrapolates over (the ticks a late
+#: real-time callback skips); beyond it the guess is one step on, as for equal gaps
+MAX_GAP_RATIO = 4.0
+
+
 def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     """The next pose of one segment from its last three, for states not equally spaced in time.
 
@@ -98,7 +103,9 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     fast path, 0.2 % of the others, and their slow solves fed the overrun). Where the gaps differ, the guess
     is the constant-velocity one over the new gap: p + r (p - p_prev), exp(r log D) R with D = R R_prev^T and
     r = (t_next - t) / (t - t_prev). Equal gaps (and the first states, counted as unmoved) give
-    :func:`_extrapolate_one` exactly, so lock-step is unchanged.
+    :func:`_extrapolate_one` exactly, so lock-step is unchanged. So does a gap longer than :data:`MAX_GAP_RATIO`
+    times the last (a segment frozen or cut off for a while, whose last motion says nothing of the time since: 100
+    steps of it at a 1 s freeze put the guess on another pose with the same legs, and the chain 77 mm off).
 
     :param T_prev2: (4, 4) pose two states ago.  :param T_prev: (4, 4) one state ago.  :param T: (4, 4) current.
     :param stamps: (t_prev2, t_prev, t) their stamps (any unit, e.g. ns).  :param t_next: the next state's stamp.
@@ -106,7 +113,7 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     """
     t_prev2, t_prev, t = stamps
     g0, g1, g2 = t_next - t, t - t_prev, t_prev - t_prev2
-    if g1 <= 0 or g0 <= 0 or (g0 == g1 and g2 in (g1, 0)):
+    if g1 <= 0 or g0 <= 0 or (g0 == g1 and g2 in (g1, 0)) or g0 > MAX_GAP_RATIO * g1:
         return _extrapolate_one(T_prev2, T_prev, T)
     r = g0 / g1
     out = np.empty((4, 4))
