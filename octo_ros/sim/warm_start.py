@@ -99,8 +99,8 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     A segment node's states come a tick apart in lock-step, but in real time the simulator publishes only the
     newest of the ticks a late callback steps, and a node that falls behind takes the newest state: the next
     state may be two or three ticks on. :func:`_extrapolate_one` would guess one step ahead there, where the
-    segment moved three (on a real-time `reach` at 10 ms, ~10 % of the solves after such a gap left Newton's
-    fast path, 0.2 % of the others, and their slow solves fed the overrun). Where the gaps differ, the guess
+    segment moved three (on a real-time `reach` at 10 ms the solves after such gaps left Newton's fast path far
+    more often than the others, and their slow solves fed the overrun). Where the gaps differ, the guess
     is the constant-velocity one over the new gap: p + r (p - p_prev), exp(r log D) R with D = R R_prev^T and
     r = (t_next - t) / (t - t_prev). Equal gaps (and the first states, counted as unmoved) give
     :func:`_extrapolate_one` exactly, so lock-step is unchanged. So does a gap longer than :data:`MAX_GAP_RATIO`
@@ -124,9 +124,9 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
 
 
 def _power(D, r):
-    """D^r = exp(r log D) of one rotation D (3, 3), in scalar arithmetic (a segment node's guess: a third of the
-    batched :func:`~octo_ros.kinematics.so3.log_so3` and :func:`~octo_ros.kinematics.so3.exp_so3` on one
-    rotation); turns within 1e-4 of pi go through those."""
+    """D^r = exp(r log D) of one rotation D (3, 3), in scalar arithmetic (a segment node's guess, where the batched
+    :func:`~octo_ros.kinematics.so3.log_so3` and :func:`~octo_ros.kinematics.so3.exp_so3` are mostly call overhead
+    on one rotation); turns within 1e-4 of pi go through those."""
     x, y, z = float(D[2, 1] - D[1, 2]), float(D[0, 2] - D[2, 0]), float(D[1, 0] - D[0, 1])
     c = 0.5 * (float(D[0, 0] + D[1, 1] + D[2, 2]) - 1.0)
     s = 0.5 * math.sqrt(x * x + y * y + z * z)                # sin of the angle
