@@ -332,7 +332,7 @@ def test_the_real_time_jump_search_runs_only_where_the_last_pose_disagrees(monke
     (quick) first solves them from their last poses and searches only the one that landed elsewhere, here
     segment 4 put on its mirror across the fold (the same legs). Both keep the poses the legs came from."""
     import octo_ros.sim.simulator as simulator
-    from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER
+    from octo_ros.kinematics.forward import QUICK_SOLVE
 
     arm = ArmModel.from_preset("paper", segments=10)
     sim = ArmSimulator(arm, DT)
@@ -359,7 +359,7 @@ def test_the_real_time_jump_search_runs_only_where_the_last_pose_disagrees(monke
     starts = simulator._warm_starts
     monkeypatch.setattr(simulator, "_warm_starts", lambda model, *a: (searched.append(list(model.index)),
                                                                      starts(model, *a))[1])
-    quick = dict(fallback=False, max_iter=QUICK_ITER, max_halvings=QUICK_HALVINGS)
+    quick = QUICK_SOLVE
     for poses, lock_step, real_time in [(solved, list(range(1, 11)), None), (jumped, list(range(1, 11)), [4])]:
         for opts, expected in [(None, lock_step), (quick, real_time)]:
             searched.clear()

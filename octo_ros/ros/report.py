@@ -33,7 +33,7 @@ class ControllerReport:
     :ivar latency_ticks: the command latency d the controller measured, ticks (median of the last 50 states;
         its command acts from t_a = t_k + d dt, the time this report is stamped with); -1: not measured.
     :ivar delay_ticks: this step's d: its command acts from t_a = t_k + d dt (0 in lock-step). With d >= 1 the
-        ticks in between run on the previous command's later points (its twists applied again).
+        ticks in between run on the previous command's later points (its twists along their trend).
     :ivar feasible: the step's task was realised within the leg limits (not scaled; ``ControlOutput.feasible``).
     :ivar saturated: legs the step held at a limit while the others did the task (SNS; ``ControlOutput.saturated``).
     """

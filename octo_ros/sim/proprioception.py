@@ -20,7 +20,7 @@ import numpy as np
 from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.forward_single import solve_forward_single
 
-from .warm_start import MAX_GAP_RATIO, _extrapolate_one, extrapolate_timed
+from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
 __all__ = ["PoseMemory", "Proprioception"]
 
@@ -162,11 +162,9 @@ class Proprioception:
     def _irregular(self, t):
         """Whether the state of stamp ``t`` follows the poses kept by another gap than theirs, up to
         :data:`~.warm_start.MAX_GAP_RATIO` times theirs (real time: ticks the simulator stepped unpublished, states
-        this segment missed); False in lock-step, and after a longer gap (the segment frozen: the full solve)."""
-        if t is None or self.stamps is None:
-            return False
-        t2, t1, t0 = self.stamps
-        return t1 > t2 and t - t0 != t0 - t1 and t - t0 <= MAX_GAP_RATIO * (t0 - t1)
+        this segment missed): where :func:`~.warm_start.gap_ratio`, the guess's own rule, extrapolates over another
+        gap. False in lock-step, and after a longer gap (the segment frozen: the full solve)."""
+        return t is not None and self.stamps is not None and gap_ratio(self.stamps, t) not in (None, 1.0)
 
     def _quick(self, legs, G):
         """The solve after an irregular gap, where the fast path failed: quick Newton (as the simulator's real-time

@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import inverse_jacobian
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -162,9 +162,10 @@ class ArmSimulator:
     RECHORD = 4
 
     def _quick_solve(self, legs, guess=None, retry=None):
-        """The real-time step's solve: lock-step's warm starts with quick Newton (:data:`QUICK_ITER` iterations,
-        a line search of :data:`~octo_ros.kinematics.forward.QUICK_HALVINGS`, no least squares), each segment
-        from the first that gives it a pose: the extrapolated motion, then the last poses (or ``guess`` alone);
+        """The real-time step's solve: lock-step's warm starts with quick Newton
+        (:data:`~octo_ros.kinematics.forward.QUICK_SOLVE`: 10 iterations, a line search of 8 halvings, no least
+        squares, a segment whose residual stops falling fast given up), each segment from the first that gives it a
+        pose: the extrapolated motion, then the last poses (or ``guess`` alone);
         kept on the pose the motion continues to (:meth:`_nearest`), as in lock-step.
 
         Legs with no pose cost Newton its whole line search at every iteration (40 iterations of 30 halvings
@@ -179,7 +180,7 @@ class ArmSimulator:
             all; a segment stopped short last step did not move, so its extrapolated pose is its last).
         :return: ((N, 4, 4) poses, rows not solved holding the first warm start; (N,) bool solved).
         """
-        quick = dict(QUICK_SOLVE, max_iter=self.QUICK_ITER)
+        quick = QUICK_SOLVE
         predicted = self.history.guess() if guess is None else guess
         local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
         if guess is None and not ok.all() and (retry is None or np.any(~ok & retry)):
@@ -193,8 +194,6 @@ class ArmSimulator:
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
-    #: Newton iterations of the real-time step's first solve (``blocked="shorten"``) before the chord takes over
-    QUICK_ITER = QUICK_ITER
 
     def _along_chord(self, legs_from, legs_to, mask):
         """How far the legs of the segments in ``mask`` get from ``legs_from`` (a pose's) toward ``legs_to``

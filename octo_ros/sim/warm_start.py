@@ -13,7 +13,7 @@ from octo_ros.kinematics.forward_single import _exp
 from octo_ros.kinematics.legs import leg_geometry_pR
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
-__all__ = ["SMOOTH_RATIO", "extrapolate", "extrapolate_timed", "along_motion", "PoseHistory"]
+__all__ = ["SMOOTH_RATIO", "extrapolate", "extrapolate_timed", "gap_ratio", "along_motion", "PoseHistory"]
 
 #: largest change of the step, relative to the step, for which :func:`extrapolate` predicts with constant
 #: acceleration (above it, constant velocity)
@@ -93,6 +93,21 @@ def _extrapolate_one(T_prev2, T_prev, T):
 MAX_GAP_RATIO = 4.0
 
 
+def gap_ratio(stamps, t_next):
+    """r = (t_next - t) / (t - t_prev), the gap of the next state in gaps of the last two, where
+    :func:`extrapolate_timed` extrapolates over it; None where it takes the predictor of equal steps
+    (:func:`_extrapolate_one`): equal gaps, the first states (counted as unmoved), a gap of more than
+    :data:`MAX_GAP_RATIO`.
+
+    :param stamps: (t_prev2, t_prev, t) stamps of the last three states.  :param t_next: the next state's stamp.
+    """
+    t_prev2, t_prev, t = stamps
+    g0, g1, g2 = t_next - t, t - t_prev, t_prev - t_prev2
+    if g1 <= 0 or g0 <= 0 or (g0 == g1 and g2 in (g1, 0)) or g0 > MAX_GAP_RATIO * g1:
+        return None
+    return g0 / g1
+
+
 def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     """The next pose of one segment from its last three, for states not equally spaced in time.
 
@@ -111,11 +126,9 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     :param stamps: (t_prev2, t_prev, t) their stamps (any unit, e.g. ns).  :param t_next: the next state's stamp.
     :return: (4, 4) the predicted pose.
     """
-    t_prev2, t_prev, t = stamps
-    g0, g1, g2 = t_next - t, t - t_prev, t_prev - t_prev2
-    if g1 <= 0 or g0 <= 0 or (g0 == g1 and g2 in (g1, 0)) or g0 > MAX_GAP_RATIO * g1:
+    r = gap_ratio(stamps, t_next)
+    if r is None:
         return _extrapolate_one(T_prev2, T_prev, T)
-    r = g0 / g1
     out = np.empty((4, 4))
     out[:3, :3] = _power(T[:3, :3] @ T_prev[:3, :3].T, r) @ T[:3, :3]
     out[:3, 3] = T[:3, 3] + r * (T[:3, 3] - T_prev[:3, 3])
