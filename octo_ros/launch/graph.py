@@ -50,8 +50,16 @@ from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
 from octo_ros.recording.recorder import add_recorder, run_info_dict
 from octo_ros.ros.executor import StopFlag, make_executor, prime_log_callers, quiet_gc
+from octo_ros.ros.sim_time import SharedSimTime
 
 __all__ = ["run_graph"]
+
+
+def _new_node(node, sim_time, quiet):
+    """A node built again in this process: fed by the process's /clock, quiet if the run is."""
+    sim_time.adopt(node)
+    if quiet:
+        node.get_logger().set_level(LoggingSeverity.WARN)
 
 
 @contextmanager
@@ -136,7 +144,9 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
         else:
             made = build_nodes(params, options, context, names=hosted)
             sim = made[0]
+            sim_time = SharedSimTime(collector)      # one /clock subscription for the process, not one per node
             for n in made:
+                sim_time.adopt(n)
                 nodes.append(n)
                 executor.add_node(n)
                 if options.quiet:   # logging is configured once per process: a process that had a context
@@ -157,8 +167,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                              RespawnPolicy(options.respawn, options.respawn_delay,
                                                            options.respawn_max_retries),
                                              collector.report_launcher)
-            if options.quiet:
-                supervisor.on_new_node = lambda n: n.get_logger().set_level(LoggingSeverity.WARN)
+            supervisor.on_new_node = lambda n: _new_node(n, sim_time, options.quiet)
         else:
             start_remote(executor, collector, options, stop)
             # from the first step on, a node process that exits is supervised (respawned, left dead, or the

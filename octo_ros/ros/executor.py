@@ -16,6 +16,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from octo_ros.ros.names import EXECUTORS
+from octo_ros.ros.sim_time import SharedSimTime
 
 __all__ = ["EXECUTORS", "make_executor", "default_use_sim_time", "quiet_gc", "prime_log_callers", "StopFlag",
            "node_main"]
@@ -137,6 +138,10 @@ def node_main(factory, args=None, prog="node", description=""):
                 sys.stderr.write(f"{prog}: error: {' '.join(str(exc).split())}\n")
                 return 2
             executor = make_executor(opts.executor, context)
+            if len(nodes) > 1:          # a container: one /clock subscription for its nodes, not one each
+                sim_time = SharedSimTime(nodes[0])
+                for node in nodes:
+                    sim_time.adopt(node)
             for node in nodes:
                 executor.add_node(node)
             quiet_gc()
