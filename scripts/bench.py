@@ -318,7 +318,8 @@ _CALLBACKS = {
     ("nodes/controller.py", "_on_tip"): "controller: chain, control step, commands",
     ("nodes/tip_vision.py", "_on_truth"): "tip_vision",
     ("launch/collector.py", "_feed"): "collector (the run record)",
-    ("rclpy/time_source.py", "clock_callback"): "every node's /clock",
+    ("rclpy/time_source.py", "clock_callback"): "/clock",
+    ("ros/sim_time.py", "_on_clock"): "/clock",     # one subscription for the process (ros.sim_time)
 }
 
 
