@@ -11,6 +11,8 @@ from builtin_interfaces.msg import Duration  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TransformStamped, Vector3Stamped  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from octo_ros.kinematics import exp_so3, make_T  # noqa: E402
@@ -23,6 +25,7 @@ from octo_ros.ros import diagnostics as diag  # noqa: E402
 from octo_ros.ros import wire  # noqa: E402
 from octo_ros.ros.guard import GAP_ROW, chain_rows_problem, leg_values, trajectory_values  # noqa: E402
 from octo_ros.ros.wire import (  # noqa: E402
+    JointStateLayout,
     Status,
     TransformLayout,
     decode_diagnostic_array,
@@ -30,6 +33,7 @@ from octo_ros.ros.wire import (  # noqa: E402
     decode_pose_stamped,
     decode_trajectory_values,
     decode_vector3_stamped,
+    encode_clock,
     encode_diagnostic_array,
     encode_joint_state,
     encode_joint_trajectory,
@@ -42,6 +46,25 @@ from octo_ros.ros.wire import (  # noqa: E402
 )
 
 RNG = np.random.default_rng(11)
+
+
+@pytest.mark.parametrize("names, frame", [(["a"], ""), ([f"seg01_leg{k}" for k in range(1, 7)], ""),
+                                          (["ab", "c" * 7, "d" * 3], "frame_"), (["x" * 5] * 2, "odd")])
+def test_joint_state_layout_gives_the_bytes_of_the_general_encoder_and_of_rclpy(names, frame):
+    """The simulator's per-segment template (one struct.pack) writes the bytes of encode_joint_state, whatever
+    the padding the names leave, and rclpy reads them as the message; /clock too."""
+    blob = joint_names_blob(names, frame)
+    layout = JointStateLayout(blob, len(names))
+    for ns in (0, 12_345_678_901, 10**9 - 1):
+        pos, vel = RNG.normal(size=len(names)), RNG.normal(size=len(names))
+        data = layout.encode(ns, pos.tolist(), vel.tolist())
+        assert data == encode_joint_state(ns, blob, pos, vel)
+        m = deserialize_message(data, JointState)
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == divmod(ns, 10**9) and m.header.frame_id == frame
+        assert list(m.name) == names and list(m.effort) == []
+        assert list(m.position) == pos.tolist() and list(m.velocity) == vel.tolist()
+    c = deserialize_message(encode_clock(12_000_000_345), Clock)
+    assert (c.clock.sec, c.clock.nanosec) == (12, 345)
 
 
 @pytest.mark.parametrize("frame", ["world", "", "a_frame_of_odd_length"])

@@ -245,6 +245,7 @@ class ControllerNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record)
         self._sub_chain = self.create_subscription(PoseArray, segment_topic(N, "chain"), self._on_chain, qos,
                                                    raw=True)
+        self._chain_topic = self._sub_chain.topic_name       # for rejections (rclpy asks rcl at every call)
         # the commands name their sender (header.frame_id): the simulator obeys its commander only
         me = self.get_fully_qualified_name()
         self._blobs = [joint_names_blob(leg_joint_names(i), me) for i in range(1, N + 1)]
@@ -329,7 +330,7 @@ class ControllerNode(Node):
 
     def _on_chain(self, data):
         """The distal chain (serialized PoseArray of the N local poses; a gap: a pose of NaN)."""
-        got = self._decode_chain(data, "chain", self.arm.N, self._sub_chain.topic_name)
+        got = self._decode_chain(data, "chain", self.arm.N, self._chain_topic)
         if got is None:
             return
         ns, verdict, pq, gaps = got

@@ -142,6 +142,9 @@ class SegmentNode(Node):
         if i > 1:
             self._sub_chain = self.create_subscription(PoseArray, segment_topic(i - 1, "chain"), self._on_chain,
                                                        qos, raw=True)
+        # the resolved names, for rejections (rclpy's topic_name asks rcl each time: ~2 us, twice a state)
+        self._joint_topic = self._sub_joint.topic_name
+        self._chain_topic = "" if self._sub_chain is None else self._sub_chain.topic_name
         self.guard = InputGuard(self, self._pub_diag, lambda: self.stamp_ns)
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
         self._bypass = None              # subscription to segment_{i-2}/chain while segment i-1 is silent
@@ -176,7 +179,6 @@ class SegmentNode(Node):
 
     def _on_joint(self, data):
         """Own joint state (serialized JointState): FK of the six leg lengths, then local_pose and chain."""
-        topic = self._sub_joint.topic_name
         ns, legs, reason = leg_values(data, self._blob, self.names, "position")
         previous = self._stamps.newest.get("joint")
         if reason is None:
@@ -184,7 +186,7 @@ class SegmentNode(Node):
             if verdict not in (NEW, SAME, RESTART):
                 reason = verdict
         if reason is not None:
-            self.guard.reject(topic, reason)
+            self.guard.reject(self._joint_topic, reason)
             return
         if verdict == SAME:
             if ns == self.stamp_ns:
@@ -210,7 +212,7 @@ class SegmentNode(Node):
                 self._stamps.forget("joint")
             else:
                 self._stamps.newest["joint"] = previous
-            self.guard.reject(topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
+            self.guard.reject(self._joint_topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
         self.proprioception.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
         if self._memory is not None:
@@ -254,7 +256,7 @@ class SegmentNode(Node):
 
     def _on_chain(self, data):
         """Chain of segment i-1 (serialized PoseArray of i-1 local poses)."""
-        ns = self._check_chain(data, "chain", self.index - 1, self._sub_chain.topic_name)
+        ns = self._check_chain(data, "chain", self.index - 1, self._chain_topic)
         if ns is None:
             return
         j = self.index - 1                 # its chain is word from segment i-1 too

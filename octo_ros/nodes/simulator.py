@@ -79,7 +79,7 @@ from octo_ros.kinematics.forward import UnreachableLegsError
 from octo_ros.kinematics.quaternion import matrix_pq
 from octo_ros.policy import CommandOwnership, Condition, FirstCommands, LockStepBarrier, resolve_node_name
 from octo_ros.ros import diagnostics as diag
-from octo_ros.ros.conversions import leg_joint_names, matrices_to_path, ns_to_time
+from octo_ros.ros.conversions import leg_joint_names, matrices_to_path
 from octo_ros.ros.executor import node_main
 from octo_ros.ros.guard import NEW, SAME, InputGuard, StampGate, trajectory_values
 from octo_ros.ros.markers import MarkerEncoder, arm_markers
@@ -99,7 +99,8 @@ from octo_ros.ros.params import QOS_DEPTH_SPEC, STAMP_TOLERANCE_SPEC, ParamSpec,
 from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import latched_qos, record_qos, state_qos
 from octo_ros.ros.wire import (
-    encode_joint_state,
+    JointStateLayout,
+    encode_clock,
     encode_pose_stamped,
     frame_id_blob,
     header_frame_id,
@@ -206,7 +207,7 @@ class SimulatorNode(Node):
         self._pub_ref = self.create_publisher(Path, SIMULATOR_REFERENCE, latched_qos())
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
         self._names = [leg_joint_names(i) for i in range(1, N + 1)]
-        self._blobs = [joint_names_blob(n) for n in self._names]
+        self._joint_layouts = [JointStateLayout(joint_names_blob(n), 6) for n in self._names]
         try:
             self.ownership = CommandOwnership(values["commander"], self.get_namespace(), quiet_after=REFUSAL_QUIET)
         except ValueError as exc:
@@ -376,13 +377,12 @@ class SimulatorNode(Node):
         markers (as due)."""
         sim = self.sim
         ns = self.state_ns
-        stamp = ns_to_time(ns)
         t = sim.t
         if resend or self.clock_due(t):
-            self._pub_clock.publish(ClockMsg(clock=stamp))
-        legs, rates, blobs = sim.legs, self._rates, self._blobs
-        for i, pub in enumerate(self._pub_joint):
-            pub.publish(encode_joint_state(ns, blobs[i], legs[i], rates[i]))
+            self._pub_clock.publish(encode_clock(ns))
+        legs, rates = sim.legs.tolist(), self._rates.tolist()
+        for pub, layout, q, v in zip(self._pub_joint, self._joint_layouts, legs, rates):
+            pub.publish(layout.encode(ns, q, v))
         self._pub_tip.publish(encode_pose_stamped(ns, WORLD_FRAME, matrix_pq(sim.G_T[-1])))
         if not resend:
             limit = float(self.values["time_limit"])

@@ -209,7 +209,8 @@ def leg_values(data: bytes, blob: bytes, names, field: str):
     values = pos if field == "position" else vel
     if len(values) != len(names):
         return None, None, f"{len(values)} {field} values, expected {len(names)} ({names[0]}..{names[-1]})"
-    if not np.all(np.isfinite(values)):
+    total = sum(values.tolist())           # finite unless a value is NaN or inf (or they overflow): then look
+    if not total - total == 0.0 and not np.all(np.isfinite(values)):
         return None, None, f"{field} holds NaN or inf"
     return ns, values, None
 

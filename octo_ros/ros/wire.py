@@ -22,8 +22,9 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    "decode_clock", "pose_row_problem", "pose_stamped_problem",
-    "joint_names_blob", "frame_id_blob", "header_frame_id", "encode_joint_state", "decode_joint_state",
+    "encode_clock", "decode_clock", "pose_row_problem", "pose_stamped_problem",
+    "joint_names_blob", "frame_id_blob", "header_frame_id", "encode_joint_state", "JointStateLayout",
+    "decode_joint_state",
     "decode_leg_values",
     "encode_joint_trajectory", "decode_joint_trajectory", "decode_trajectory_values",
     "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
@@ -111,6 +112,11 @@ class _In:
         return v
 
 
+def encode_clock(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/Clock as CDR (its one field, a builtin_interfaces/Time): 12 bytes."""
+    return _CDR_LE + _stamp_bytes(stamp_ns)
+
+
 def decode_clock(data: bytes) -> int:
     """Serialized rosgraph_msgs/Clock -> its time, integer ns."""
     if not _plain_cdr(data):
@@ -145,6 +151,37 @@ def encode_joint_state(stamp_ns: int, names_blob: bytes, position=None, velocity
     out.doubles(() if velocity is None else velocity)
     out.u32(0)
     return bytes(out.b)
+
+
+class JointStateLayout:
+    """:func:`encode_joint_state` of one segment's joint states, with its names and ``k`` positions and
+    velocities, in one ``struct.pack`` (the simulator writes N of them per state): the same bytes.
+
+    :param names_blob: :func:`joint_names_blob` of the names.  :param k: values per field (6 legs).
+    """
+
+    __slots__ = ("_struct", "_pre", "_mid", "_post")
+
+    def __init__(self, names_blob: bytes, k: int):
+        blank = _Out(0)
+        blank.raw(names_blob)
+        blank.u32(k)
+        blank.align(8)
+        at_pos = len(blank.b)
+        blank.b += bytes(8 * k)
+        blank.u32(k)
+        blank.align(8)
+        at_vel = len(blank.b)
+        blank.b += bytes(8 * k)
+        blank.u32(0)
+        b = bytes(blank.b)
+        self._pre, self._mid, self._post = b[12:at_pos], b[at_pos + 8 * k:at_vel], b[at_vel + 8 * k:]
+        self._struct = struct.Struct(f"<4siI{len(self._pre)}s{k}d{len(self._mid)}s{k}d{len(self._post)}s")
+
+    def encode(self, stamp_ns: int, position, velocity) -> bytes:
+        """The serialized JointState: ``position`` and ``velocity`` sequences of k floats (m, m/s)."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return self._struct.pack(_CDR_LE, sec, nanosec, self._pre, *position, self._mid, *velocity, self._post)
 
 
 def joint_names_blob(names, frame_id: str = "") -> bytes:

@@ -12,6 +12,7 @@ the same guess, with its line search, least-squares fallback and
 the last legs (:meth:`Proprioception._along_chord`), as the simulator does for legs near the fold.
 """
 import json
+import math
 import os
 from pathlib import Path
 
@@ -77,7 +78,9 @@ class Proprioception:
         :raises ValueError: legs not finite or not > 0.
         """
         legs = np.asarray(legs, dtype=float)
-        if legs.shape != (6,) or not (legs.min() > 0.0 and legs.max() < np.inf):
+        v = legs.tolist() if legs.shape == (6,) else None
+        total = sum(v) if v is not None else math.nan    # not finite if any leg is NaN or inf
+        if v is None or not (min(v) > 0.0 and total - total == 0.0):
             return self.model.forward_local(legs.reshape(1, 6), guess=self.guess(t)[None])[0]   # its error
         G = self.guess(t)
         T = self._fast(legs, G)
