@@ -58,6 +58,10 @@ class UnreachableLegsError(ValueError):
         return "unreachable leg lengths: " + "; ".join(parts) + more
 
 
+#: leg-length residual, m, at which Newton stops (``tol`` of :func:`solve_forward`); legs within it of a pose's
+#: legs are solved by that pose: a segment whose legs did not move keeps its pose (the simulator's step, a segment
+#: node's own solve), where a solve from the extrapolated motion can land on another pose with the same legs
+LEG_TOL = 1e-12
 #: line-search halvings of a quick test (:func:`solve_forward` ``max_halvings``): a step of 1/256 of Newton's
 QUICK_HALVINGS = 8
 #: Newton iterations of a quick solve (the real-time solves of the simulator and of a segment node)
@@ -83,7 +87,7 @@ def _apply(p, R, xi):
     return p + xi[:, :3], exp_so3(xi[:, 3:]) @ R
 
 
-def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=40, accept_tol=1e-9, index=None,
+def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=LEG_TOL, max_iter=40, accept_tol=1e-9, index=None,
                   fallback=True, max_halvings=30, slow_ratio=None):
     """Newton-Raphson on the local poses of all segments at once.
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
-from octo_ros.kinematics.forward_single import solve_forward_single
+from octo_ros.kinematics.forward import LEG_TOL, QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
+from octo_ros.kinematics.forward_single import _amax, solve_forward_single
 
 from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
@@ -82,6 +82,11 @@ class Proprioception:
         total = sum(v) if v is not None else math.nan    # not finite if any leg is NaN or inf
         if v is None or not (min(v) > 0.0 and total - total == 0.0):
             return self.model.forward_local(legs.reshape(1, 6), guess=self.guess(t)[None])[0]   # its error
+        if self.legs is not None and self.T is not None and _amax(legs - self.legs) <= LEG_TOL:
+            # legs that did not move: the last pose solves them (a segment the structure stopped, held, or whose
+            # command is stale); Newton from the extrapolated motion could land on another pose with the same
+            # legs (a near-flat segment of fetch's approach in real time at 10 ms: 17 mm off, and the chain with it)
+            return self.T.copy()
         G = self.guess(t)
         T = self._fast(legs, G)
         if T is not None:

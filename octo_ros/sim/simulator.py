@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import QUICK_HALVINGS, QUICK_SOLVE, UnreachableLegsError
+from octo_ros.kinematics.forward import LEG_TOL, QUICK_HALVINGS, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import inverse_jacobian
 from octo_ros.kinematics.se3 import make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -182,6 +182,7 @@ class ArmSimulator:
         """
         quick = QUICK_SOLVE
         predicted = self.history.guess() if guess is None else guess
+        still = self._still(legs, predicted if guess is None else None)
         local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
         if guess is None and not ok.all() and (retry is None or np.any(~ok & retry)):
             idx = np.flatnonzero(~ok if retry is None else ~ok & retry)   # these from their last poses
@@ -190,7 +191,19 @@ class ArmSimulator:
             ok[idx[got]] = True
         if guess is None:
             local_T = self._nearest(legs, local_T, predicted, quick=quick)
+            local_T[still] = self.local_T[still]
+            ok[still] = True
         return local_T, ok
+
+    def _still(self, legs, predicted=None):
+        """(N,) bool the segments whose legs did not move (within :data:`~octo_ros.kinematics.forward.LEG_TOL`):
+        their last poses solve them, and they keep them. A solve from the extrapolated motion can land on another
+        pose with the same legs (a near-flat segment stopped by the structure on fetch's approach, in real time),
+        so their rows of ``predicted`` (the warm start, changed in place; None: none) are set to their last poses."""
+        still = np.abs(legs - self.legs).max(axis=1) <= LEG_TOL
+        if predicted is not None:
+            predicted[still] = self.local_T[still]
+        return still
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
@@ -240,6 +253,7 @@ class ArmSimulator:
         self._blocked_ticks[:] = 0
         if guess is None:
             predicted = self.history.guess()
+            still = self._still(legs, predicted)
             try:
                 local_T = arm.forward_local(legs, guess=predicted)
             except UnreachableLegsError:
@@ -251,6 +265,7 @@ class ArmSimulator:
                 except UnreachableLegsError as exc:
                     local_T = self._across(legs, exc)
             local_T = self._nearest(legs, local_T, predicted)
+            local_T[still] = self.local_T[still]
         else:
             local_T = arm.forward_local(legs, guess=guess)
         self._store(legs, local_T)
