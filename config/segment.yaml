@@ -4,7 +4,8 @@
 # The index (1..N) is given per node (-p index:=NN); arm.* comes from config/arm.yaml. The section applies
 # to every node (/**): only segments declare these names but stamp_tolerance, which every node that checks
 # stamps shares (tip_vision, the controller, the simulator in real time; declared once, octo_ros/ros/params.py)
-# and reads from here. scripts/launch_arm.py reads this file too.
+# and reads from here. scripts/launch_arm.py reads this file too. Its realtime (read-only: solve the pose as the
+# simulator's real-time step does) is the simulator's, from config/controller.yaml; the launcher's --realtime sets it.
 /**:
   ros__parameters:
     neighbour_timeout: 0.05  # A neighbour whose newest pose is this far behind our own state is reported as lagging, sim s. (>= 0)

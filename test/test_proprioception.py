@@ -233,3 +233,69 @@ def test_a_lost_segment_finds_its_pose_again_and_searches_only_now_and_then(monk
         assert "segment 7" in str(exc.value)
     assert sorted(set(solves)) == [2, 5, 10]                # searched at those states only
     assert len(solves) == 3 * 5                             # five starts each
+
+
+def _pose(row):
+    return np.vstack([np.reshape(row, (3, 4)), [0.0, 0.0, 0.0, 1.0]])
+
+
+#: segment 4 (paper, N = 20) at t = 0.01 and 0.03 s of fetch's switching approach in real time at 10 ms (state 0.02
+#: unpublished: the simulator's tick overran); it started at home, rose toward the fold (h* = 133 mm) and was turned
+#: back between the two states
+_RISE = [0.9997538299993719, -7.996485290466394e-05, 0.022187226217105564, 0.0038880668084177884,
+         -7.996485290457898e-05, 0.9999740245452988, 0.007207207524417928, 0.0012690360145434063,
+         -0.022187226217105567, -0.0072072075244179285, 0.9997278545446708, 0.11968379423497412]
+_BACK = [0.9942249716006618, -0.0018583129815835126, 0.10729982534247602, 0.007626929411845188,
+         -0.0018583129815835087, 0.9994020242155144, 0.034527390095330894, 0.0029319699219877127,
+         -0.10729982534247602, -0.034527390095330894, 0.993626995816176, 0.06988458010218622]
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_in_real_time_the_ticks_between_two_states_are_stepped_one_by_one(realtime):
+    """Over the two ticks, the guess of the whole gap leaps past the fold and lands on the pose across it with the
+    same legs, 157 mm off; stepped tick by tick along the legs' chord, each tick from the motion one tick on, as
+    the simulator stepped them, the segment finds the simulator's pose. Lock-step (no gaps) keeps its solve."""
+    one = ArmModel.from_preset("paper", segments=20).subset(3)
+    rise, back = _pose(_RISE), _pose(_BACK)
+    s = Proprioception(one, realtime=realtime)
+    s.push(one.home_local_T()[0], one.home_legs()[0], 0)
+    s.push(rise, one.leg_lengths(rise[None])[0], 10_000_000)
+    T = s.solve(one.leg_lengths(back[None])[0], 30_000_000)
+    if realtime:
+        np.testing.assert_allclose(T, back, atol=1e-12)
+    else:
+        assert T[2, 3] > one.fold_height()[0] and np.abs(T - back).max() > 0.1
+    assert s._ticks_missed(30_000_000) == 2 and s._ticks_missed(20_000_000) == 1 and s._ticks_missed(35_000_000) == 1
+
+
+#: segment 6 at t = 1.46, 1.47, 1.48 and 1.49 s of the same run (regular states): near flat (35-21 mm)
+_FLAT = [
+    [0.958572532828244, 0.007555727198219611, 0.2847483279911426, 0.003935410532474986, 0.0005542234224505237,
+     0.9995967751688747, -0.02838978528245718, 0.009658559024372388, -0.2848480158674854, 0.0273714825775313,
+     0.9581818250195862, 0.04778425069987446],
+    [0.9662854544130302, 0.007852259551099812, 0.257353380801081, -0.025860049577090993, -0.0016712735333541502,
+     0.9997050752414157, -0.024227450987096628, 0.014937938249633829, -0.25746772115078953, 0.02298052559228402,
+     0.9660135961822286, 0.035177334434310696],
+    [0.9573131378197143, 0.010507030284940724, 0.28886183284117756, -0.04807534401721468, -0.0015182104730822015,
+     0.999508113665105, -0.031324523213979744, 0.02153372447107945, -0.2890488733670007, 0.02954882454878823,
+     0.9568582004524248, 0.024042054600800195],
+    [0.9779320445794525, 0.008518324296334357, 0.2087495014026001, -0.060227961396308045, -0.005662576403885375,
+     0.9998820861284936, -0.014274069770121713, 0.022999439762602842, -0.20884647809604479, 0.012777010233799683,
+     0.9778649684881668, 0.02102018056061852],
+]
+
+
+def test_in_real_time_a_slow_newton_from_the_guess_gives_way_to_the_last_pose():
+    """A near-flat segment's guess that Newton leaves only slowly lies outside its basin: the simulator's real-time
+    step (quick solves, ``slow_ratio``) gives up on it and solves from the last pose, and so does the segment in
+    real time; the full solve from the guess (lock-step's) ends on a pose of the same legs 0.85 mm away."""
+    one = ArmModel.from_preset("paper", segments=20).subset(5)
+    T = np.array([_pose(r) for r in _FLAT])
+    L = one.leg_lengths(T)
+    for realtime, near in ((True, True), (False, False)):
+        s = Proprioception(one, realtime=realtime)
+        for k in range(3):
+            s.push(T[k], L[k], 1_460_000_000 + 10_000_000 * k)
+        got = s.solve(L[3], 1_490_000_000)
+        np.testing.assert_allclose(one.leg_lengths(got[None])[0], L[3], atol=1e-11)
+        assert (np.abs(got - T[3]).max() < 1e-6) == near      # the other pose: 8.5e-4 away

@@ -71,7 +71,7 @@ def _exp(w):
                      [B * x * z - A * y, B * y * z + A * x, diag + B * z * z]])
 
 
-def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=6):
+def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=6, slow_ratio=None):
     """Newton-Raphson on the local pose of one segment, the fast path of :func:`.forward.solve_forward`.
 
     :param legs: (6,) leg lengths, m.
@@ -80,6 +80,9 @@ def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter
     :param A_hat: (6, 3), B_hat: (6, 3) unit-radius joint layout.
     :param tol: leg-length residual that ends Newton, m.
     :param max_iter: iterations before giving up to the general solver.
+    :param slow_ratio: None, or hand over where from the third iteration on the residual falls by less than this
+        factor (as :func:`.forward.solve_forward`'s ``slow_ratio``: Newton that converges slowly is outside the
+        basin of the guess, and the quick solve of the simulator's real-time step gives up there).
     :return: (p (3,), R (3, 3), iterations), or None when the general solver must take over.
     """
     c = float(c)
@@ -102,7 +105,7 @@ def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter
         h, Rb, Rb_a, d, l = _lengths(p_c, R_c, c, alpha, A_hat, B_hat)
         e = legs - l
         err_c = _amax(e)
-        if not err_c <= err:
+        if not err_c <= err or (slow_ratio is not None and it >= 2 and tol < err_c > slow_ratio * err):
             return None
         p, R, err = p_c, R_c, err_c
     return None

@@ -51,7 +51,7 @@ def node_parameters(settings, options: GraphOptions) -> dict:
                        "diagnostics_period": 0.0},
     }
     for i in range(1, N + 1):
-        own[segment_name(i)] = {**arm, "index": i}
+        own[segment_name(i)] = {**arm, "index": i, "realtime": bool(options.realtime)}
     if options.realtime:
         # real time: a node that falls behind takes the newest states, never a backlog of old ones (keep-last
         # REALTIME_QOS_DEPTH on every stream; a later state supersedes an earlier one everywhere in the graph)

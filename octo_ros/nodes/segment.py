@@ -83,6 +83,10 @@ SEGMENT_SPECS = [
               "fold and every second); started again with the same file, its first pose is solved from there instead "
               "of from home, so that it lands on the side of the fold it was on (\"\": none; the launcher gives "
               "one per segment and run).", read_only=True),
+    ParamSpec("realtime", False, "The simulator steps in real time: solve the pose as its real-time step does "
+              "(quick solves; the ticks between two states received stepped one by one), so that near the fold, "
+              "where two poses have the same legs, the segment takes the simulator's; false: as lock-step's step.",
+              read_only=True),
     STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
@@ -119,7 +123,8 @@ class SegmentNode(Node):
         self.index = i
         self.N = arm.N
         self.model = arm.subset(i - 1)
-        self.proprioception = Proprioception(self.model)   # our FK, warm-started from our last three poses
+        # our FK, warm-started from our last three poses (in real time as the simulator's real-time step solves)
+        self.proprioception = Proprioception(self.model, realtime=bool(values["realtime"]))
         self._memory = None
         if str(values["pose_file"]).strip():
             self._memory = PoseMemory(values["pose_file"], float(self.model.fold_height()[0]))
