@@ -142,14 +142,16 @@ def test_a_solve_the_extrapolated_motion_misleads_walks_the_chord_from_the_last_
     assert misled >= 1
 
 
-def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch):
+@pytest.mark.parametrize("realtime", [False, True])
+def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch, realtime):
     """In real time a segment's states can come 1 and 3 ticks apart (ticks the simulator stepped unpublished,
     states a busy node missed). With their stamps, each segment of the reach's approach from the paper home
     (N = 20, dt = 10 ms, 5 m/s) guesses over the gap the states came at: every state gets a pose with its legs,
     the simulator's on all but a handful (two poses with the same legs: at the fold, on a segment pressed
     flat), and Newton's fast path takes all but a few. Guessing one step on instead (no stamps) loses
-    states for good (segment 1 found no pose for its legs, as a real-time graph's segment_01 did once) and
-    lands others on poses far from the simulator's."""
+    states for good (segment 1 found no pose for its legs, as a real-time graph's segment_01 did once; in real time
+    its quick solves from the last pose find one) and lands others on poses far from the simulator's. The same in
+    lock-step and in real time (``realtime``: the simulator's real-time solves)."""
     arm = ArmModel.from_preset("paper", segments=20)
     cfg = ControllerConfig(mode="tracking", dt=1e-2)
     ctrl = ArmController(arm, get_trajectory("reach"), cfg)
@@ -171,7 +173,7 @@ def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch):
             return r
 
         monkeypatch.setattr(proprioception, "solve_forward_single", counted)
-        segs = [Proprioception(arm.subset(i)) for i in range(arm.N)]
+        segs = [Proprioception(arm.subset(i), realtime=realtime) for i in range(arm.N)]
         lost, off, legs_err = 0, [], 0.0
         for k, legs, T_sim in states:
             for i, s in enumerate(segs):
@@ -190,7 +192,7 @@ def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch):
     assert np.count_nonzero(off > 1e-9) <= 3 and off.max() <= 1e-3
     assert fast_failed <= 5
     lost, off, fast_failed, _ = result[False]
-    assert lost > 0 and off.max() > 0.1 and fast_failed > 50
+    assert off.max() > 0.1 and fast_failed > 50 and (lost > 0 or realtime)
 
 
 def test_a_lost_segment_finds_its_pose_again_and_searches_only_now_and_then(monkeypatch):
@@ -239,36 +241,8 @@ def _pose(row):
     return np.vstack([np.reshape(row, (3, 4)), [0.0, 0.0, 0.0, 1.0]])
 
 
-#: segment 4 (paper, N = 20) at t = 0.01 and 0.03 s of fetch's switching approach in real time at 10 ms (state 0.02
-#: unpublished: the simulator's tick overran); it started at home, rose toward the fold (h* = 133 mm) and was turned
-#: back between the two states
-_RISE = [0.9997538299993719, -7.996485290466394e-05, 0.022187226217105564, 0.0038880668084177884,
-         -7.996485290457898e-05, 0.9999740245452988, 0.007207207524417928, 0.0012690360145434063,
-         -0.022187226217105567, -0.0072072075244179285, 0.9997278545446708, 0.11968379423497412]
-_BACK = [0.9942249716006618, -0.0018583129815835126, 0.10729982534247602, 0.007626929411845188,
-         -0.0018583129815835087, 0.9994020242155144, 0.034527390095330894, 0.0029319699219877127,
-         -0.10729982534247602, -0.034527390095330894, 0.993626995816176, 0.06988458010218622]
-
-
-@pytest.mark.parametrize("realtime", [False, True])
-def test_in_real_time_the_ticks_between_two_states_are_stepped_one_by_one(realtime):
-    """Over the two ticks, the guess of the whole gap leaps past the fold and lands on the pose across it with the
-    same legs, 157 mm off; stepped tick by tick along the legs' chord, each tick from the motion one tick on, as
-    the simulator stepped them, the segment finds the simulator's pose. Lock-step (no gaps) keeps its solve."""
-    one = ArmModel.from_preset("paper", segments=20).subset(3)
-    rise, back = _pose(_RISE), _pose(_BACK)
-    s = Proprioception(one, realtime=realtime)
-    s.push(one.home_local_T()[0], one.home_legs()[0], 0)
-    s.push(rise, one.leg_lengths(rise[None])[0], 10_000_000)
-    T = s.solve(one.leg_lengths(back[None])[0], 30_000_000)
-    if realtime:
-        np.testing.assert_allclose(T, back, atol=1e-12)
-    else:
-        assert T[2, 3] > one.fold_height()[0] and np.abs(T - back).max() > 0.1
-    assert s._ticks_missed(30_000_000) == 2 and s._ticks_missed(20_000_000) == 1 and s._ticks_missed(35_000_000) == 1
-
-
-#: segment 6 at t = 1.46, 1.47, 1.48 and 1.49 s of the same run (regular states): near flat (35-21 mm)
+#: segment 6 (paper, N = 20) at t = 1.46, 1.47, 1.48 and 1.49 s of fetch's switching approach in real time at 10 ms
+#: (regular states): near flat (35-21 mm tall; its fold height is 133 mm)
 _FLAT = [
     [0.958572532828244, 0.007555727198219611, 0.2847483279911426, 0.003935410532474986, 0.0005542234224505237,
      0.9995967751688747, -0.02838978528245718, 0.009658559024372388, -0.2848480158674854, 0.0273714825775313,

@@ -84,7 +84,7 @@ SEGMENT_SPECS = [
               "of from home, so that it lands on the side of the fold it was on (\"\": none; the launcher gives "
               "one per segment and run).", read_only=True),
     ParamSpec("realtime", False, "The simulator steps in real time: solve the pose as its real-time step does "
-              "(quick solves; the ticks between two states received stepped one by one), so that near the fold, "
+              "(quick solves, from the extrapolated motion and then from the last pose), so that near the fold, "
               "where two poses have the same legs, the segment takes the simulator's; false: as lock-step's step.",
               read_only=True),
     STAMP_TOLERANCE_SPEC,

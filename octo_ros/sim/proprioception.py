@@ -21,7 +21,7 @@ import numpy as np
 from octo_ros.kinematics.forward import LEG_TOL, QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.forward_single import _amax, solve_forward_single
 
-from .warm_start import MAX_GAP_RATIO, _extrapolate_one, extrapolate_timed, gap_ratio
+from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
 __all__ = ["PoseMemory", "Proprioception"]
 
@@ -76,10 +76,8 @@ class Proprioception:
         The warm starts are the simulator's (so that near the fold, where two poses have the same legs, the segment
         takes the simulator's): the extrapolated motion, Newton's fast path, then the general solve from the same
         guess. In real time (``realtime``) as the simulator's real-time step: the fast path gives up where Newton
-        converges slowly (``slow_ratio``), the general solve is quick, from the guess and then from the last pose;
-        and a state that comes k = 2..:data:`~.warm_start.MAX_GAP_RATIO` ticks after the last (ticks the simulator
-        stepped unpublished) is reached tick by tick along the chord of the legs, each tick from the motion
-        extrapolated one tick on, as the simulator stepped them (:meth:`_tick_by_tick`).
+        converges slowly (``slow_ratio``), and the general solve is quick, from the guess and then from the last
+        pose.
 
         :param legs: (6,) leg lengths, m, finite and > 0.
         :param t: the state's stamp (as given to :meth:`push`), or None: the warm start is one step on.
@@ -97,12 +95,6 @@ class Proprioception:
             # command is stale); Newton from the extrapolated motion could land on another pose with the same
             # legs (a near-flat segment of fetch's approach in real time at 10 ms: 17 mm off, and the chain with it)
             return self.T.copy()
-        if self.realtime and not self.failures:
-            ticks = self._ticks_missed(t)
-            if ticks > 1:
-                T = self._tick_by_tick(legs, t, ticks)
-                if T is not None:
-                    return T
         G = self.guess(t)
         T = self._fast(legs, G)
         if T is not None:
@@ -184,53 +176,6 @@ class Proprioception:
         out = T.copy()
         out[2, 3] = max(2.0 * self._fold - T[2, 3], 0.5 * self._fold)
         return out
-
-    def _ticks_missed(self, t):
-        """k where the state of stamp ``t`` comes k = 2..:data:`~.warm_start.MAX_GAP_RATIO` ticks after the last pose
-        kept (a tick: the shorter of the last two gaps; ``t`` a whole number of them on), else 1."""
-        if t is None or self.stamps is None:
-            return 1
-        t_prev2, t_prev, t_last = self.stamps
-        gaps = [g for g in (t_last - t_prev, t_prev - t_prev2) if g > 0]
-        if not gaps:
-            return 1
-        tick = min(gaps)
-        k = round((t - t_last) / tick)
-        if not 2 <= k <= MAX_GAP_RATIO or abs((t - t_last) - k * tick) > 1e-6 * tick:
-            return 1
-        return k
-
-    def _tick_by_tick(self, legs, t, ticks):
-        """The pose after ``ticks`` ticks the simulator stepped and published only the last of: the legs of each tick
-        on the chord from the last legs to ``legs`` (the actuators move them nearly straight over a few ticks), each
-        solved from the motion extrapolated one tick on (:func:`~.warm_start.extrapolate_timed` of the poses so far)
-        by the fast path, then quick solves from that guess and from the tick before. Over such a gap the guess of
-        the whole gap leaps ahead of the motion: on fetch's switching approach at 10 ms a segment near the fold
-        rising at the last state was guessed past the fold two ticks on, where the simulator had turned it back,
-        and landed on the pose across the fold with the same legs. None where some tick gets no pose (the caller's
-        solves follow).
-        """
-        Ts = [self.T_prev2, self.T_prev, self.T]
-        stamps = list(self.stamps)
-        t_last, L0 = stamps[-1], self.legs
-        m = self.model
-        for j in range(1, ticks + 1):
-            t_j = t if j == ticks else t_last + j * (t - t_last) / ticks
-            L_j = legs if j == ticks else L0 + (j / ticks) * (legs - L0)
-            G = extrapolate_timed(Ts[-3], Ts[-2], Ts[-1], stamps[-3:], t_j)
-            T = self._fast(L_j, G)
-            if T is None:
-                for start in (G, Ts[-1]):
-                    try:
-                        T = m.forward_local(L_j[None], guess=start[None], **QUICK_SOLVE)[0]
-                        break
-                    except UnreachableLegsError:
-                        continue
-                else:
-                    return None
-            Ts.append(T)
-            stamps.append(t_j)
-        return Ts[-1]
 
     def _irregular(self, t):
         """Whether the state of stamp ``t`` follows the poses kept by another gap than theirs, up to
