@@ -113,6 +113,10 @@ def test_transform_layout_reads_only_the_expected_frames():
     assert layout.read(encode_transform_stamped(7, "segment_03", "segment_05", pq)) is None
     assert layout.read(encode_transform_stamped(7, "segment_04", "segment_55", pq)) is None
     assert layout.read(data[:-8]) is None and layout.read(b"") is None
+    for frame, child in (("segment_04", "segment_05"), ("base", "segment_01"), ("", "x"), ("abc", "")):
+        for ns in (0, 12_345_678_901):    # the template writes the general encoder's bytes
+            data = encode_transform_stamped(ns, frame, child, pq)
+            assert TransformLayout(frame, child).encode(ns, pq.tolist()) == data
 
 
 def test_pose_checks_word_their_reasons():

@@ -57,7 +57,6 @@ from octo_ros.ros.wire import (
     chain_append,
     decode_transform_stamped,
     encode_pose_array,
-    encode_transform_stamped,
     joint_names_blob,
     pose_row_problem,
 )
@@ -132,7 +131,7 @@ class SegmentNode(Node):
         self._blob = joint_names_blob(self.names)
         depth = int(values["qos_depth"])
         qos = state_qos(depth)
-        self._frame, self._child = segment_frame(i - 1), segment_frame(i)
+        self._pose_layout = TransformLayout(segment_frame(i - 1), segment_frame(i))   # our local_pose's template
         self._pub_pose = self.create_publisher(TransformStamped, segment_topic(i, "local_pose"), qos)
         self._pub_chain = self.create_publisher(PoseArray, segment_topic(i, "chain"), record_qos(depth))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
@@ -232,7 +231,7 @@ class SegmentNode(Node):
         self._recent[ns] = self.pq
         if len(self._recent) > RECENT_STATES:
             del self._recent[min(self._recent)]
-        self._pose_bytes = encode_transform_stamped(ns, self._frame, self._child, self.pq)
+        self._pose_bytes = self._pose_layout.encode(ns, self.pq.tolist())
         self._pub_pose.publish(self._pose_bytes)
         self._published = True
         self._chain_bytes = None

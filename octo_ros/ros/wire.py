@@ -490,7 +490,7 @@ class TransformLayout:
     :param frame_id: expected header frame.  :param child_frame_id: expected child frame.
     """
 
-    __slots__ = ("_frame", "_child", "_child_at", "_size", "_at")
+    __slots__ = ("_frame", "_child", "_child_at", "_size", "_at", "_frames", "_struct")
 
     def __init__(self, frame_id: str, child_frame_id: str):
         blank = encode_transform_stamped(0, frame_id, child_frame_id, np.zeros(7))
@@ -500,6 +500,14 @@ class TransformLayout:
         self._child = blank[self._child_at:self._child_at + 4 + len(child_frame_id.encode()) + 1]
         self._size = len(blank)
         self._at = self._size - 56
+        self._frames = blank[12:self._at]               # both frames and the padding, as written
+        self._struct = struct.Struct(f"<4siI{len(self._frames)}s7d")
+
+    def encode(self, stamp_ns: int, pq) -> bytes:
+        """:func:`encode_transform_stamped` with these frames (the same bytes, one ``struct.pack``): ``pq`` the 7
+        numbers (px, py, pz, qx, qy, qz, qw)."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        return self._struct.pack(_CDR_LE, sec, nanosec, self._frames, *pq)
 
     def read(self, data: bytes):
         """(stamp ns, (px, py, pz, qx, qy, qz, qw) floats) of a payload with the expected frames, or None."""
