@@ -1,5 +1,7 @@
 """Latency compensation (octo_ros.control.latency), ROS-free: the stability bound of the delayed loop, the
 latency estimator and the Smith predictor."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,8 +12,10 @@ from octo_ros.control.latency import (
     StatePredictor,
     delay_gain_bound,
     delay_loop_roots,
+    later_points,
     max_stable_delay,
 )
+from octo_ros.control.resolution import apply_twists
 from octo_ros.kinematics import ArmModel
 from octo_ros.sim import ArmSimulator
 from octo_ros.trajectories import get_trajectory
@@ -161,3 +165,44 @@ def test_prediction_carries_a_measured_error_once(arm):
     # the command for tick 1 was lost: measured at tick 1, the arm is still at T0; nothing is in flight
     p = pred.predict(DT, T0, tip0, DT)
     assert np.array_equal(p.local_T, T0) and p.in_flight == 0
+
+
+def _later_points_one_by_one(arm, T1, L1, twists, trend, count, dt, limits):
+    """The definition of a command's later points, stepped point by point (as the compensator did before)."""
+    poses, legs = [T1], [L1]
+    for h in range(1, count + 1):
+        nxt = None
+        if trend is not None:
+            nxt = apply_twists(poses[-1], twists + h * trend, dt)
+            L = arm.leg_lengths(nxt)
+            if limits is not None and np.abs(L - legs[-1]).max() > limits.v_max * dt:
+                nxt, trend = None, None
+        if nxt is None:
+            nxt = apply_twists(poses[-1], twists, dt)
+            L = arm.leg_lengths(nxt)
+        poses.append(nxt)
+        legs.append(L)
+    return np.array(poses[1:]), np.array(legs[1:])
+
+
+@pytest.mark.parametrize("case", ["trend", "no trend", "trend outruns the legs", "no limits"])
+def test_later_points_in_one_batch_are_the_point_by_point_ones_bit_for_bit(arm, case):
+    """The horizon's poses and legs computed in batched calls equal the point-by-point definition exactly, with
+    the trend, without it, when the trend is dropped part way (v_max), and without limits."""
+    rng = np.random.default_rng(3)
+    T1 = arm.home_local_T()
+    L1 = arm.leg_lengths(T1)
+    twists = rng.normal(scale=[0.05, 0.05, 0.05, 0.5, 0.5, 0.5], size=(arm.N, 6))
+    trend = None if case == "no trend" else rng.normal(scale=[0.01, 0.01, 0.01, 0.1, 0.1, 0.1], size=(arm.N, 6))
+    limits = None if case == "no limits" else ControllerConfig().limits
+    if case == "trend outruns the legs":     # legs at 3 m/s: the trend's first point within it, its last not
+        trend = trend * 40.0
+        limits = dataclasses.replace(limits, v_max=3.0)
+    want = _later_points_one_by_one(arm, T1, L1, twists, trend, 4, DT, limits)
+    got = later_points(arm, T1, L1, twists, trend, 4, DT, limits)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    if case == "trend outruns the legs":   # the trend is dropped part way: its first point is within v_max, not all
+        full = _later_points_one_by_one(arm, T1, L1, twists, trend, 4, DT, None)[1]
+        steps = np.abs(np.diff(np.concatenate([L1[None], full]), axis=0)).max(axis=(1, 2))
+        assert steps[0] <= limits.v_max * DT < steps.max()

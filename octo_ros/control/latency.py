@@ -38,9 +38,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.control.resolution import apply_twists
 from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.legs import leg_lengths
 from octo_ros.kinematics.se3 import inv_T, make_T
+from octo_ros.kinematics.so3 import exp_so3
 
 # --------------------------------------------------------------------------- stability bound
 
@@ -286,6 +287,65 @@ class Command(NamedTuple):
     prediction: Prediction  #: the arm predicted at t_a the output was computed from
 
 
+def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None):
+    """Points 2 .. count + 1 of a command (:class:`LatencyCompensator`): from the first point's poses, each step
+    applies the twists along their trend, xi + h (xi - xi_prev) at point h + 1 (``trend`` None: the twists
+    again), until a step would move a leg faster than v_max; from that step on the twists again.
+
+    The same poses and legs, bit for bit, as stepping :func:`~octo_ros.control.resolution.apply_twists` and
+    :meth:`~octo_ros.kinematics.ArmModel.leg_lengths` point by point; the rotations of every point and the legs of
+    all of them are computed in one batched call each (the horizon is most of a real-time control step's own cost
+    besides the resolution).
+
+    :param arm: :class:`~octo_ros.kinematics.ArmModel`.  :param local_T_1: (N, 4, 4) the first point's poses.
+    :param legs_1: (N, 6) its set-points, m.  :param twists: (N, 6) the step's twists, linear first.
+    :param trend: (N, 6) xi - xi_prev, or None.  :param count: points to add (H - 1).  :param dt: s.
+    :param limits: the leg limits (v_max), or None.
+    :return: ((count, N, 4, 4) poses, (count, N, 6) legs).
+    """
+    N = arm.N
+    poses = np.empty((count, N, 4, 4))
+    legs = np.empty((count, N, 6))
+    if count == 0:
+        return poses, legs
+    done = 0
+    if trend is not None:
+        X = np.stack([twists + h * trend for h in range(1, count + 1)])
+        _walk(arm, local_T_1, X, dt, poses)
+        legs[:] = _stacked_legs(arm, poses)
+        if limits is not None:
+            step = np.abs(np.diff(np.concatenate([legs_1[None], legs]), axis=0)).max(axis=(1, 2))
+            fast = np.flatnonzero(step > limits.v_max * dt)
+            done = count if not len(fast) else int(fast[0])    # the trend would outrun the legs: the twists again
+        else:
+            done = count
+    if done < count:
+        start = local_T_1 if done == 0 else poses[done - 1]
+        X = np.broadcast_to(twists, (count - done,) + twists.shape)
+        _walk(arm, start, X, dt, poses[done:])
+        legs[done:] = _stacked_legs(arm, poses[done:])
+    return poses, legs
+
+
+def _walk(arm, local_T, X, dt, out):
+    """out[h] = apply_twists(out[h - 1], X[h], dt), out[-1] = local_T: the exponentials in one call."""
+    E = exp_so3(X[..., 3:] * dt)
+    prev = local_T
+    for h in range(len(X)):
+        np.matmul(E[h], prev[:, :3, :3], out=out[h, :, :3, :3])
+        out[h, :, :3, 3] = prev[:, :3, 3] + X[h, :, :3] * dt
+        out[h, :, 3] = (0.0, 0.0, 0.0, 1.0)
+        prev = out[h]
+
+
+def _stacked_legs(arm, poses):
+    """Leg lengths of (k, N, 4, 4) poses of the arm's N segments in one call: (k, N, 6)."""
+    k = len(poses)
+    alpha = arm.alpha if np.ndim(arm.alpha) == 0 else np.tile(arm.alpha, k)
+    flat = leg_lengths(poses.reshape(-1, 4, 4), np.tile(arm.c, k), alpha, arm.A_hat, arm.B_hat)
+    return flat.reshape(k, arm.N, 6)
+
+
 class LatencyCompensator:
     """An :class:`~octo_ros.control.ArmController` stepped on the arm predicted at the time its command acts.
 
@@ -359,27 +419,15 @@ class LatencyCompensator:
         if out.leg_setpoints is None:
             nan = np.full((H, arm.N, 6), np.nan)
             return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
-        poses = [out.local_T_next]
-        setpoints = [out.leg_setpoints]
-        rates = [out.leg_rates]
         trend = None
         if self._last is not None and self._last[0] == a - 1 and out.twists is not None:
             trend = out.twists - self._last[1]
         self._last = (a, None if out.twists is None else np.array(out.twists, dtype=float))
-        limits = self.controller.config.limits
-        for h in range(1, H):
-            nxt = None
-            if trend is not None:
-                nxt = apply_twists(poses[-1], out.twists + h * trend, dt)
-                legs = arm.leg_lengths(nxt)
-                if limits is not None and np.abs(legs - setpoints[-1]).max() > limits.v_max * dt:
-                    nxt, trend = None, None          # the trend would outrun the legs: the twists again
-            if nxt is None:
-                nxt = apply_twists(poses[-1], out.twists, dt)
-                legs = arm.leg_lengths(nxt)
-            poses.append(nxt)
-            setpoints.append(legs)
-            rates.append((setpoints[-1] - setpoints[-2]) / dt)
+        later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, H - 1, dt,
+                                         self.controller.config.limits)
+        poses = [out.local_T_next] + list(later)
+        setpoints = [out.leg_setpoints] + list(later_legs)
+        rates = [out.leg_rates] + [(setpoints[h] - setpoints[h - 1]) / dt for h in range(1, H)]
         froms = [pred.local_T] + poses[:-1]
         for h in range(H):
             self.predictor.remember(a + h + 1, froms[h], poses[h], setpoints[h], rates[h])
