@@ -33,15 +33,20 @@ def _runs(roots, segments, duration, domains):
     """Launcher runs of every root at once: [(CPU s, steps)] in the order of ``roots``."""
     with tempfile.TemporaryDirectory() as d:
         outs = [str(Path(d) / f"run{k}") for k in range(len(roots))]
-        procs = {_start(r, segments, duration, o, dom).pid: k
-                 for k, (r, o, dom) in enumerate(zip(roots, outs, domains))}
+        started = [_start(r, segments, duration, o, dom) for r, o, dom in zip(roots, outs, domains)]
+        procs = {p.pid: k for k, p in enumerate(started)}
         cpu = {}
         while procs:
             pid, status, usage = os.wait4(-1, 0)
             if pid in procs:
                 k = procs.pop(pid)
                 if os.waitstatus_to_exitcode(status) != 0:
-                    raise SystemExit(f"cycle_cpu: the run of {roots[k]} failed (exit {status})")
+                    for p in started:            # the other run is of no use alone
+                        if p.pid in procs:
+                            p.kill()
+                            p.wait()
+                    raise SystemExit(f"cycle_cpu: the run of {roots[k]} failed (exit code "
+                                     f"{os.waitstatus_to_exitcode(status)}): python {roots[k]}/scripts/launch_arm.py")
                 cpu[k] = usage.ru_utime + usage.ru_stime
         return [(cpu[k], json.loads((Path(outs[k]) / "summary.json").read_text())["steps"])
                 for k in range(len(roots))]
