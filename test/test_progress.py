@@ -182,6 +182,27 @@ def test_a_gap_between_steps_pauses_the_reference_only_when_long():
     assert abs(ctrl.t_track0 - (t0 + skip * DT)) < 1e-9
 
 
+def test_an_arm_held_while_regulating_to_the_start_does_not_run_out_the_regulation_timeout():
+    """A segment lost under on_segment_loss: hold during the approach to p_d(0) (the fault test's segment_03 at
+    t = 0.6 s): the arm stands for longer than regulate_timeout, the controller answering by holding. Once the arm
+    moves again the approach goes on and reaches the start; before, the timeout counted the hold and the controller
+    stopped ("tip did not reach the start point within 10 s") as the segment came back."""
+    arm, traj, cfg = _setup()
+    ctrl = ArmController(arm, traj, cfg)
+    sim = ArmSimulator(arm, DT, limits=cfg.limits)
+    for _ in range(20):
+        out = _step(ctrl, sim)
+    assert ctrl.phase == "regulating" and not out.stopped
+    held = int(round(1.5 * cfg.regulate_timeout / DT))
+    for _ in range(held // 50):                          # the node holds the arm and answers now and then
+        ctrl.pause()
+        _hold(sim, 50)
+        ctrl.step(sim.t, sim.G_T[-1], sim.local_T)       # the arm stands: the command is not applied
+    out = _run_until(ctrl, sim, lambda out: ctrl.phase == "tracking" or out.stopped)
+    assert not out.stopped, out.reason
+    assert sim.t > cfg.regulate_timeout
+
+
 def test_steps_on_an_arm_that_stands_still_do_not_advance_the_reference():
     """A controller answering states on which the simulator held the arm (its tip the same to HELD_TIP: a
     controller started again answers the states that went by while it started) does not run its reference ahead

@@ -201,20 +201,29 @@ class ArmController:
 
     def _wait_while_held(self, t, p_tip):
         """Move the tracking phase's start t_track0 on by the time the arm was held since the last step (see
-        :meth:`pause`), so that the reference waited with it."""
+        :meth:`pause`), so that the reference waited with it; while regulating to the start point, move the start
+        of the regulation's timeout (``regulate_timeout``) on instead: a segment lost for longer than the timeout
+        under ``on_segment_loss: hold`` (the arm held, nothing approaching) stopped the controller when it came
+        back."""
         prev, p_prev = self.t_last, self._p_last
         paused, self._paused = self._paused, False
         self.t_last, self._p_last = t, p_tip.copy()
-        if self.t_track0 is None or prev is None or self.phase != "tracking" or self.finished:
+        if prev is None or self.finished or not (self.phase == "tracking" and self.t_track0 is not None
+                                                 or self.phase == "regulating" and self.t0 is not None):
             return
+        held = 0.0
         if float(np.abs(p_tip - p_prev).max()) < HELD_TIP:
             # the tip is where it was at the last step: the arm stood (the simulator holds segments without a
             # command: a controller started again answers states that went by while it started)
-            self.t_track0 += t - prev
-            return
-        gap = t - prev - self.config.dt
-        if gap > 0 and (paused or gap > self.pause_gap):
-            self.t_track0 += gap      # the arm was held (or nothing was stepped that long)
+            held = t - prev
+        else:
+            gap = t - prev - self.config.dt
+            if gap > 0 and (paused or gap > self.pause_gap):
+                held = gap            # the arm was held (or nothing was stepped that long)
+        if self.phase == "tracking":
+            self.t_track0 += held
+        else:
+            self.t0 += held
 
     # ------------------------------------------------------------------ reference
     def _reference(self, t, p_tip):
