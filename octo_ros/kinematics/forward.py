@@ -118,7 +118,7 @@ def solve_forward(legs, p, R, c, alpha, A_hat, B_hat, tol=LEG_TOL, max_iter=40, 
     """
     if len(legs) == 1:
         fast = solve_forward_single(legs[0], p[0], R[0], c[0], alpha, A_hat, B_hat, tol=tol,
-                                    max_iter=min(max_iter, 6), slow_ratio=slow_ratio)
+                                    max_iter=min(max_iter, 6))
         if fast is not None:
             return fast[0][None], fast[1][None], fast[2]
     geom = leg_geometry_pR(p, R, c, alpha, A_hat, B_hat)
