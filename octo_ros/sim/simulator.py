@@ -182,7 +182,8 @@ class ArmSimulator:
         """
         quick = QUICK_SOLVE
         predicted = self.history.guess() if guess is None else guess
-        still = self._still(legs, predicted if guess is None else None)
+        if guess is None:
+            self._keep_still(legs, predicted)
         local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
         if guess is None and not ok.all() and (retry is None or np.any(~ok & retry)):
             idx = np.flatnonzero(~ok if retry is None else ~ok & retry)   # these from their last poses
@@ -191,19 +192,15 @@ class ArmSimulator:
             ok[idx[got]] = True
         if guess is None:
             local_T = self._nearest(legs, local_T, predicted, quick=quick)
-            local_T[still] = self.local_T[still]
-            ok[still] = True
         return local_T, ok
 
-    def _still(self, legs, predicted=None):
-        """(N,) bool the segments whose legs did not move (within :data:`~octo_ros.kinematics.forward.LEG_TOL`):
-        their last poses solve them, and they keep them. A solve from the extrapolated motion can land on another
-        pose with the same legs (a near-flat segment stopped by the structure on fetch's approach, in real time),
-        so their rows of ``predicted`` (the warm start, changed in place; None: none) are set to their last poses."""
+    def _keep_still(self, legs, predicted):
+        """The segments whose legs did not move (within :data:`~octo_ros.kinematics.forward.LEG_TOL`) start from
+        their last poses (rows of the warm start ``predicted``, changed in place), which solve them at once, so
+        they keep them. A solve from the extrapolated motion can land on another pose with the same legs (a
+        near-flat segment stopped by the structure on fetch's approach, in real time)."""
         still = np.abs(legs - self.legs).max(axis=1) <= LEG_TOL
-        if predicted is not None:
-            predicted[still] = self.local_T[still]
-        return still
+        predicted[still] = self.local_T[still]
 
     #: substeps of :meth:`_along_chord`
     CHORD_STEPS = 8
@@ -253,7 +250,7 @@ class ArmSimulator:
         self._blocked_ticks[:] = 0
         if guess is None:
             predicted = self.history.guess()
-            still = self._still(legs, predicted)
+            self._keep_still(legs, predicted)
             try:
                 local_T = arm.forward_local(legs, guess=predicted)
             except UnreachableLegsError:
@@ -265,7 +262,6 @@ class ArmSimulator:
                 except UnreachableLegsError as exc:
                     local_T = self._across(legs, exc)
             local_T = self._nearest(legs, local_T, predicted)
-            local_T[still] = self.local_T[still]
         else:
             local_T = arm.forward_local(legs, guess=guess)
         self._store(legs, local_T)
