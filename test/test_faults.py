@@ -32,7 +32,7 @@ from octo_ros.launch import processes  # noqa: E402
 from octo_ros.launch.collector import make_collector  # noqa: E402
 from octo_ros.launch.options import GraphOptions  # noqa: E402
 from octo_ros.launch.parameters import node_parameters  # noqa: E402
-from octo_ros.launch.spin import spin_until  # noqa: E402
+from octo_ros.launch.startup import wait_for_graph  # noqa: E402
 from octo_ros.ros.diagnostics import level_name, values_of  # noqa: E402
 from octo_ros.ros.executor import StopFlag, make_executor  # noqa: E402
 from octo_ros.ros.names import segment_topic  # noqa: E402
@@ -152,16 +152,17 @@ class ProcessGraph:
     def __enter__(self):
         collector = make_collector(self.s, self.opts, self.context)
         self.ex.add_node(collector)
+        procs = []
         try:
-            for name, p, log in processes.spawn(self.params, self.opts):
-                self.procs[name] = (p, log)
-            spin_until(self.ex, collector, lambda: not collector.missing_endpoints(), 90.0,
-                                  "the node graph", self.stop)
+            procs = processes.spawn(self.params, self.opts)
+            wait_for_graph(self.ex, collector, procs, self.params, self.opts, self.stop, timeout=90.0)
             processes.start_remote(self.ex, collector, self.opts, self.stop)
         except BaseException:
+            self.procs = {name: (p, log) for name, p, log in procs}
             self.__exit__()
             raise
         finally:
+            self.procs = {name: (p, log) for name, p, log in procs}
             self.ex.remove_node(collector)
             collector.destroy_node()
         return self

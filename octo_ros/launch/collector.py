@@ -8,6 +8,8 @@ for a stall, and ends the run as a Future.
 """
 from __future__ import annotations
 
+import re
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.msg import Path as PathMsg
@@ -23,6 +25,7 @@ from octo_ros.ros.names import (
     DIAGNOSTICS,
     SIMULATOR_TIP,
     VISION_TIP,
+    segment_name,
     segment_topic,
     step_seconds,
 )
@@ -84,38 +87,79 @@ class Collector(Node):
     # ---------------------------------------------------------- graph readiness
     def expected_endpoints(self):
         """(topic, kind, minimum count) of every endpoint the run needs."""
+        return [(topic, kind, len(owners)) for topic, kind, owners in self.expected_links()]
+
+    def expected_links(self):
+        """(topic, kind ``pub`` | ``sub``, the names of the nodes that own one each) of every endpoint the run
+        needs; this collector's own readers are among the owners (``collector``)."""
         N = self.N
         t = self._abs
+        seg = segment_name
         need = []
         for i in range(1, N + 1):
-            need += [(t(segment_topic(i, "joint_states")), "sub", 1),
-                     (t(segment_topic(i, "local_pose")), "sub", (i > 1) + (i < N)),
-                     (t(segment_topic(i, "chain")), "sub", 1 if i < N else 2),
-                     (t(segment_topic(i, "chain")), "pub", 1),
-                     (t(segment_topic(i, "leg_velocity_cmd")), "pub", 1),
-                     (t(segment_topic(i, "leg_velocity_cmd")), "sub", 1)]
-        need += [(t(SIMULATOR_TIP), "sub", 2), (t(SIMULATOR_TIP), "pub", 1), (t(VISION_TIP), "sub", 1),
-                 (t(VISION_TIP), "pub", 1), (t(CONTROLLER_TARGET), "pub", 1), (DIAGNOSTICS, "pub", N + 3)]
+            need += [(t(segment_topic(i, "joint_states")), "sub", (seg(i),)),
+                     (t(segment_topic(i, "local_pose")), "sub", tuple(seg(j) for j in (i - 1, i + 1) if 1 <= j <= N)),
+                     (t(segment_topic(i, "chain")), "sub", (seg(i + 1),) if i < N else ("controller", "collector")),
+                     (t(segment_topic(i, "chain")), "pub", (seg(i),)),
+                     (t(segment_topic(i, "leg_velocity_cmd")), "pub", ("controller",)),
+                     (t(segment_topic(i, "leg_velocity_cmd")), "sub", ("simulator",))]
+        need += [(t(SIMULATOR_TIP), "sub", ("tip_vision", "collector")), (t(SIMULATOR_TIP), "pub", ("simulator",)),
+                 (t(VISION_TIP), "sub", ("controller",)), (t(VISION_TIP), "pub", ("tip_vision",)),
+                 (t(CONTROLLER_TARGET), "pub", ("controller",)),
+                 (DIAGNOSTICS, "pub", tuple(seg(i) for i in range(1, N + 1)) + ("simulator", "tip_vision",
+                                                                              "controller"))]
         return need
 
-    def missing_endpoints(self):
-        """The expected endpoints not discovered yet (list of one-line texts)."""
+    def _matched_links(self):
+        """(this collector's reader, the nodes whose writers it must be matched to): discovered is not yet
+        matched, a reliable message published before its writer has matched this reader is never delivered to
+        it, and a lock-step record missing its first state waits for ever (seen across processes).
+        /diagnostics: the N segments, the simulator, tip_vision and the controller all publish there, and the
+        controller's and the simulator's report of every state are part of the record."""
+        segs = tuple(segment_name(i) for i in range(1, self.N + 1))
+        owners = (("simulator",), (segment_name(self.N),), ("controller",),
+                  segs + ("simulator", "tip_vision", "controller"))
+        return list(zip(self._subs, owners))
+
+    def _seen(self, topic, kind):
+        infos = (self.get_subscriptions_info_by_topic(topic) if kind == "sub"
+                 else self.get_publishers_info_by_topic(topic))
+        return sorted(i.node_name for i in infos)
+
+    def missing_endpoints(self, detail=False):
+        """The expected endpoints not discovered yet, and this collector's readers not yet matched (list of
+        one-line texts); with ``detail``, each undiscovered one names the nodes whose endpoints of that kind
+        were discovered."""
         miss = []
         for topic, kind, n in self.expected_endpoints():
             have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
             if have < n:
-                miss.append(f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}")
-        # discovered is not yet matched: a reliable message published before its writer has matched this
-        # reader is never delivered to it, and a lock-step record missing its first state waits for ever
-        # (seen across processes), so the collector's own readers must be matched too
-        # /diagnostics: the N segments, the simulator, tip_vision and the controller all publish there, and
-        # the controller's and the simulator's report of every state are part of the record
-        need = (1, 1, 1, self.N + 3)
-        for sub, n in zip(self._subs, need):
+                text = f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}"
+                if detail:
+                    text += f" (seen: {', '.join(self._seen(topic, kind)) or 'none'})"
+                miss.append(text)
+        for sub, owners in self._matched_links():
             have = sub.get_publisher_count()
-            if have < n:
-                miss.append(f"{sub.topic_name}: {have}/{n} publishers matched to the collector")
+            if have < len(owners):
+                miss.append(f"{sub.topic_name}: {have}/{len(owners)} publishers matched to the collector")
         return miss
+
+    def missing_nodes(self):
+        """The nodes (names) whose expected endpoints are not discovered, or the one writer this collector's
+        reader is not matched to: the nodes to blame when the graph does not come up. A topic short of its
+        count names the owners not among the nodes seen on it; a reader of several writers short of its matches
+        names none (it cannot tell which)."""
+        nodes = set()
+        for topic, kind, owners in self.expected_links():
+            have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
+            if have < len(owners):
+                seen = set(self._seen(topic, kind))
+                nodes.update(o for o in owners if o not in seen)
+        for sub, owners in self._matched_links():
+            if len(owners) == 1 and sub.get_publisher_count() < 1:
+                nodes.add(owners[0])
+        nodes.discard("collector")
+        return nodes
 
     # ---------------------------------------------------------- inputs
     def _feed(self, topic, data):
@@ -188,6 +232,19 @@ class Collector(Node):
         if self.last_record_wall is None:
             self.last_record_wall = self.steady.now().nanoseconds
 
+    def never_heard_at_start(self):
+        """The segments that a neighbour reports never heard (its report on /diagnostics) while no state has been
+        recorded since the simulator was started: the nodes to blame for a graph that does not take its first
+        step (names; empty once a state is recorded)."""
+        if self.finished or self.last_record_wall is None or self.record.last_ns >= 0:
+            return set()
+        return {name for lvl, msg in self.record.neighbour_reports.values() if lvl != "OK"
+                for name in _NEVER_HEARD.findall(msg)}
+
+    def rearm(self):
+        """Count the stall timeout from now (a node process was started again)."""
+        self.last_record_wall = self.steady.now().nanoseconds
+
     def fail(self, reason):
         """End the run now (a child died, Ctrl-C, a stall) with ``reason``."""
         self.record.finish(reason, 0)
@@ -203,6 +260,10 @@ class Collector(Node):
             extra = f"; {'; '.join(silent[:4])}" if silent else ""
             at = "since the start" if rec.last_ns < 0 else f"after t = {step_seconds(rec.last_ns, self.dt):g} s"
             self.fail(f"graph stalled: no state recorded for {quiet:.0f} s {at}{extra}")
+
+
+#: a segment's neighbour report naming a neighbour it never heard (``nodes.segment``: "segment_02 never heard")
+_NEVER_HEARD = re.compile(r"\b(segment_\d{2,}) never heard\b")
 
 
 def make_collector(settings, options: GraphOptions, context) -> Collector:

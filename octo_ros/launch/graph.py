@@ -39,20 +39,35 @@ from rclpy.signals import SignalHandlerOptions
 from octo_ros.launch.collector import make_collector
 from octo_ros.launch.cpu import CpuMeter
 from octo_ros.launch.inprocess import InProcessSupervisor, build_nodes
-from octo_ros.launch.options import GraphError, GraphOptions, check_process_layout, discovery_scope, process_units
+from octo_ros.launch.options import GraphOptions, check_process_layout, discovery_scope, process_units
 from octo_ros.launch.parameters import node_parameters
 from octo_ros.launch.processes import Supervisor, spawn, start_remote, stop_children
-from octo_ros.launch.processes import dead as dead_child
 from octo_ros.launch.spin import spin_until
+from octo_ros.launch.startup import wait_for_graph
 from octo_ros.launch.transport import node_transport
 from octo_ros.launch.worker import serve
 from octo_ros.policy.faults import FaultSchedule, fault_summary
 from octo_ros.policy.respawn import RespawnPolicy
+from octo_ros.policy.startup import StartupWatch
 from octo_ros.recording.recorder import add_recorder, run_info_dict
 from octo_ros.ros.executor import StopFlag, make_executor, prime_log_callers, quiet_gc
 from octo_ros.ros.sim_time import SharedSimTime
 
 __all__ = ["run_graph"]
+
+
+def _restart_never_heard(watch, collector, supervisor):
+    """Kill the process of each segment its neighbours never heard while the graph has not recorded its first
+    state for ``watch.stall_after`` s (:meth:`Collector.never_heard_at_start`); the supervisor respawns it."""
+    unit_of = {n: u for u, members in supervisor.members.items() for n in members}
+    for name in watch.due(time.monotonic(), collector.never_heard_at_start()):
+        unit = unit_of.get(name, name)
+        collector.get_logger().warning(
+            f"start-up: {name} never heard by its neighbours and no state recorded for {watch.stall_after:g} s; "
+            f"killing its process {unit} for the supervisor to start it again "
+            f"({watch.restarts[name]} of {watch.max_restarts})")
+        supervisor.act("kill", unit)
+        collector.rearm()
 
 
 def _new_node(node, sim_time, quiet):
@@ -151,10 +166,13 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                 executor.add_node(n)
                 if options.quiet:   # logging is configured once per process: a process that had a context
                     n.get_logger().set_level(LoggingSeverity.WARN)   # before (a test) ignores --log-level
-        spin_until(executor, collector, lambda: bool(dead_child(procs)) or not collector.missing_endpoints(),
-                   options.discovery_timeout, "the node graph", stop)
-        if dead_child(procs):
-            raise GraphError(f"node process {dead_child(procs)} exited")
+        if options.processes:
+            restarted = wait_for_graph(executor, collector, procs, params, options, stop)
+            if restarted:
+                graph_info["startup_restarts"] = restarted
+        else:
+            spin_until(executor, collector, lambda: not collector.missing_endpoints(), options.discovery_timeout,
+                       "the node graph", stop)
         if options.record:
             bag = add_recorder(executor, options.record, namespace=options.namespace, context=context,
                                run_info=run_info_dict(settings, graph=graph_info))
@@ -179,6 +197,10 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                                   critical=critical),
                                     collector.report_launcher)
         collector.armed()
+        # a lock-step graph that never takes its first step because a segment's links to its neighbours never
+        # came up (the collector saw them discovered): its process is killed and the supervisor starts it again
+        first_step = (StartupWatch(float(options.startup_stall), int(options.startup_restarts))
+                      if options.processes and options.respawn else None)
         cpu = CpuMeter()
         cpu.start([(n, p.pid) for n, p, _ in procs])
         schedule = FaultSchedule(options.faults)
@@ -210,6 +232,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                     collector.report_launcher("WARN", f"fault {action.fault.text()} at t = {collector.sim_time:g} s: "
                                               f"{line}", {"node": action.node, "action": f"fault {action.what}"})
                     schedule.done(action, collector.sim_time, time.monotonic())
+                if first_step is not None:
+                    _restart_never_heard(first_step, collector, supervisor)
                 end = supervisor.poll()
                 procs = supervisor.entries()
                 if end:

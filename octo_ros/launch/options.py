@@ -97,6 +97,9 @@ class GraphOptions:
     :ivar network: discovery range when the environment sets none (:func:`discovery_scope`): ``host`` or
         ``subnet``.
     :ivar layout: processes: how the nodes are put in processes (:data:`LAYOUTS`, :func:`process_units`).
+    :ivar startup_stall: processes: wall seconds without progress in the graph's discovery after which the
+        nodes whose links are still missing are started again (:class:`~octo_ros.policy.startup.StartupWatch`).
+    :ivar startup_restarts: processes: times a node is started again so during the start-up (0: never).
     :ivar launcher_nice: processes: once the node processes run, this process (the collector) lowers its own
         priority by this much (``os.nice``; 0: unchanged), so that on a machine with fewer cores than busy
         processes the scheduler gives the nodes the cores at their ticks and the collector, which only records,
@@ -126,6 +129,8 @@ class GraphOptions:
     faults: list = field(default_factory=list)
     layout: str = "node"
     launcher_nice: int = 0
+    startup_stall: float = 15.0
+    startup_restarts: int = 2
 
 
 def parse_nodes(text: str, segments: int) -> list:

@@ -16,7 +16,7 @@ def spin_until(executor, collector, predicate, timeout, what, stop):
         if stop.flag:
             raise KeyboardInterrupt
         if time.monotonic() > t_end:
-            missing = collector.missing_endpoints()
+            missing = collector.missing_endpoints(detail=True)
             raise GraphError(f"{what} not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
                              f"{' ...' if len(missing) > 6 else ''}")
         executor.spin_once(timeout_sec=0.05)

@@ -9,6 +9,7 @@
 - :mod:`.conditions`: a condition reported when it starts and when it ends, with a count, never per step.
 - :mod:`.respawn`: the launcher's supervision: respawn a node process that exited, leave it dead, or end the run.
 - :mod:`.commander`: the simulator's one commander at a time (the other senders refused, counted, reported).
+- :mod:`.startup`: which node processes to start again when the graph's links never come up.
 """
 from octo_ros.policy.barrier import LockStepBarrier
 from octo_ros.policy.bypass import ChainBypass
@@ -18,8 +19,9 @@ from octo_ros.policy.first_commands import FirstCommands
 from octo_ros.policy.pairing import Pairing, StampPairing
 from octo_ros.policy.respawn import Exit, RespawnPolicy
 from octo_ros.policy.segment_loss import LossVerdict, SegmentLossPolicy
+from octo_ros.policy.startup import StartupWatch
 from octo_ros.policy.watchdog import LimitWatch, StepCheck
 
 __all__ = ["ChainBypass", "CommandOwnership", "RefusalEvent", "resolve_node_name",
            "Condition", "ConditionEvent", "Exit", "FirstCommands", "LockStepBarrier", "Pairing", "StampPairing",
-           "LossVerdict", "RespawnPolicy", "SegmentLossPolicy", "LimitWatch", "StepCheck"]
+           "LossVerdict", "RespawnPolicy", "SegmentLossPolicy", "LimitWatch", "StartupWatch", "StepCheck"]
