@@ -2,6 +2,7 @@
 never come up is started again, a bounded number of times; the graph then comes up, over real DDS."""
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -144,4 +145,49 @@ def test_the_segments_never_heard_before_the_first_state_are_named_and_only_then
         col.record.last_ns = 0                                # the first state is recorded
         assert col.never_heard_at_start() == set()
     finally:
+        col.destroy_node()
+
+
+def test_a_segment_never_heard_before_the_first_state_is_killed_and_the_supervisor_starts_it_again(tmp_path,
+                                                                                                    ros_context):
+    """The launcher's watch after the start (graph._restart_never_heard): segment_02's process (here one that
+    never brings up its node) is killed once its neighbours' never-heard reports stood for startup_stall with no
+    state recorded, the stall clock starts over, and the launcher's Supervisor respawns it as a real segment
+    process."""
+    from octo_ros.launch.graph import _restart_never_heard
+    from octo_ros.launch.processes import Supervisor
+    from octo_ros.policy.respawn import RespawnPolicy
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.names import DIAGNOSTICS
+
+    s = settings_from_args(build_parser("test_startup", "").parse_args(_ARGS))
+    opts = GraphOptions(processes=True, log_dir=str(tmp_path), startup_stall=1.0, startup_restarts=1)
+    params = node_parameters(s, opts)
+    col = make_collector(s, opts, ros_context)
+    mute = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    events = []
+    sup = Supervisor([("segment_02", mute, tmp_path / "segment_02.log")], params, opts,
+                     RespawnPolicy(True, 0.0, 5), lambda *a: events.append(a))
+    try:
+        col.armed()
+        for by in ("segment_01", "segment_03"):
+            col._feed(DIAGNOSTICS, diag.array(0, diag.status(by, by, diag.WARN, "segment_02 never heard", {})))
+        armed_at = col.last_record_wall
+        watch = StartupWatch(opts.startup_stall, opts.startup_restarts)
+        t_end = time.monotonic() + 30.0
+        while mute.poll() is None:
+            assert time.monotonic() < t_end, "segment_02's process was never killed"
+            _restart_never_heard(watch, col, sup)
+            time.sleep(0.05)
+        assert mute.returncode == -9 and watch.restarts == {"segment_02": 1}
+        assert col.last_record_wall > armed_at                  # the stall timeout counts from the restart
+        assert sup.poll() is None                               # not the end of the run: a respawn
+        (name, new, _), = sup.entries()
+        assert name == "segment_02" and new is not mute and new.poll() is None
+        assert [e[2]["action"] for e in events] == ["respawn", "respawned"], events
+        for _ in range(30):                                     # max_restarts reached: never again
+            _restart_never_heard(watch, col, sup)
+        assert new.poll() is None and watch.restarts == {"segment_02": 1}
+    finally:
+        processes.stop_children(sup.entries() + [("mute", mute, None)], quick=True)
         col.destroy_node()
