@@ -197,8 +197,8 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                                   critical=critical),
                                     collector.report_launcher)
         collector.armed()
-        # a lock-step graph that never takes its first step because a segment's links to its neighbours never
-        # came up (the collector saw them discovered): its process is killed and the supervisor starts it again
+        # a graph that never takes its first step because a segment's links to its neighbours never came up
+        # (the collector saw them discovered): its process is killed and the supervisor starts it again
         first_step = (StartupWatch(float(options.startup_stall), int(options.startup_restarts))
                       if options.processes and options.respawn else None)
         cpu = CpuMeter()
