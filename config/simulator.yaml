@@ -22,6 +22,7 @@
     autostart: true  # Start once every joint_states / leg_velocity_cmd / tip_pose endpoint is matched (false: wait for the simulator/start service). [read-only]
     markers_period: 0.05  # Simulated seconds between arm_markers (0: none). (>= 0)
     clock_period: 0.01  # Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, ten times gazebo_ros's default rate; every message carries its own stamp). (>= 0)
+    publish_skipped: false  # Real time: the joint states of the ticks a late callback stepped before the newest are published too (the last 7 at most, after the newest /clock, before the newest state), so that every segment solves every tick's legs. The segments declare it too (hold up to 8 joint states, solve those behind the ROS clock without publishing them): this /** line sets both. [read-only]
     diagnostics_period: 0.1  # Simulated seconds between /diagnostics reports (0: every step, as the launcher's run collector needs; warnings and errors are always sent). (>= 0)
     commander: "controller"  # The node whose leg commands the simulator accepts (a name in the namespace, or an absolute /ns/name); other senders are refused and reported, and a controller that is not it stands by. Set the simulator's at run time to hand over (the node must be publishing the command topics); the controllers follow.
     qos_depth: 100  # Depth of every reliable keep-last stream. ([2, 100000]) [read-only]

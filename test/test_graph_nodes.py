@@ -472,3 +472,64 @@ def test_a_late_slow_noisy_camera_is_used_as_stamped():
     assert res.summary["rmse_time_m"] <= 1e-3
     held = [k for k, st in enumerate(res.status) if st == "holding"]
     assert held == list(range(len(held)))                  # only before the first image
+
+
+@pytest.mark.parametrize("publish_skipped", [True, False])
+def test_ticks_a_late_simulator_callback_stepped_reach_the_segments_which_publish_the_newest_only(ros_context,
+                                                                                                   publish_skipped):
+    """Real time, on simulated time: a simulator callback 60 ms late steps 6 ticks of 10 ms. With
+    ``publish_skipped`` the joint states of the ticks before the newest go out too (after the newest /clock), each
+    segment solves every one in order (its last three poses are a tick apart; its reader holds them though the
+    real-time streams keep the last 2) and publishes its local pose for the newest only; without it the segments
+    see a gap."""
+    from octo_ros.launch.parameters import REALTIME_CLOCK_PERIOD, REALTIME_QOS_DEPTH
+
+    N, dt_ns = 3, 10_000_000
+    sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
+        Parameter(k, value=v) for k, v in {"arm.segments": N, "realtime": True, "dt": 0.01, "autostart": False,
+                                           "realtime_start_wait": 0.0, "use_sim_time": True,
+                                           "publish_skipped": publish_skipped,
+                                           # as the launcher sets them in real time (launch.parameters)
+                                           "qos_depth": REALTIME_QOS_DEPTH, "clock_period": REALTIME_CLOCK_PERIOD,
+                                           }.items()])
+    segs = [SegmentNode(i, context=ros_context, namespace="/octo", parameter_overrides=[
+        Parameter(k, value=v) for k, v in {"arm.segments": N, "realtime": True, "use_sim_time": True,
+                                           "qos_depth": REALTIME_QOS_DEPTH,
+                                           "publish_skipped": publish_skipped}.items()])
+        for i in range(1, N + 1)]
+    io = Node("io", context=ros_context)
+    joints, poses = [], []
+    io.create_subscription(JointState, "/octo/segment_02/joint_states",
+                           lambda m: joints.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                           state_qos(1000))
+    io.create_subscription(TransformStamped, "/octo/segment_02/local_pose",
+                           lambda m: poses.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+                           state_qos(1000))
+    ex = make_executor("events", ros_context)
+    for n in [sim, io] + segs:
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: all(p.get_subscription_count() >= 2 for p in sim._pub_joint[1:2]) and all(
+            p.get_subscription_count() >= 1 for p in sim._pub_joint) and io.count_publishers(
+            "/octo/segment_02/local_pose"))
+        sim.start()
+        assert spin_until(ex, lambda: len(poses) >= 3)
+        before = len(joints)
+        time.sleep(0.06)                                  # the executor stalls: the next callback is late
+        k_late = sim.sim.k
+        assert spin_until(ex, lambda: sim.sim.k >= k_late + 5 and poses and poses[-1] >= sim.state_ns - dt_ns)
+        after = sorted(set(joints[before - 1:]))      # from the last state before the stall
+        late = [ns for ns in after if ns <= sim.state_ns]
+        steps = np.diff(late) // dt_ns
+        seg = segs[1].proprioception
+        if publish_skipped:
+            assert np.all(steps == 1), late                  # every tick's joint state, none skipped
+            stamps_of_poses = set(poses)
+            skipped = [ns for ns in late if ns not in stamps_of_poses]
+            assert skipped, (late, poses[-10:])              # ticks solved but not published
+            assert np.all(np.diff(seg.stamps) == dt_ns), seg.stamps
+        else:
+            assert np.any(steps > 1), late                   # a gap: the ticks in between were not published
+    finally:
+        for n in [sim, io] + segs:
+            n.destroy_node()

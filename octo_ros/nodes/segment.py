@@ -61,6 +61,7 @@ from octo_ros.ros.wire import (
     pose_row_problem,
 )
 from octo_ros.sim.proprioception import PoseMemory, Proprioception
+from octo_ros.sim.realtime import MAX_SKIPPED_PUBLISHED
 from octo_ros.spec.settings import ARM_SPECS, arm_from
 
 __all__ = ["SegmentNode", "SEGMENT_SPECS", "main"]
@@ -86,6 +87,9 @@ SEGMENT_SPECS = [
               "(quick solves, from the extrapolated motion and then from the last pose), so that near the fold, "
               "where two poses have the same legs, the segment takes the simulator's; false: as lock-step's step.",
               read_only=True),
+    ParamSpec("publish_skipped", False, "Real time, with the simulator's publish_skipped (set both, e.g. in a /** "
+              "section): hold up to 8 joint states and solve those behind the ROS clock (the ticks a late simulator "
+              "callback stepped) without publishing them, so that the next solve starts a tick back.", read_only=True),
     STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
@@ -135,8 +139,12 @@ class SegmentNode(Node):
         self._pub_pose = self.create_publisher(TransformStamped, segment_topic(i, "local_pose"), qos)
         self._pub_chain = self.create_publisher(PoseArray, segment_topic(i, "chain"), record_qos(depth))
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, record_qos(depth))
+        # real time with publish_skipped: the ticks a late simulator callback stepped come with the newest state;
+        # the reader holds them all, solves them in order and publishes the newest (_behind_clock)
+        self._catch_up = bool(values["realtime"]) and bool(values["publish_skipped"])
+        joint_qos = state_qos(max(depth, MAX_SKIPPED_PUBLISHED + 1)) if self._catch_up else qos
         self._sub_joint = self.create_subscription(JointState, segment_topic(i, "joint_states"), self._on_joint,
-                                                   qos, raw=True)
+                                                   joint_qos, raw=True)
         self._neighbours = [j for j in (i - 1, i + 1) if 1 <= j <= arm.N]
         self._nb_layout = {j: TransformLayout(segment_frame(j - 1), segment_frame(j)) for j in self._neighbours}
         self._sub_nb = [self.create_subscription(TransformStamped, segment_topic(j, "local_pose"),
@@ -219,6 +227,10 @@ class SegmentNode(Node):
             self.guard.reject(self._joint_topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
             return
         self.proprioception.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
+        if self._behind_clock(ns):
+            # a tick the real-time simulator stepped unpublished (simulator publish_skipped): its legs are solved
+            # for the warm start of the next, the newest state (already on the clock) is the one published
+            return
         if self._memory is not None:
             try:
                 self._memory.update(ns * 1e-9, T)
@@ -248,6 +260,15 @@ class SegmentNode(Node):
                 self._publish_chain(below)
             elif self.relaying and (bypass is not None or self.index == 2):
                 self._publish_gapped(bypass)
+
+    def _behind_clock(self, ns):
+        """Real time on simulated time, with ``publish_skipped``: whether state ``ns`` is older than the ROS clock,
+        i.e. one of the ticks a late simulator callback stepped before the newest, whose /clock came first. Never
+        in lock-step, nor on system time."""
+        if not self._catch_up:
+            return False
+        clock = self.get_clock()
+        return clock.ros_time_is_active and ns < clock.now().nanoseconds
 
     # ------------------------------------------------------------------ the chain
     def _check_chain(self, data, key, count, topic):

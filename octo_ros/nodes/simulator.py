@@ -107,7 +107,7 @@ from octo_ros.ros.wire import (
     joint_names_blob,
 )
 from octo_ros.sim import ArmSimulator
-from octo_ros.sim.realtime import RealTimeStats, TickSchedule
+from octo_ros.sim.realtime import MAX_SKIPPED_PUBLISHED, RealTimeStats, TickSchedule
 from octo_ros.spec.settings import (
     ARM_SPECS,
     COMMANDER_SPEC,
@@ -147,6 +147,10 @@ SIMULATOR_SPECS = [
     ParamSpec("markers_period", 0.05, "Simulated seconds between arm_markers (0: none).", min=0.0),
     ParamSpec("clock_period", 0.01, "Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, "
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
+    ParamSpec("publish_skipped", False, "Real time: the joint states of the ticks a late callback stepped "
+              "before the newest are published too (the last 7 at most, after the newest /clock, before the newest "
+              "state), so that every segment solves every tick's legs; set it for the segments too (false: the "
+              "newest state only).", read_only=True),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
     COMMANDER_SPEC,
@@ -189,6 +193,7 @@ class SimulatorNode(Node):
         self.dt = float(values["dt"])
         self.dt_ns = int(round(self.dt * 1e9))
         self.realtime = bool(values["realtime"])
+        self._publish_skipped = bool(values["publish_skipped"])
         self.sim = ArmSimulator(self.arm, self.dt, limits=self.limits,
                                 max_command_age=float(values["max_command_age"]))
         self.trajectory = get_trajectory(values["trajectory"])
@@ -755,13 +760,30 @@ class SimulatorNode(Node):
             self._pending = {}
         self.rt.add_slots(steps, skipped, late)
         t0 = self.sim.t
-        for _ in range(steps):
+        skipped_states = []           # (stamp ns, legs, rates) of the ticks stepped before the newest
+        for n in range(steps):
             if not self._advance():
                 break
+            if n < steps - 1 and self._publish_skipped:
+                skipped_states.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
         rep = self._last_report
         if rep is not None:
             self._watch_realtime(t0, rep, skipped)
+        if skipped_states:
+            self._publish_skipped_states(skipped_states)
         self.publish_state()
+
+    def _publish_skipped_states(self, states):
+        """The joint states of ticks stepped unpublished, oldest first, after the newest state's /clock (when
+        due): a segment solves their legs in order, as the simulator stepped them, and publishes only the newest
+        (the states behind the ROS clock it takes as such, :meth:`SegmentNode._on_joint`). Across a fold crossing
+        or a flat pass within those ticks the legs alone do not tell the simulator's pose from its mirror: a
+        segment that solved only the newest state's legs could take the other one (README, "Real time")."""
+        self.clock_due(self.sim.t)                 # the newest state's /clock goes first, whatever clock_period
+        self._pub_clock.publish(encode_clock(self.state_ns))
+        for ns, legs, rates in states[-MAX_SKIPPED_PUBLISHED:]:
+            for pub, layout, q, v in zip(self._pub_joint, self._joint_layouts, legs, rates):
+                pub.publish(layout.encode(ns, q, v))
 
     def _watch_realtime(self, t, rep, skipped):
         """Log the real-time conditions when they start and when they end (:class:`~octo_ros.policy.Condition`):

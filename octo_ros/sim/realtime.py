@@ -19,7 +19,12 @@ import math
 
 import numpy as np
 
-__all__ = ["TickSchedule", "RealTimeStats"]
+__all__ = ["MAX_SKIPPED_PUBLISHED", "TickSchedule", "RealTimeStats"]
+
+#: the most ticks before the newest whose joint states a late real-time simulator callback publishes with it (the
+#: newest of them), and a segment's joint_states subscription holds them and the newest (depth + 1): a segment
+#: solves them in order (SimulatorNode ``publish_skipped``); a longer stall is still a gap
+MAX_SKIPPED_PUBLISHED = 7
 
 
 class TickSchedule:
