@@ -106,9 +106,12 @@ class Collector(Node):
         need += [(t(SIMULATOR_TIP), "sub", ("tip_vision", "collector")), (t(SIMULATOR_TIP), "pub", ("simulator",)),
                  (t(VISION_TIP), "sub", ("controller",)), (t(VISION_TIP), "pub", ("tip_vision",)),
                  (t(CONTROLLER_TARGET), "pub", ("controller",)),
-                 (DIAGNOSTICS, "pub", tuple(seg(i) for i in range(1, N + 1)) + ("simulator", "tip_vision",
-                                                                              "controller"))]
+                 (DIAGNOSTICS, "pub", self._reporters())]
         return need
+
+    def _reporters(self):
+        """The nodes that publish on /diagnostics: the N segments, the simulator, tip_vision, the controller."""
+        return tuple(segment_name(i) for i in range(1, self.N + 1)) + ("simulator", "tip_vision", "controller")
 
     def _matched_links(self):
         """(this collector's reader, the nodes whose writers it must be matched to): discovered is not yet
@@ -116,10 +119,17 @@ class Collector(Node):
         it, and a lock-step record missing its first state waits for ever (seen across processes).
         /diagnostics: the N segments, the simulator, tip_vision and the controller all publish there, and the
         controller's and the simulator's report of every state are part of the record."""
-        segs = tuple(segment_name(i) for i in range(1, self.N + 1))
-        owners = (("simulator",), (segment_name(self.N),), ("controller",),
-                  segs + ("simulator", "tip_vision", "controller"))
+        owners = (("simulator",), (segment_name(self.N),), ("controller",), self._reporters())
         return list(zip(self._subs, owners))
+
+    def _short_links(self):
+        """(topic, kind, owners, discovered count) of the expected endpoints with fewer discovered than owners."""
+        short = []
+        for topic, kind, owners in self.expected_links():
+            have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
+            if have < len(owners):
+                short.append((topic, kind, owners, have))
+        return short
 
     def _seen(self, topic, kind):
         infos = (self.get_subscriptions_info_by_topic(topic) if kind == "sub"
@@ -131,13 +141,11 @@ class Collector(Node):
         one-line texts); with ``detail``, each undiscovered one names the nodes whose endpoints of that kind
         were discovered."""
         miss = []
-        for topic, kind, n in self.expected_endpoints():
-            have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
-            if have < n:
-                text = f"{topic}: {have}/{n} {'subscribers' if kind == 'sub' else 'publishers'}"
-                if detail:
-                    text += f" (seen: {', '.join(self._seen(topic, kind)) or 'none'})"
-                miss.append(text)
+        for topic, kind, owners, have in self._short_links():
+            text = f"{topic}: {have}/{len(owners)} {'subscribers' if kind == 'sub' else 'publishers'}"
+            if detail:
+                text += f" (seen: {', '.join(self._seen(topic, kind)) or 'none'})"
+            miss.append(text)
         for sub, owners in self._matched_links():
             have = sub.get_publisher_count()
             if have < len(owners):
@@ -150,11 +158,9 @@ class Collector(Node):
         count names the owners not among the nodes seen on it; a reader of several writers short of its matches
         names none (it cannot tell which)."""
         nodes = set()
-        for topic, kind, owners in self.expected_links():
-            have = self.count_subscribers(topic) if kind == "sub" else self.count_publishers(topic)
-            if have < len(owners):
-                seen = set(self._seen(topic, kind))
-                nodes.update(o for o in owners if o not in seen)
+        for topic, kind, owners, _ in self._short_links():
+            seen = set(self._seen(topic, kind))
+            nodes.update(o for o in owners if o not in seen)
         for sub, owners in self._matched_links():
             if len(owners) == 1 and sub.get_publisher_count() < 1:
                 nodes.add(owners[0])

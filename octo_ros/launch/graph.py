@@ -58,9 +58,13 @@ __all__ = ["run_graph"]
 
 def _restart_never_heard(watch, collector, supervisor):
     """Kill the process of each segment its neighbours never heard while the graph has not recorded its first
-    state for ``watch.stall_after`` s (:meth:`Collector.never_heard_at_start`); the supervisor respawns it."""
-    unit_of = {n: u for u, members in supervisor.members.items() for n in members}
-    for name in watch.due(time.monotonic(), collector.never_heard_at_start()):
+    state for ``watch.stall_after`` s (:meth:`Collector.never_heard_at_start`); the supervisor respawns it.
+    Returns ``watch``, or None once a state is recorded (the watch is over)."""
+    if collector.finished or collector.record.last_ns >= 0:
+        return None
+    due = watch.due(time.monotonic(), collector.never_heard_at_start())
+    unit_of = {n: u for u, members in supervisor.members.items() for n in members} if due else {}
+    for name in due:
         unit = unit_of.get(name, name)
         collector.get_logger().warning(
             f"start-up: {name} never heard by its neighbours and no state recorded for {watch.stall_after:g} s; "
@@ -68,6 +72,7 @@ def _restart_never_heard(watch, collector, supervisor):
             f"({watch.restarts[name]} of {watch.max_restarts})")
         supervisor.act("kill", unit)
         collector.rearm()
+    return watch
 
 
 def _new_node(node, sim_time, quiet):
@@ -233,7 +238,7 @@ def run_graph(settings, options: Optional[GraphOptions] = None):
                                               f"{line}", {"node": action.node, "action": f"fault {action.what}"})
                     schedule.done(action, collector.sim_time, time.monotonic())
                 if first_step is not None:
-                    _restart_never_heard(first_step, collector, supervisor)
+                    first_step = _restart_never_heard(first_step, collector, supervisor)
                 end = supervisor.poll()
                 procs = supervisor.entries()
                 if end:

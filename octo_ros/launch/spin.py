@@ -5,7 +5,7 @@ import time
 
 from octo_ros.launch.options import GraphError
 
-__all__ = ["spin_until"]
+__all__ = ["not_ready", "spin_until"]
 
 
 def spin_until(executor, collector, predicate, timeout, what, stop):
@@ -16,7 +16,13 @@ def spin_until(executor, collector, predicate, timeout, what, stop):
         if stop.flag:
             raise KeyboardInterrupt
         if time.monotonic() > t_end:
-            missing = collector.missing_endpoints(detail=True)
-            raise GraphError(f"{what} not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
-                             f"{' ...' if len(missing) > 6 else ''}")
+            raise not_ready(collector, what, timeout)
         executor.spin_once(timeout_sec=0.05)
+
+
+def not_ready(collector, what, timeout):
+    """The GraphError for ``what`` not up after ``timeout`` wall s: what is missing, and which nodes were seen on
+    those topics (``collector.missing_endpoints(detail=True)``, the first six)."""
+    missing = collector.missing_endpoints(detail=True)
+    return GraphError(f"{what} not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
+                      f"{' ...' if len(missing) > 6 else ''}")

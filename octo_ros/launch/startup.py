@@ -11,6 +11,7 @@ import time
 
 from octo_ros.launch.options import GraphError, process_units
 from octo_ros.launch.processes import dead, spawn, stop_children
+from octo_ros.launch.spin import not_ready
 from octo_ros.policy.startup import StartupWatch
 
 __all__ = ["wait_for_graph"]
@@ -40,8 +41,8 @@ def wait_for_graph(executor, collector, procs, params, options, stop, timeout=No
     if watch is None:
         watch = StartupWatch(float(options.startup_stall), int(options.startup_restarts))
     running = {name for name, _, _ in procs}
-    unit_of = {node: unit for unit, members in process_units(params, options.layout) if unit in running
-               for node in members}
+    units = {unit: members for unit, members in process_units(params, options.layout) if unit in running}
+    unit_of = {node: unit for unit, members in units.items() for node in members}
     log = collector.get_logger()
     t_end = time.monotonic() + timeout
     while collector.missing_endpoints():
@@ -52,13 +53,11 @@ def wait_for_graph(executor, collector, procs, params, options, stop, timeout=No
             raise GraphError(f"node process {gone} exited")
         now = time.monotonic()
         if now > t_end:
-            missing = collector.missing_endpoints(detail=True)
-            raise GraphError(f"the node graph not ready after {timeout:g} s; missing: {'; '.join(missing[:6])}"
-                             f"{' ...' if len(missing) > 6 else ''}")
+            raise not_ready(collector, "the node graph", timeout)
         due = watch.due(now, collector.missing_nodes())
         for unit in dict.fromkeys(unit_of[n] for n in due if n in unit_of):
             at = next(k for k, (name, _, _) in enumerate(procs) if name == unit)
-            members = [n for n, u in unit_of.items() if u == unit]
+            members = units[unit]
             counts = ", ".join(f"{n} {watch.restarts.get(n, 0)} of {watch.max_restarts}" for n in members if n in due)
             missing = collector.missing_endpoints(detail=True)
             log.warning(f"start-up: the links of {', '.join(n for n in members if n in due)} not discovered after "

@@ -62,6 +62,8 @@ It starts once its own endpoints are matched (``autostart``), or when ``simulato
 """
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -385,9 +387,7 @@ class SimulatorNode(Node):
         t = sim.t
         if resend or self.clock_due(t):
             self._pub_clock.publish(encode_clock(ns))
-        legs, rates = sim.legs.tolist(), self._rates.tolist()
-        for pub, layout, q, v in zip(self._pub_joint, self._joint_layouts, legs, rates):
-            pub.publish(layout.encode(ns, q, v))
+        self._publish_joints(ns, sim.legs.tolist(), self._rates.tolist())
         self._pub_tip.publish(encode_pose_stamped(ns, WORLD_FRAME, matrix_pq(sim.G_T[-1])))
         if not resend:
             limit = float(self.values["time_limit"])
@@ -760,7 +760,8 @@ class SimulatorNode(Node):
             self._pending = {}
         self.rt.add_slots(steps, skipped, late)
         t0 = self.sim.t
-        skipped_states = []           # (stamp ns, legs, rates) of the ticks stepped before the newest
+        # (stamp ns, legs, rates) of the ticks stepped before the newest, the last MAX_SKIPPED_PUBLISHED of them
+        skipped_states = deque(maxlen=MAX_SKIPPED_PUBLISHED)
         for n in range(steps):
             if not self._advance():
                 break
@@ -774,16 +775,20 @@ class SimulatorNode(Node):
         self.publish_state()
 
     def _publish_skipped_states(self, states):
-        """The joint states of ticks stepped unpublished, oldest first, after the newest state's /clock (when
-        due): a segment solves their legs in order, as the simulator stepped them, and publishes only the newest
-        (the states behind the ROS clock it takes as such, :meth:`SegmentNode._on_joint`). Across a fold crossing
+        """The joint states of ticks stepped unpublished, oldest first, after the newest state's /clock: a segment
+        solves their legs in order, as the simulator stepped them, and publishes only the newest (the states
+        behind the ROS clock it takes as such, :meth:`SegmentNode._on_joint`). Across a fold crossing
         or a flat pass within those ticks the legs alone do not tell the simulator's pose from its mirror: a
         segment that solved only the newest state's legs could take the other one (README, "Real time")."""
         self.clock_due(self.sim.t)                 # the newest state's /clock goes first, whatever clock_period
         self._pub_clock.publish(encode_clock(self.state_ns))
-        for ns, legs, rates in states[-MAX_SKIPPED_PUBLISHED:]:
-            for pub, layout, q, v in zip(self._pub_joint, self._joint_layouts, legs, rates):
-                pub.publish(layout.encode(ns, q, v))
+        for ns, legs, rates in states:
+            self._publish_joints(ns, legs, rates)
+
+    def _publish_joints(self, ns, legs, rates):
+        """The N segments' joint states stamped ``ns`` (``legs``, ``rates``: N lists of 6 floats)."""
+        for pub, layout, q, v in zip(self._pub_joint, self._joint_layouts, legs, rates):
+            pub.publish(layout.encode(ns, q, v))
 
     def _watch_realtime(self, t, rep, skipped):
         """Log the real-time conditions when they start and when they end (:class:`~octo_ros.policy.Condition`):
