@@ -3,10 +3,13 @@
 
 The package's controller and simulator, the command computed from state k acting over [t_{k+d}, t_{k+d+1}),
 a fraction of commands lost at random; prints the table of DESIGN.md section 7 (rms of the tip error in time,
-unreachable-leg steps) and, with --json, writes every run's summary.
+unreachable-leg steps) and, with --json, writes every run's summary. With ``--drop-after-switch K ...``
+(switching) the columns lose instead the K commands after each waypoint switch, from the step after it
+(:class:`~octo_ros.sim.delayed.DropAfterSwitch`), for the set-point rows with prediction.
 
     python scripts/rt_model.py                       # dt = 10 ms, ellipse, tracking, N = 20, d = 1
     python scripts/rt_model.py --delay 2 --json runs/rt_model.json
+    python scripts/rt_model.py --controller switching --drop-after-switch 1 2 3
 """
 import argparse
 import json
@@ -17,7 +20,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from octo_ros.control import ArmController, ControllerConfig  # noqa: E402
 from octo_ros.kinematics import ArmModel  # noqa: E402
-from octo_ros.sim.delayed import run_delayed  # noqa: E402
+from octo_ros.sim.delayed import DropAfterSwitch, run_delayed  # noqa: E402
 from octo_ros.trajectories import BUILTIN_NAMES, get_trajectory  # noqa: E402
 
 #: (label, run_delayed keywords); delay is added from the command line except for lock-step
@@ -46,31 +49,43 @@ def main(argv=None):
     ap.add_argument("--delay", type=int, default=1, help="ticks d between a state and its command (default 1)")
     ap.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.05], help="fractions of commands lost")
     ap.add_argument("--seeds", type=int, default=1, help="loss seeds averaged per cell (default 1)")
+    ap.add_argument("--drop-after-switch", type=int, nargs="+", metavar="K",
+                    help="switching: lose the K commands after each waypoint switch (columns), not at random")
     ap.add_argument("--time-limit", type=float, default=30.0)
     ap.add_argument("--json", metavar="FILE", help="write every run's summary")
     args = ap.parse_args(argv)
+    if args.drop_after_switch is not None and (args.controller != "switching" or min(args.drop_after_switch) < 0):
+        ap.error("--drop-after-switch takes whole numbers >= 0 and --controller switching")
+    drops = args.drop_after_switch
 
     arm = ArmModel.from_preset(args.preset, segments=args.segments)
     cfg = dict(mode=args.controller, dt=args.dt, duration=args.duration)
     metric = "rmse_time_m" if args.controller == "tracking" else "rmse_curve_m"
     print(f"N = {arm.N}, {args.preset}, {args.trajectory}, {args.controller}, dt = {1e3 * args.dt:g} ms, "
           f"d = {args.delay} tick(s); cells: {metric} [max error] (unreachable-leg steps)")
-    head = f"{'command semantics':55s}" + "".join(f"{f'{100 * x:g} % lost':>32s}" for x in args.loss)
+    columns = args.loss if drops is None else drops
+    head = f"{'command semantics':55s}" + "".join(
+        f"{f'{100 * x:g} % lost' if drops is None else f'{x} lost after each switch':>32s}" for x in columns)
     print(head)
     print("-" * len(head))
     records = []
-    for label, kw in ROWS:
+    rows = ROWS if drops is None else [(label, kw) for label, kw in ROWS
+                                        if kw.get("semantics") == "setpoints" and kw.get("predict")
+                                        and "actuator_mode" not in kw]
+    for label, kw in rows:
         kw = dict(kw)
         kw.setdefault("delay", args.delay)
         cells = []
-        for loss in args.loss:
+        for column in columns:
+            loss = column if drops is None else 0.0
             if kw["delay"] == 0 and loss > 0:
                 cells.append(f"{'—':>32s}")
                 continue
             vals, worst, unreach = [], 0.0, 0
             for seed in range(args.seeds if loss > 0 else 1):
                 ctrl = ArmController(arm, get_trajectory(args.trajectory), ControllerConfig(**cfg))
-                res = run_delayed(arm, ctrl, loss=loss, seed=seed, time_limit=args.time_limit,
+                drop = None if drops is None else DropAfterSwitch(column)
+                res = run_delayed(arm, ctrl, loss=loss, seed=seed, time_limit=args.time_limit, drop=drop,
                                   info={"trajectory": args.trajectory, "row": label}, **kw)
                 s = res.summary
                 records.append(s)
@@ -79,7 +94,8 @@ def main(argv=None):
                 unreach += s["unreachable_steps"]
                 if not res.converged:
                     label_note = f" [{res.stop_reason[:40]}]"
-                    print(f"  note: {label}, loss {loss:g}, seed {seed}: not converged{label_note}")
+                    what = f"loss {loss:g}, seed {seed}" if drops is None else f"{column} lost after each switch"
+                    print(f"  note: {label}, {what}: not converged{label_note}")
             mean = sum(vals) / len(vals)
             cells.append(f"{f'{1e3 * mean:.4g} mm [{1e3 * worst:.3g}] ({unreach})':>32s}")
         print(f"{label:55s}" + "".join(cells))

@@ -248,6 +248,7 @@ def test_realtime_graph_tracks_at_20_ms_within_its_bound(layout):
     assert 0.9 <= rt["sim_per_wall"] <= 1.05, rt
     assert rt["command_age_p50_ms"] is not None and rt["command_age_max_ms"] >= rt["command_age_p50_ms"]
     assert 0 <= rt["delayed_steps"] <= sm["steps"]
+    assert 0 <= rt["reports_corrected"] and 0 <= rt["followed_other_pose"]
     assert sm["error_bound_m"] == s.controller_config.error_bound
 
 

@@ -697,3 +697,23 @@ def test_the_collector_counts_the_steps_commanded_for_a_later_tick():
     assert rb.delayed_steps == 2
     st = diag.status("controller", "controller", diag.OK, "", ControllerReport(delay_ticks=3).values())
     assert ControllerReport.parse(diag.values_of(st)).delay_ticks == 3
+
+
+def test_the_collector_keeps_the_controller_s_counts_of_reports_on_the_other_pose_of_their_legs():
+    """The controller's reports carry, so far in the run, the segment reports it took for the command's pose and
+    the segment-states it predicted from a report on the other pose of the command's legs; the run record keeps
+    the newest (a report sent again or an older one changes nothing)."""
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.recording.replay import RunRebuilder
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+
+    s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
+    rb = RunRebuilder(s)
+    assert rb.other_pose == (0, 0)
+    for k, (c, f) in enumerate([(0, 0), (1, 0), (1, 2), (3, 2)]):
+        rep = ControllerReport(step=k, reports_corrected=c, followed_other_pose=f)
+        rb.on_diag(diag.array((k + 1) * 10_000_000, diag.status("controller", "controller", diag.OK, "", rep.values())))
+    old = ControllerReport(step=1, reports_corrected=1, followed_other_pose=0)
+    rb.on_diag(diag.array(20_000_000, diag.status("controller", "controller", diag.OK, "", old.values())))
+    assert rb.other_pose == (3, 2)

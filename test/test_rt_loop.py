@@ -6,7 +6,7 @@ import pytest
 from octo_ros.control import ArmController, ControllerConfig
 from octo_ros.kinematics import ArmModel
 from octo_ros.sim import run
-from octo_ros.sim.delayed import run_delayed
+from octo_ros.sim.delayed import DropAfterSwitch, run_delayed
 from octo_ros.trajectories import get_trajectory
 
 DT = 0.01
@@ -69,3 +69,39 @@ def test_one_tick_late_bare_rates_without_prediction_reach_unreachable_legs(arm)
     res = run_delayed(arm, _controller(arm), delay=1, semantics="rates", predict=False, time_limit=30.0)
     assert res.summary["unreachable_steps"] > 0
     assert res.summary["rmse_time_m"] > 10 * _lock_step(arm).summary["rmse_time_m"]
+
+
+def test_drop_after_switch_loses_the_commands_after_each_new_waypoint():
+    """count commands from the after-th step after each step whose waypoint changed; none before the first."""
+    class Out:
+        def __init__(self, waypoint):
+            self.waypoint = waypoint
+
+    wps = [0, 0, 1, 1, 1, 1, 2, 3, 3, 3, 3]
+    drop = DropAfterSwitch(2)
+    assert [i for i, w in enumerate(wps) if drop(Out(w))] == [3, 4, 7, 8, 9]
+    drop = DropAfterSwitch(1, after=0)
+    assert [i for i, w in enumerate(wps) if drop(Out(w))] == [2, 6, 7]
+    with pytest.raises(ValueError):
+        DropAfterSwitch(-1)
+
+
+def test_commands_lost_after_each_waypoint_switch_cost_switching_little(arm):
+    """Switching (Eq. 21) one tick late, the three commands after each waypoint switch lost: the actuators follow
+    the commands in flight across the jump of the twists. Their later points apply the twists again there
+    (control.latency.smooth_trend), and the run stays within 1.2 x lock-step's rms to the curve and 2 x its max
+    error; with the trend of the jump (h + 1 times the new twists at point h + 1) it ended at 78 mm, 432 mm max
+    (README, "Real time")."""
+    def switching():
+        return ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode="switching", dt=DT))
+
+    lock = run(arm, switching(), time_limit=30.0).summary
+    res = run_delayed(arm, switching(), delay=1, semantics="setpoints", predict=True, horizon=5,
+                      drop=DropAfterSwitch(3), time_limit=30.0)
+    s = res.summary
+    assert res.converged, res.stop_reason
+    assert s["waypoints_reached"] == lock["waypoints_reached"] == 21
+    assert s["lost_commands"] == 3 * 20 and s["unreachable_steps"] == 0
+    assert s["rmse_curve_m"] <= 1.2 * lock["rmse_curve_m"], (s["rmse_curve_m"], lock["rmse_curve_m"])
+    assert s["max_error_m"] <= 2.0 * lock["max_error_m"], (s["max_error_m"], lock["max_error_m"])
+    _finite(res)

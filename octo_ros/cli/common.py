@@ -241,6 +241,10 @@ def print_summary(summary: dict, stream: TextIO = sys.stdout) -> None:
                      f"command age p50 / p99 / max {ms('command_age_p50_ms')} / {ms('command_age_p99_ms')} / "
                      f"{ms('command_age_max_ms')} ms; latency {rt.get('latency_ticks_p50', '-')} tick(s), "
                      f"{rt.get('delayed_steps', 0)} step(s) commanded for a later tick")
+        if rt.get("reports_corrected") or rt.get("followed_other_pose"):
+            lines.append(f"             poses with their command's legs: {rt.get('reports_corrected', 0)} segment "
+                         f"report(s) on the other one corrected, {rt.get('followed_other_pose', 0)} segment-state(s) "
+                         "that kept the other one followed")
         lines.append(f"             {rt.get('stale_segment_steps', 0)} stale and {rt.get('held_segment_steps', 0)} "
                      f"held segment-steps, {rt.get('unreachable_steps', 0)} steps with unreachable legs; "
                      f"simulated / wall time "

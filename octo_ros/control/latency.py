@@ -38,7 +38,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from octo_ros.kinematics.forward import UnreachableLegsError
+from octo_ros.kinematics.forward import QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import leg_lengths
 from octo_ros.kinematics.se3 import inv_T, make_T
 from octo_ros.kinematics.so3 import exp_so3
@@ -157,6 +157,16 @@ def apply_displacements(local_T, moves):
     return make_T(R, p)
 
 
+#: a segment measured farther than this (m, its origin) from the pose the command for its tick put it at, with that
+#: command's legs (within :data:`SAME_LEGS`, m), has the other pose of those legs (:meth:`StatePredictor._reconcile`)
+OTHER_POSE = 1e-4
+SAME_LEGS = 1e-9
+
+#: the base frame recovered at two states may differ by this much (m: its origin, plus its turn times the arm's
+#: length) before a report is taken for the other pose of its legs (:meth:`StatePredictor._reconcile`)
+BASE_JUMP = 1e-4
+
+
 class Prediction(NamedTuple):
     """The arm predicted at the time a command acts."""
 
@@ -180,6 +190,11 @@ class StatePredictor:
     pose the move itself is the prediction. With "setpoints" the legs end each tick on its set-points
     wherever they started, so the arm is at the pose the last command in flight drives it to: that pose is
     the prediction, with no forward kinematics (it is what they would find, to their tolerance).
+
+    Where a report and the command for its tick are two poses with the same legs (the mirror through the base
+    plane, the two sides of the fold), the tip decides which the arm has (:meth:`_reconcile`): a report that
+    puts the base elsewhere is taken for the command's pose, one that agrees with the tip is kept and the
+    segment predicted from it (the arm did not follow its command across the fold).
 
     Anchoring every prediction on the measurement carries an error measured at t_k (a lost or clamped
     command) once. Taking instead the pose predicted for t_a corrected by the error at t_k against the pose
@@ -205,10 +220,15 @@ class StatePredictor:
         self.limits = limits
         self.actuators = actuators
         self.legs_after = legs_after
+        # counts of the run (not forgotten by reset): segment-states whose report, the other pose of its command's
+        # legs, became the command's, and that kept it and were predicted from the report (:meth:`_reconcile`)
+        self.corrected = 0
+        self.followed = 0
         self.reset()
 
     def reset(self):
-        """Forget every command."""
+        """Forget every command (and the last base frame)."""
+        self._base = None   # the base frame recovered at the last prediction (Eq. 15)
         self.sent = {}   # tick -> (from (N, 4, 4), to (N, 4, 4), setpoints (N, 6), rates (N, 6))
 
     def tick_of(self, t):
@@ -246,6 +266,7 @@ class StatePredictor:
         k, a = self.tick_of(t_k), self.tick_of(t_a)
         if a < k:
             raise ValueError(f"t_a = {t_a} precedes the measurement t_k = {t_k}")
+        at_k = self.sent.get(k)
         for j in [j for j in self.sent if j <= k]:
             del self.sent[j]      # already in the measurement
         local_T_k = np.asarray(local_T_k, dtype=float)
@@ -254,13 +275,15 @@ class StatePredictor:
         if not ticks:
             return Prediction(local_T_k.copy(), G_T_tip_k.copy(), a, 0)
         arm = self.arm
+        local_T_k, G_T_0, other = self._reconcile(local_T_k, G_T_tip_k, at_k)
         if self.legs_after is None and self.actuators == "setpoints":
             # the legs reach each on-time set-point wherever they start, and the set-points are the inverse
             # kinematics of the pose the command drives the arm to: the arm is at that pose of the last tick
             # (what forward kinematics of the set-points from the moved pose finds, to its tolerance)
-            T = self.sent[ticks[-1]][1]
-            G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])      # base frame recovered by Eq. 15
-            return Prediction(T.copy(), G_T_0 @ arm.chain(T)[-1], a, len(ticks))
+            T = self.sent[ticks[-1]][1].copy()
+            if len(other):
+                T[other] = self._from_measured(other, local_T_k, ticks)
+            return Prediction(T, G_T_0 @ arm.chain(T)[-1], a, len(ticks))
         T = local_T_k
         legs = arm.leg_lengths(T)
         for j in ticks:
@@ -271,8 +294,84 @@ class StatePredictor:
                 T = arm.forward_local(legs, guess=guess)
             except UnreachableLegsError:
                 T, legs = guess, arm.leg_lengths(guess)
-        G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])      # base frame recovered by Eq. 15
         return Prediction(T, G_T_0 @ arm.chain(T)[-1], a, len(ticks))
+
+    def _reconcile(self, local_T_k, G_T_tip_k, at_k):
+        """The reported poses at t_k against the command that set their legs: the base frame recovered from the
+        measured tip through the reported chain (Eq. 15), G_T_0 = G_T_tip,k (chain(local_T_k))^-1, and the
+        segments whose measured pose is the other pose of the command's legs.
+
+        Six legs do not always fix a pose: the mirror image through the base plane has the same legs, and so do
+        two poses on either side of the fold (DESIGN.md). A segment whose legs are those the command for t_k set
+        (to :data:`SAME_LEGS`) and whose pose is not the command's (by more than :data:`OTHER_POSE`) is one of:
+
+        - *a report on the wrong pose*: its node, across ticks it never saw in real time, solved its legs onto
+          the other pose (a segment pressed to a few mm crossing its base plane, one at the fold height). Then the
+          base frame recovered through its report jumps (the base does not move; by more than :data:`BASE_JUMP`
+          since the last state) and the command's pose brings it back: the command's pose is taken, one segment
+          at a time, the one that brings the base nearest the last one first, while that brings it nearer.
+        - *an arm that did not follow the command*: the segment, asked to cross the fold in one step, stayed on
+          its side with the command's legs. The report is right and consistent with the tip: it stays, and the
+          segment is predicted from it (:meth:`_from_measured`); predicted as the command's pose, the controller's
+          arm had left the measured one for good (real-time switching runs of the ellipse, N = 20, dt = 10 ms: a
+          segment 135.9 mm tall commanded to 130.8 mm, fold 133.3 mm, every report right, the tip 0.4-0.9 m off).
+
+        Where every report is the command's pose (every step whose command came on time) it costs one comparison.
+
+        :param local_T_k: (N, 4, 4) reported local poses.  :param G_T_tip_k: (4, 4) measured tip pose.
+        :param at_k: the command remembered for t_k (pose from, pose to, set-points, rates), or None.
+        :return: ((N, 4, 4) local poses, (4, 4) G_T_0, (k,) 0-based indices of the segments to predict from the
+            measurement).
+        """
+        arm = self.arm
+        G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])
+        other = np.empty(0, dtype=int)
+        if at_k is not None:
+            far = np.flatnonzero(np.abs(local_T_k[:, :3, 3] - at_k[1][:, :3, 3]).max(axis=1) > OTHER_POSE)
+            if len(far):
+                legs = arm.leg_lengths(local_T_k)[far]
+                other = far[np.abs(legs - at_k[2][far]).max(axis=1) <= SAME_LEGS]
+        last = self._base
+        if len(other) and last is not None:
+            jump = self._jump(G_T_0, last)
+            todo = set(other.tolist())
+            while todo and jump > BASE_JUMP:
+                tries = {}
+                for i in todo:
+                    T = local_T_k.copy()
+                    T[i] = at_k[1][i]
+                    base = G_T_tip_k @ inv_T(arm.chain(T)[-1])
+                    tries[i] = (self._jump(base, last), T, base)
+                i = min(tries, key=lambda j: tries[j][0])
+                if tries[i][0] >= jump:
+                    break
+                jump, local_T_k, G_T_0 = tries[i]
+                todo.discard(i)
+                self.corrected += 1
+            other = np.array(sorted(todo), dtype=int)
+        self._base = G_T_0
+        self.followed += len(other)
+        return local_T_k, G_T_0, other
+
+    def _from_measured(self, idx, local_T_k, ticks):
+        """The predicted poses of segments ``idx`` that are not where the commands put them: the pose of the last
+        command's set-points (the legs reach them) nearest the measured pose moved by the commands' moves since
+        (:func:`apply_displacements`), by forward kinematics (quick); that moved pose where those legs have none.
+
+        :param idx: (k,) 0-based segment indices.  :param local_T_k: (N, 4, 4) measured at t_k.
+        :param ticks: the ticks in flight, in order.
+        :return: (k, 4, 4).
+        """
+        guess = apply_displacements(local_T_k[idx], [(self.sent[j][0][idx], self.sent[j][1][idx]) for j in ticks])
+        try:
+            return self.arm.subset(idx).forward_local(self.sent[ticks[-1]][2][idx], guess=guess, **QUICK_SOLVE)
+        except UnreachableLegsError:
+            return guess
+
+    def _jump(self, A, B):
+        """How far two base frames lie apart at the arm's scale: |p_A - p_B| + L0 * angle(R_A R_B^T), m."""
+        c = 0.5 * (np.trace(A[:3, :3] @ B[:3, :3].T) - 1.0)
+        return float(np.linalg.norm(A[:3, 3] - B[:3, 3]) + self.arm.length0 * math.acos(min(1.0, max(-1.0, c))))
 
 
 class Command(NamedTuple):
@@ -327,6 +426,39 @@ def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None):
     return poses, legs
 
 
+#: largest change of a segment's twists from one step to the next, relative to the twists, for which the later
+#: points of a command follow their trend (:func:`smooth_trend`); the FK warm start's rule
+#: (:data:`octo_ros.sim.warm_start.SMOOTH_RATIO`)
+TREND_RATIO = 0.25
+
+
+def smooth_trend(twists, twists_prev):
+    """The trend xi_a - xi_{a-1} of each segment whose twists changed smoothly, 0 (the twists again) elsewhere;
+    None where no segment's did.
+
+    A segment counts as smooth when |d v| + |d w| <= :data:`TREND_RATIO` (|v| + |w|), v and w the linear and
+    angular parts of its twists (m/s and rad/s summed, as the FK warm start sums metres and radians) and d the
+    change since the last step. Where the task jumps (a switching controller's new waypoint, a start from rest,
+    a held segment let go) the change is as large as the twists, and the trend would extrapolate the jump: point
+    h + 1 would drive the segment by (h + 1) times the new twists. A command that came late then put the arm's
+    tip 0.5-0.8 m off in 50 ms, right after a waypoint switch (switching, N = 20, dt = 10 ms, one process, the
+    ellipse: README, "Real time"). The trend of a smooth motion (the reference's curvature, a switching
+    controller's exponential approach at K dt = 0.2) is kept.
+
+    :param twists: (N, 6) this step's twists xi_a, linear first.  :param twists_prev: (N, 6) the last step's.
+    :return: (N, 6) the trend, or None.
+    """
+    twists = np.asarray(twists, dtype=float)
+    d = twists - twists_prev
+    size = np.linalg.norm(twists[:, :3], axis=1) + np.linalg.norm(twists[:, 3:], axis=1)
+    change = np.linalg.norm(d[:, :3], axis=1) + np.linalg.norm(d[:, 3:], axis=1)
+    smooth = change <= TREND_RATIO * size
+    if not smooth.any():
+        return None
+    d[~smooth] = 0.0
+    return d
+
+
 def _walk(arm, local_T, X, dt, out):
     """out[h] = apply_twists(out[h - 1], X[h], dt), out[-1] = local_T: the exponentials in one call."""
     E = exp_so3(X[..., 3:] * dt)
@@ -355,8 +487,9 @@ class LatencyCompensator:
     later set-point covers a lost or late command). With latency 0 it is the controller itself (lock-step).
 
     The later points continue the twists along their own trend: point h + 1 drives the arm by the twists
-    xi_a + h (xi_a - xi_{a-1}) of the last two steps, when the last step was for the tick before (else, and where
-    that would move a leg faster than v_max, by xi_a again). In real time a state whose chain comes too late for
+    xi_a + h (xi_a - xi_{a-1}) of the last two steps, when the last step was for the tick before, for each segment
+    whose twists changed smoothly (:func:`smooth_trend`; else, and where that would move a leg faster than v_max,
+    by xi_a again). In real time a state whose chain comes too late for
     the next tick is answered for the tick after (``delay_ticks`` 1), and the tick between runs on the previous
     command's second point: with the twists applied again, each such step cost the ellipse's tracking ~0.05 mm
     rms at dt = 20 ms (0.0014, 0.046 and 0.168 mm with 1, 2 and 9 such steps, the first in the approach); the
@@ -421,7 +554,7 @@ class LatencyCompensator:
             return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
         trend = None
         if self._last is not None and self._last[0] == a - 1 and out.twists is not None:
-            trend = out.twists - self._last[1]
+            trend = smooth_trend(out.twists, self._last[1])
         self._last = (a, None if out.twists is None else np.array(out.twists, dtype=float))
         later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, H - 1, dt,
                                          self.controller.config.limits)

@@ -792,6 +792,7 @@ class ControllerNode(Node):
             message += f"; target cannot be reached within the leg limits ({out.limited_by})"
         if self.dt_problem and not out.stopped:
             message += f"; {self.dt_problem}"
+        pred = self.compensator.predictor
         rep = ControllerReport(
             step=int(out.step), sim_time_s=float(t), status=out.status, waypoint=int(out.waypoint), tip_error_m=e,
             condition=float(out.condition), damping=float(out.damping), scale=float(out.scale),
@@ -800,7 +801,8 @@ class ControllerNode(Node):
             lost_residual_m=float(self.loss.residual), vision_silent=self.vision_silent,
             unreachable=self.unreachable, dt_problem=self.dt_problem,
             latency_ticks=int(self.latency.ticks) if self.latency.samples else -1,
-            delay_ticks=self._delay, feasible=bool(out.feasible), saturated=int(out.saturated))
+            delay_ticks=self._delay, feasible=bool(out.feasible), saturated=int(out.saturated),
+            reports_corrected=pred.corrected, followed_other_pose=pred.followed)
         st = diag.status("controller", "controller", level, message, rep.values())
         msg = diag.array(ns, st)
         self._pub_diag.publish(msg)

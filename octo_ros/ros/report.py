@@ -36,6 +36,11 @@ class ControllerReport:
         ticks in between run on the previous command's later points (its twists along their trend).
     :ivar feasible: the step's task was realised within the leg limits (not scaled; ``ControlOutput.feasible``).
     :ivar saturated: legs the step held at a limit while the others did the task (SNS; ``ControlOutput.saturated``).
+    :ivar reports_corrected: segment-states so far whose report was the other pose of its command's legs (its
+        mirror through the base plane, the other side of the fold) and inconsistent with the tip: taken for the
+        command's pose (real time; :meth:`~octo_ros.control.latency.StatePredictor._reconcile`).
+    :ivar followed_other_pose: segment-states so far that kept the other pose of their command's legs, consistent
+        with the tip (the arm did not follow the command across the fold): predicted from the report.
     """
 
     step: int = 0
@@ -62,6 +67,8 @@ class ControllerReport:
     delay_ticks: int = 0
     feasible: bool = True
     saturated: int = 0
+    reports_corrected: int = 0
+    followed_other_pose: int = 0
 
     def values(self) -> dict:
         """The fields in order, as :func:`octo_ros.ros.diagnostics.status` takes them."""

@@ -97,6 +97,7 @@ class RunRebuilder:
         self.sim_realtime_ns = -1
         self.latency_p50 = None           # the controller's measured command latency, ticks (its reports)
         self.delayed_steps = 0            # control steps whose command acts a tick or more after their state
+        self.other_pose = (0, 0)          # the controller's reports_corrected, followed_other_pose so far
         self._delay_ns = -1               # the newest state counted in delayed_steps
         self.neighbour_reports: dict = {}  # segment name -> last (level, message)
         self.log = RunLog()
@@ -162,6 +163,7 @@ class RunRebuilder:
                     if ns > self._delay_ns:       # once per state (a report sent again is not a step)
                         self._delay_ns = ns
                         self.delayed_steps += int(rep.delay_ticks > 0)
+                        self.other_pose = (rep.reports_corrected, rep.followed_other_pose)   # counts so far
             elif st.name == "simulator":
                 v = dict(st.values)
                 if "clamped_leg_steps" in v:
@@ -284,5 +286,6 @@ class RunRebuilder:
             rt = dict(self.sim_realtime)      # sim_per_wall as the simulator measured it on its own wall clock
             rt["latency_ticks_p50"] = self.latency_p50
             rt["delayed_steps"] = self.delayed_steps
+            rt["reports_corrected"], rt["followed_other_pose"] = self.other_pose
             res.summary["realtime"] = rt
         return res

@@ -30,8 +30,33 @@ from octo_ros.sim.simulator import ArmSimulator
 SEMANTICS = ("rates", "setpoints")
 
 
+class DropAfterSwitch:
+    """Which commands are lost: ``count`` commands from the ``after``-th step after each step at which a new
+    waypoint became active (switching, Eq. 21); none otherwise. There the twists jump, and the commands in flight
+    are what the actuators follow while the commands are missing.
+
+    :param count: commands lost after each switch.  :param after: steps after the switch step (>= 0).
+    """
+
+    def __init__(self, count, after=1):
+        if int(count) < 0 or int(after) < 0:
+            raise ValueError(f"need count >= 0 and after >= 0, got {count}, {after}")
+        self.count, self.after = int(count), int(after)
+        self._waypoint = None
+        self._due = []          # steps to come whose command is lost, counted down
+
+    def __call__(self, out):
+        """Whether the command of this step (its :class:`~octo_ros.control.ControlOutput`) is lost."""
+        switched = self._waypoint is not None and out.waypoint != self._waypoint
+        self._waypoint = out.waypoint
+        self._due = [d - 1 for d in self._due if d > 0]
+        if switched:
+            self._due += list(range(self.after, self.after + self.count))
+        return 0 in self._due
+
+
 def run_delayed(arm, controller, delay=1, semantics="setpoints", predict=True, loss=0.0, seed=0, horizon=1,
-                max_command_age=None, actuator_mode="servo", time_limit=60.0, info=None):
+                max_command_age=None, actuator_mode="servo", time_limit=60.0, info=None, drop=None):
     """Run the closed loop with each command acting ``delay`` ticks after the state it was computed from.
 
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.
@@ -45,6 +70,8 @@ def run_delayed(arm, controller, delay=1, semantics="setpoints", predict=True, l
     :param actuator_mode: "servo" | "feedforward" (:mod:`octo_ros.sim.actuator`).
     :param time_limit: simulated seconds before giving up.
     :param info: dict of extra summary fields.
+    :param drop: callable(ControlOutput) -> bool, whether each step's command is lost (e.g. :class:`DropAfterSwitch`),
+        instead of ``loss``.
     :return: a :class:`~octo_ros.sim.run.RunResult`; its summary adds delay_ticks, semantics, predict, loss,
         horizon, lost_commands, unreachable_steps, stale_segment_steps, nonfinite_steps.
     """
@@ -90,7 +117,7 @@ def run_delayed(arm, controller, delay=1, semantics="setpoints", predict=True, l
                 active = False
                 if out.stopped:
                     stop_reason, stop_segment = out.reason, out.segment
-            if rng.random() < loss:
+            if (drop(out) if drop is not None else rng.random() < loss):
                 lost += 1
             else:
                 arriving[k + delay] = cmd
