@@ -52,7 +52,8 @@ def test_the_trend_of_smoothly_changing_twists_is_kept_and_a_jump_gives_the_twis
 def test_after_a_waypoint_switch_a_command_s_later_points_apply_its_twists_again(arm):
     """Switching (Eq. 21) at the step where a new waypoint becomes active: the twists jump, and the later points
     drive the arm by them again instead of by (h + 1) times them (the trend of the jump), which a late command had
-    the actuators follow (the tip 0.5-0.8 m off in real time). Before the switch they follow the trend."""
+    the actuators follow (the tip driven off at speed in real time: README, "Real time"). Before the switch they
+    follow the trend."""
     ctrl = ArmController(arm, get_trajectory("ellipse"), ControllerConfig(mode="switching", dt=DT))
     comp = LatencyCompensator(ctrl, latency=0, horizon=5)
     sim = ArmSimulator(arm, DT, limits=ctrl.config.limits)

@@ -313,8 +313,9 @@ class StatePredictor:
         - *an arm that did not follow the command*: the segment, asked to cross the fold in one step, stayed on
           its side with the command's legs. The report is right and consistent with the tip: it stays, and the
           segment is predicted from it (:meth:`_from_measured`); predicted as the command's pose, the controller's
-          arm had left the measured one for good (real-time switching runs of the ellipse, N = 20, dt = 10 ms: a
-          segment 135.9 mm tall commanded to 130.8 mm, fold 133.3 mm, every report right, the tip 0.4-0.9 m off).
+          arm had left the measured one for good (a real-time switching run of the ellipse, N = 20, dt = 10 ms: a
+          segment 135.9 mm tall commanded to 130.8 mm, fold 133.3 mm, for 84 states, every report right; README,
+          "Real time").
 
         Where every report is the command's pose (every step whose command came on time) it costs one comparison.
 
@@ -440,10 +441,10 @@ def smooth_trend(twists, twists_prev):
     angular parts of its twists (m/s and rad/s summed, as the FK warm start sums metres and radians) and d the
     change since the last step. Where the task jumps (a switching controller's new waypoint, a start from rest,
     a held segment let go) the change is as large as the twists, and the trend would extrapolate the jump: point
-    h + 1 would drive the segment by (h + 1) times the new twists. A command that came late then put the arm's
-    tip 0.5-0.8 m off in 50 ms, right after a waypoint switch (switching, N = 20, dt = 10 ms, one process, the
-    ellipse: README, "Real time"). The trend of a smooth motion (the reference's curvature, a switching
-    controller's exponential approach at K dt = 0.2) is kept.
+    h + 1 would drive the segment by (h + 1) times the new twists. A command that came late right after a
+    waypoint switch then drove the tip off at speed (switching, N = 20, dt = 10 ms, one process, the ellipse: the
+    tip 0.84 m from its waypoint 60 ms after the switch, 0.46 m before; README, "Real time"). The trend of a smooth
+    motion (the reference's curvature, a switching controller's exponential approach at K dt = 0.2) is kept.
 
     :param twists: (N, 6) this step's twists xi_a, linear first.  :param twists_prev: (N, 6) the last step's.
     :return: (N, 6) the trend, or None.
