@@ -466,7 +466,7 @@ def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2, traje
     :return: ``{"<trajectory>/<dt>": {"lockstep": {...}, "<mode>": [runs]}}``; a run's figures are the
         summary's real-time figures (ticks, late share, command age p50/p99/max ms, stale / held segment-steps,
         unreachable steps, simulated / wall time) with rmse and max error (in time when tracking, to the curve
-        when switching), mm, waypoints reached and converged.
+        when switching), mm, waypoints reached, converged and (where there is one) the stop reason.
     """
     import subprocess
     import tempfile
@@ -486,6 +486,8 @@ def bench_realtime(duration=5.0, segments=20, dts=(0.01, 0.02), repeats=2, traje
         fig.update(converged=bool(sm["converged"]), waypoints=sm.get("waypoints_reached"),
                    rmse_mm=None if sm.get(key) is None else 1e3 * sm[key],
                    max_error_mm=None if sm.get("max_error_m") is None else 1e3 * sm["max_error_m"])
+        if sm.get("stop_reason"):
+            fig["stop_reason"] = sm["stop_reason"]     # why a run was not converged, as the launcher said
         return fig
 
     def launch(argv):
