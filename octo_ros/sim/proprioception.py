@@ -23,7 +23,11 @@ from octo_ros.kinematics.forward_single import _amax, solve_forward_single
 
 from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
-__all__ = ["PoseMemory", "Proprioception"]
+__all__ = ["PATIENT_SOLVE", "PoseMemory", "Proprioception"]
+
+#: the last search of a lost segment (:meth:`Proprioception._recover`): Newton's 40 iterations with the quick solve's
+#: line search and no least squares, not given up on slow convergence (the quick solve's ``slow_ratio``)
+PATIENT_SOLVE = dict(fallback=False, max_iter=40, max_halvings=QUICK_HALVINGS)
 
 
 class Proprioception:
@@ -153,11 +157,16 @@ class Proprioception:
     def _recover(self, legs, G):
         """A pose for legs the segment's history does not lead to: quick solves (as :meth:`_quick`) from the
         guess ``G``, the last pose, the home pose and the two mirrored across the fold (height 2 h* - h, DESIGN.md:
-        a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``.
+        a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``. Where none gives a
+        pose, a patient Newton from the last pose and from home (:data:`PATIENT_SOLVE`: 40 iterations, not given up
+        on slow convergence; 2 ms where it fails, against 35-43 ms for the general solve's 30 halvings and least
+        squares).
 
         Before, a segment that once found no pose (legs the simulator's structure stopped at the edge of the
         reachable set, then jerky real-time states) rejected every later state for good: a real-time run's
-        segment_07 for 30 s, until the run was called stalled.
+        segment_07 for 30 s, until the run was called stalled. The quick solves alone still left one so: a segment
+        6 of a switching `reach` at 10 ms, sheared 0.18 m sideways and 22 mm tall, whose held legs (the whole arm
+        held while it was missing) have a pose Newton finds from home in 20 iterations and no quick solve does.
 
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
@@ -167,6 +176,12 @@ class Proprioception:
                 found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
+        if not found:
+            for start in (self.T, self._home):
+                try:
+                    found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
+                except UnreachableLegsError:
+                    continue
         if not found:
             raise self._lost.with_traceback(None)
         return min(found, key=lambda T: float(np.abs(T - G).sum()))
