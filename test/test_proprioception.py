@@ -234,29 +234,35 @@ def test_a_lost_segment_finds_its_pose_again_and_searches_only_now_and_then(monk
             p.solve(bad)
         assert "segment 7" in str(exc.value)
     assert sorted(set(solves)) == [2, 5, 10]                # searched at those states only
-    # five quick starts each, and where none gives a pose a patient Newton from the last pose and from home
-    assert len(solves) == 3 * (5 + 2)
+    # five quick starts each, and where none gives a pose a patient Newton from the last pose, home and home pressed
+    # above and below its base plane
+    assert len(solves) == 3 * (5 + 4)
 
 
-#: segment 6's held legs in a real-time switching `reach` at 10 ms (paper, N = 20): it was lost, the whole arm held,
-#: and it rejected every state for the rest of the run. Its four poses are sheared 0.12-0.18 m sideways, 22-44 mm
-#: tall (mirror pairs through the base plane); no quick solve from its starts reaches them
-_HELD_LEGS = np.array([0.2597, 0.3105, 0.1083, 0.2064, 0.3733, 0.1183])
+#: held legs of two real-time switching `reach` runs at 10 ms (paper, N = 20), by segment (0-based): the segment was
+#: lost, the whole arm held, and it rejected every state for the rest of the run. The four poses of each are mirror
+#: pairs through the base plane, 13-55 mm tall and sheared 0.06-0.18 m sideways; no quick solve from home reaches
+#: them, nor (segment 7) the general solve
+_HELD_LEGS = {5: np.array([0.2597, 0.3105, 0.1083, 0.2064, 0.3733, 0.1183]),
+              6: np.array([0.187, 0.3091, 0.3562, 0.3525, 0.1822, 0.4793])}
 
 
+@pytest.mark.parametrize("index", sorted(_HELD_LEGS))
 @pytest.mark.parametrize("patient", [True, False])
-def test_a_lost_segment_whose_legs_only_a_patient_newton_reaches_finds_its_pose(monkeypatch, patient):
+def test_a_lost_segment_whose_legs_only_a_patient_newton_reaches_finds_its_pose(monkeypatch, patient, index):
     """The search of a lost segment (Proprioception._recover) tries a patient Newton (PATIENT_SOLVE), from the last
     pose and home, where no quick solve gives a pose: the held legs of a real run, searched from a history at home
-    (no quick solve from home, from its mirror across the fold or from the guess reaches them), get their pose.
-    Without it (the quick solves only, as before) the search fails, as it did at every state of that run."""
+    (no quick solve from home, from its mirror across the fold or from the guess reaches them), get their pose, from
+    home or from home pressed to a third of the fold height. Without it (the quick solves only, as before) the
+    search fails, as it did at every state of those runs."""
     from octo_ros.sim import proprioception as prop
 
     if not patient:
         monkeypatch.setattr(prop, "PATIENT_SOLVE", prop.QUICK_SOLVE)
-    m = ArmModel.from_preset("paper", 20).subset(5)
+    m = ArmModel.from_preset("paper", 20).subset(index)
     home = m.home_local_T()[0]
     legs0 = m.leg_lengths(home[None])[0]
+    held = _HELD_LEGS[index]
     p = Proprioception(m, realtime=True)
     p.push(home, legs0, 0)
     bad = legs0.copy()
@@ -265,11 +271,11 @@ def test_a_lost_segment_whose_legs_only_a_patient_newton_reaches_finds_its_pose(
         p.solve(bad, 10_000_000)                    # lost: its error is the one a failed search raises
     if not patient:
         with pytest.raises(UnreachableLegsError):
-            p._recover(_HELD_LEGS, home)
+            p._recover(held, home)
         return
-    T = p._recover(_HELD_LEGS, home)
-    assert np.abs(m.leg_lengths(T[None])[0] - _HELD_LEGS).max() <= 1e-9
-    assert np.linalg.norm(T[:2, 3]) > 0.1 and 0.01 < abs(T[2, 3]) < 0.05     # the sheared, squashed pose
+    T = p._recover(held, home)
+    assert np.abs(m.leg_lengths(T[None])[0] - held).max() <= 1e-9
+    assert np.linalg.norm(T[:2, 3]) > 0.05 and 0.01 < abs(T[2, 3]) < 0.06    # a sheared, squashed pose
 
 
 def _pose(row):

@@ -45,6 +45,13 @@ class Proprioception:
         self._home = model.home_local_T()[0]
         self._c = float(model.c[0])
         self._fold = float(model.fold_height()[0])
+        # the home pose pressed to a third of the fold height, above and below the base plane: starts of the last
+        # search of a lost segment (_recover), for legs of a squashed, sheared segment
+        self._squashed = []
+        for z in (self._fold / 3.0, -self._fold / 3.0):
+            T = self._home.copy()
+            T[2, 3] = z
+            self._squashed.append(T)
         self.reset()
 
     #: substeps of the chord fallback (:meth:`_along_chord`), as the simulator's ``ArmSimulator.CHORD_STEPS``
@@ -158,15 +165,17 @@ class Proprioception:
         """A pose for legs the segment's history does not lead to: quick solves (as :meth:`_quick`) from the
         guess ``G``, the last pose, the home pose and the two mirrored across the fold (height 2 h* - h, DESIGN.md:
         a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``. Where none gives a
-        pose, a patient Newton from the last pose and from home (:data:`PATIENT_SOLVE`: 40 iterations, not given up
-        on slow convergence; 2 ms where it fails, against 35-43 ms for the general solve's 30 halvings and least
-        squares).
+        pose, a patient Newton (:data:`PATIENT_SOLVE`: 40 iterations, not given up on slow convergence; 2 ms where
+        it fails, against 35-43 ms for the general solve's 30 halvings and least squares) from the last pose, from
+        home and from home pressed to a third of the fold height above and below the base plane.
 
         Before, a segment that once found no pose (legs the simulator's structure stopped at the edge of the
         reachable set, then jerky real-time states) rejected every later state for good: a real-time run's
         segment_07 for 30 s, until the run was called stalled. The quick solves alone still left one so: a segment
         6 of a switching `reach` at 10 ms, sheared 0.18 m sideways and 22 mm tall, whose held legs (the whole arm
-        held while it was missing) have a pose Newton finds from home in 20 iterations and no quick solve does.
+        held while it was missing) have a pose Newton finds from home in 20 iterations and no quick solve does; a
+        segment 7 of another such run, 13-55 mm tall, has legs whose poses Newton finds only from the pressed home
+        (nor the general solve from home).
 
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
@@ -177,7 +186,7 @@ class Proprioception:
             except UnreachableLegsError:
                 continue
         if not found:
-            for start in (self.T, self._home):
+            for start in (self.T, self._home, *self._squashed):
                 try:
                     found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
                 except UnreachableLegsError:
