@@ -234,9 +234,9 @@ def test_a_lost_segment_finds_its_pose_again_and_searches_only_now_and_then(monk
             p.solve(bad)
         assert "segment 7" in str(exc.value)
     assert sorted(set(solves)) == [2, 5, 10]                # searched at those states only
-    # five quick starts each, and where none gives a pose a patient Newton from the last pose, home and home pressed
-    # above and below its base plane
-    assert len(solves) == 3 * (5 + 4)
+    # five quick starts each, and at the first search, where none gives a pose, a patient Newton from the last pose,
+    # home and home pressed above and below its base plane (then at every PATIENT_EVERY-th search only)
+    assert len(solves) == 3 * 5 + 4
 
 
 #: held legs of two real-time switching `reach` runs at 10 ms (paper, N = 20), by segment (0-based): the segment was

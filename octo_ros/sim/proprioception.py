@@ -62,6 +62,7 @@ class Proprioception:
         self.T = self.T_prev = self.T_prev2 = None
         self.failures = 0                # states since the last pose kept that got none (0: not lost)
         self._lost = None                # the error of the first of them
+        self._searches = 0               # searches of the current loss (_recover)
         self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
@@ -144,6 +145,8 @@ class Proprioception:
     #: a segment lost (its last solve found no pose) searches afresh (:meth:`_recover`) at its next state and at
     #: every this many states after; the states between try only the fast path from the guess and the last pose
     RECOVER_EVERY = 5
+    #: the patient starts of a search (:meth:`_recover`) are tried at the first search of a loss and every this many
+    PATIENT_EVERY = 4
 
     def _while_lost(self, legs, G):
         """A state after one whose legs got no pose: the poses kept no longer describe the legs (the arm moved on
@@ -165,9 +168,11 @@ class Proprioception:
         """A pose for legs the segment's history does not lead to: quick solves (as :meth:`_quick`) from the
         guess ``G``, the last pose, the home pose and the two mirrored across the fold (height 2 h* - h, DESIGN.md:
         a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``. Where none gives a
-        pose, a patient Newton (:data:`PATIENT_SOLVE`: 40 iterations, not given up on slow convergence; 2 ms where
-        it fails, against 35-43 ms for the general solve's 30 halvings and least squares) from the last pose, from
-        home and from home pressed to a third of the fold height above and below the base plane.
+        pose, at the first such search and every :data:`PATIENT_EVERY` after, a patient Newton
+        (:data:`PATIENT_SOLVE`: 40 iterations, not given up on slow convergence; 2 ms a start where it fails,
+        against 35-43 ms for the general solve's 30 halvings and least squares) from the last pose, from home and
+        from home pressed to a third of the fold height above and below the base plane (a search that finds
+        nothing costs 13 ms with them, every fifth state of a lost segment: hence not at every search).
 
         Before, a segment that once found no pose (legs the simulator's structure stopped at the edge of the
         reachable set, then jerky real-time states) rejected every later state for good: a real-time run's
@@ -185,12 +190,13 @@ class Proprioception:
                 found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
-        if not found:
+        if not found and self._searches % self.PATIENT_EVERY == 0:
             for start in (self.T, self._home, *self._squashed):
                 try:
                     found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
                 except UnreachableLegsError:
                     continue
+        self._searches += 1
         if not found:
             raise self._lost.with_traceback(None)
         return min(found, key=lambda T: float(np.abs(T - G).sum()))
@@ -252,7 +258,7 @@ class Proprioception:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
             self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
-        self.failures, self._lost = 0, None
+        self.failures, self._lost, self._searches = 0, None, 0
 
 
 class PoseMemory:
