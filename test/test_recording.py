@@ -699,6 +699,32 @@ def test_the_collector_counts_the_steps_commanded_for_a_later_tick():
     assert ControllerReport.parse(diag.values_of(st)).delay_ticks == 3
 
 
+def test_the_collector_counts_every_waypoint_a_report_names_once():
+    """The waypoints reached come from every controller report as it arrives: one named by a report that a second
+    report for the same tick replaced, or by a report whose state is never recorded, still counts; a report sent
+    again adds nothing; the list is in the order the waypoints were reached."""
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.recording.replay import RunRebuilder
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+
+    s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output"]))
+    rb = RunRebuilder(s)
+
+    def report(ns, step, *reached):
+        new = [{"index": i, "t_reached": t, "predicted_s": 0.1, "observed_s": 0.1} for i, t in reached]
+        rep = ControllerReport(step=step, status="switching", waypoint=0, dwell_new=new)
+        rb.on_diag(diag.array(ns, diag.status("controller", "controller", diag.OK, "", rep.values())))
+
+    report(30_000_000, 1, (3, 0.03))
+    report(30_000_000, 2)                   # the next state answered for the same tick: replaces it in the record
+    report(40_000_000, 3, (4, 0.04))
+    report(40_000_000, 3, (4, 0.04))        # sent again
+    report(20_000_000, 0, (2, 0.02))        # late, out of order
+    assert [d["index"] for d in sorted(rb.dwell, key=lambda d: d["t_reached"])] == [2, 3, 4]
+    assert len(rb.dwell) == 3
+
+
 def test_the_collector_keeps_the_controller_s_counts_of_reports_on_the_other_pose_of_their_legs():
     """The controller's reports carry, so far in the run, the segment reports it took for the command's pose and
     the segment-states it predicted from a report on the other pose of the command's legs; the run record keeps

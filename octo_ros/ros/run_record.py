@@ -103,6 +103,7 @@ class RunRebuilder:
         self.log = RunLog()
         self.last_pq = None               # the chain last recorded (for the gaps of a bridged segment)
         self.dwell: list = []
+        self._dwell_seen: set = set()     # (index, t_reached) of the waypoints in dwell
         self.last_ns = -1
         self.newest_tip_ns = -1           # the simulator's newest state (its tip pose), recorded or not
         self.last_step = None
@@ -155,6 +156,8 @@ class RunRebuilder:
         ns, statuses = decode_diagnostic_array(data)
         for st in statuses:
             if st.name == "controller":
+                if not self.finished:
+                    self._add_dwell(ControllerReport.parse(dict(st.values)).dwell_new)
                 if ns > self.last_ns:
                     rep = ControllerReport.parse(dict(st.values))
                     self._entry(ns)["ctrl"] = rep
@@ -214,6 +217,19 @@ class RunRebuilder:
             reason, seg = self.sim_fail[self.last_ns]
             self.finish(f"step {self.last_step}: {reason}", seg)
 
+    def _add_dwell(self, new) -> None:
+        """The waypoints a controller report says were reached since its last (``dwell_new``), each once.
+
+        Taken from every report as it comes, not from the states recorded: in real time two states can be
+        answered for the same tick (the second report replaces the first in the record) and a state can go
+        unrecorded, and the waypoints their reports named were lost from the count (a switching run said 19 of
+        21 with the controller's own list complete). A report sent again adds nothing."""
+        for d in new:
+            key = (d.get("index"), d.get("t_reached"))
+            if key not in self._dwell_seen:
+                self._dwell_seen.add(key)
+                self.dwell.append(d)
+
     def _record(self, ns: int, e: dict) -> None:
         arm, log = self.arm, self.log
         if self.wall0 is None:
@@ -228,7 +244,6 @@ class RunRebuilder:
         self.last_pq = pq
         local_T = pq_to_matrices(pq)
         status = c.status
-        self.dwell.extend(c.dwell_new)
         log.add_state(arm, t, e["tip"], e["target"], status, c.waypoint, local_T)
         if self.progress is not None and t >= self.next_progress - 1e-12:
             wp = f" waypoint {c.waypoint + 1}" if c.waypoint >= 0 else ""
@@ -274,10 +289,10 @@ class RunRebuilder:
         log = self.log
         if wall is None:
             wall = 0.0 if self.wall0 is None or self.wall1 is None else max(0.0, (self.wall1 - self.wall0) * 1e-9)
+        dwell = sorted(self.dwell, key=lambda d: d.get("t_reached", 0.0))    # reports may come out of order
         res = RunResult(np.asarray(log.t), np.asarray(log.tip), np.asarray(log.target), log.status,
-                        np.asarray(log.waypoint), log.snapshots, {}, list(self.dwell), self.converged,
-                        self.stop_reason)
-        ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(self.dwell))
+                        np.asarray(log.waypoint), log.snapshots, {}, dwell, self.converged, self.stop_reason)
+        ctrl = SimpleNamespace(config=self.cfg, trajectory=self.trajectory, dwell=list(dwell))
         res.summary = summarize(self.arm, ctrl, res, wall, log.vol_drift, log.fold_crossings, log,
                                 self.stop_segment, self.info, dt=self.dt)
         if self.sim_realtime:
