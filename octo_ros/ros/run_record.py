@@ -156,10 +156,10 @@ class RunRebuilder:
         ns, statuses = decode_diagnostic_array(data)
         for st in statuses:
             if st.name == "controller":
+                rep = ControllerReport.parse(dict(st.values))
                 if not self.finished:
-                    self._add_dwell(ControllerReport.parse(dict(st.values)).dwell_new)
+                    self._add_dwell(rep.dwell_new)
                 if ns > self.last_ns:
-                    rep = ControllerReport.parse(dict(st.values))
                     self._entry(ns)["ctrl"] = rep
                     if rep.latency_ticks >= 0:
                         self.latency_p50 = rep.latency_ticks
