@@ -41,7 +41,7 @@ import numpy as np
 from octo_ros.kinematics.forward import QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import leg_lengths
 from octo_ros.kinematics.se3 import inv_T, make_T
-from octo_ros.kinematics.so3 import exp_so3
+from octo_ros.kinematics.so3 import exp_so3, log_so3
 
 # --------------------------------------------------------------------------- stability bound
 
@@ -371,8 +371,8 @@ class StatePredictor:
 
     def _jump(self, A, B):
         """How far two base frames lie apart at the arm's scale: |p_A - p_B| + L0 * angle(R_A R_B^T), m."""
-        c = 0.5 * (np.trace(A[:3, :3] @ B[:3, :3].T) - 1.0)
-        return float(np.linalg.norm(A[:3, 3] - B[:3, 3]) + self.arm.length0 * math.acos(min(1.0, max(-1.0, c))))
+        turn = np.linalg.norm(log_so3(A[:3, :3] @ B[:3, :3].T))
+        return float(np.linalg.norm(A[:3, 3] - B[:3, 3]) + self.arm.length0 * turn)
 
 
 class Command(NamedTuple):

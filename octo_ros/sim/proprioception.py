@@ -62,7 +62,6 @@ class Proprioception:
         self.T = self.T_prev = self.T_prev2 = None
         self.failures = 0                # states since the last pose kept that got none (0: not lost)
         self._lost = None                # the error of the first of them
-        self._searches = 0               # searches of the current loss (_recover)
         self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
@@ -146,6 +145,7 @@ class Proprioception:
     #: every this many states after; the states between try only the fast path from the guess and the last pose
     RECOVER_EVERY = 5
     #: the patient starts of a search (:meth:`_recover`) are tried at the first search of a loss and every this many
+    #: searches after (at its states 2, 20, 40, ...)
     PATIENT_EVERY = 4
 
     def _while_lost(self, legs, G):
@@ -160,15 +160,16 @@ class Proprioception:
         T = self._fast(legs, self.T)
         if T is not None:
             return T
-        if self.failures == 2 or self.failures % self.RECOVER_EVERY == 0:
-            return self._recover(legs, G)
+        f = self.failures
+        if f == 2 or f % self.RECOVER_EVERY == 0:
+            return self._recover(legs, G, patient=f == 2 or f % (self.RECOVER_EVERY * self.PATIENT_EVERY) == 0)
         raise self._lost.with_traceback(None)
 
-    def _recover(self, legs, G):
+    def _recover(self, legs, G, patient=True):
         """A pose for legs the segment's history does not lead to: quick solves (as :meth:`_quick`) from the
         guess ``G``, the last pose, the home pose and the two mirrored across the fold (height 2 h* - h, DESIGN.md:
         a pair of poses with the same legs straddles it), keeping the pose nearest to ``G``. Where none gives a
-        pose, at the first such search and every :data:`PATIENT_EVERY` after, a patient Newton
+        pose, with ``patient`` (the first search of a loss and every :data:`PATIENT_EVERY` after), a patient Newton
         (:data:`PATIENT_SOLVE`: 40 iterations, not given up on slow convergence; 2 ms a start where it fails,
         against 35-43 ms for the general solve's 30 halvings and least squares) from the last pose, from home and
         from home pressed to a third of the fold height above and below the base plane (a search that finds
@@ -182,6 +183,7 @@ class Proprioception:
         segment 7 of another such run, 13-55 mm tall, has legs whose poses Newton finds only from the pressed home
         (nor the general solve from home).
 
+        :param patient: also the patient starts (:meth:`_while_lost` says when).
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
         found = []
@@ -190,13 +192,12 @@ class Proprioception:
                 found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
-        if not found and self._searches % self.PATIENT_EVERY == 0:
+        if not found and patient:
             for start in (self.T, self._home, *self._squashed):
                 try:
                     found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
                 except UnreachableLegsError:
                     continue
-        self._searches += 1
         if not found:
             raise self._lost.with_traceback(None)
         return min(found, key=lambda T: float(np.abs(T - G).sum()))
@@ -258,7 +259,7 @@ class Proprioception:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
             self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
-        self.failures, self._lost, self._searches = 0, None, 0
+        self.failures, self._lost = 0, None
 
 
 class PoseMemory:
