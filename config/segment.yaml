@@ -14,4 +14,5 @@
     startup_grace: 3.0  # A neighbour never heard yet is reported only after this long since our first state (start-up discovery; it is never bridged), wall s. (>= 0)
     watch_period: 0.05  # Period of the neighbour watch, wall s. (>= 0.01)
     pose_file: ""  # Where the segment keeps its last pose (JSON, written when it changes side of the fold and every second); started again with the same file, its first pose is solved from there instead of from home, so that it lands on the side of the fold it was on ("": none; the launcher gives one per segment and run). [read-only]
+    lost_after: 5  # States in a row whose legs get no pose before this segment counts itself lost: its chain then goes on with a gap at it (the controller holds or continues, its on_segment_loss, and tells it where it believes it is, on its pose_hint); the states before get no chain, as late ones (the commands in flight cover them). ([1, 1000])
     stamp_tolerance: 0.5  # A message stamped more than this ahead of the ROS clock is rejected as from the future (keep it above the simulator's clock_period), sim s. (>= 0)

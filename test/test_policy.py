@@ -129,6 +129,43 @@ def test_hold_and_never_heard_hold_the_arm():
         SegmentLossPolicy(arm.G_T_0, arm.N, "panic")
 
 
+@pytest.mark.parametrize("policy", ["hold", "continue"])
+def test_the_pose_hint_of_the_only_gap_is_its_eq15_pose(policy):
+    """SegmentLossPolicy.estimates: with one gap, the lost segment's hint is its pose by Eq. 15 from the state's tip
+    and the other poses (the true pose, under either policy, on an arm moved since the segment was last heard)."""
+    arm, T = _bent_arm()
+    G_T_0 = make_T(exp_so3(np.array([0.1, -0.2, 0.3])), np.array([0.5, 0.0, -1.0]))
+    pol = SegmentLossPolicy(G_T_0, arm.N, policy)
+    pol.heard(_rows(T), np.zeros(arm.N, dtype=bool))
+    _, moved = _bent_arm()                                   # the arm moved on before the segment was lost
+    gaps = np.zeros(arm.N, dtype=bool)
+    gaps[3] = True
+    gapped = np.where(gaps[:, None], np.nan, _rows(moved))
+    idx, poses = pol.estimates(gapped, gaps, chain(moved, G_T_0)[-1])
+    assert idx.tolist() == [3] and np.abs(poses[0] - moved[3]).max() <= 1e-12
+    idx, poses = pol.estimates(gapped, gaps, np.full((4, 4), np.nan))          # no tip: the last pose heard
+    assert idx.tolist() == [3] and np.abs(poses[0] - T[3]).max() <= 1e-12
+
+
+def test_the_pose_hints_of_several_gaps_are_their_commands_poses_else_the_last_heard():
+    """With several gaps Eq. 15 cannot say: each lost segment's hint is the pose of its last command, else its last
+    pose heard; a segment never heard and never commanded gets none."""
+    arm, T = _bent_arm()
+    pol = SegmentLossPolicy(arm.G_T_0, arm.N, "hold")
+    heard = np.zeros(arm.N, dtype=bool)
+    heard[4] = True                                          # segment 5 never heard before the loss
+    pol.heard(_rows(T), heard)
+    _, commanded = _bent_arm()
+    commanded[[1, 4]] = np.nan                               # segments 2 and 5: no command yet
+    gaps = np.zeros(arm.N, dtype=bool)
+    gaps[[0, 1, 4]] = True
+    idx, poses = pol.estimates(np.where(gaps[:, None], np.nan, _rows(T)), gaps, arm.chain(T)[-1], commanded)
+    assert idx.tolist() == [0, 1]
+    assert np.abs(poses[0] - commanded[0]).max() <= 1e-12 and np.abs(poses[1] - T[1]).max() <= 1e-12
+    idx, _ = pol.estimates(_rows(T), np.zeros(arm.N, dtype=bool), arm.chain(T)[-1], commanded)
+    assert idx.size == 0                                     # no gap, no hint
+
+
 # --------------------------------------------------------------------------- watchdogs
 
 def test_limit_watch_begins_after_stuck_time_without_progress_and_ends_once():

@@ -314,3 +314,70 @@ def test_in_real_time_a_slow_newton_from_the_guess_gives_way_to_the_last_pose():
         got = s.solve(L[3], 1_490_000_000)
         np.testing.assert_allclose(one.leg_lengths(got[None])[0], L[3], atol=1e-11)
         assert (np.abs(got - T[3]).max() < 1e-6) == near      # the other pose: 8.5e-4 away
+
+
+#: segment 6 (paper, N = 20) of a one-process switching `reach` in real time at 10 ms: lost at t = 17.4 s with these
+#: legs (as its rejections printed them, 4 digits; whole arm held, on_segment_loss: hold) and rejected for the 30 s
+#: until the stall watch ended the run. They have eight poses, sheared 0.15-0.28 m; none is reached from home, from the
+#: pressed home or by the general solve. _HINTED is one of them (rows 0-2 of the 4 x 4 pose)
+_LOST_LEGS = np.array([0.4337, 0.3252, 0.4049, 0.3222, 0.1221, 0.2728])
+_HINTED = [0.5059426776391187, 0.317938692752077, -0.8018335204981514, 0.20087224052115357, -0.5949479985580846,
+           -0.5444463712405432, -0.5912825279464416, 0.11298640084770468, -0.6245469445566831, 0.7762043136276076,
+           -0.08630166597932001, 0.1414652890125477]
+
+
+def _lost_segment_6():
+    """Segment 6's Proprioception with a history at home, lost (a state with legs that have no pose)."""
+    m = ArmModel.from_preset("paper", 20).subset(5)
+    home = m.home_local_T()[0]
+    legs0 = m.leg_lengths(home[None])[0]
+    p = Proprioception(m, realtime=True)
+    p.push(home, legs0, 0)
+    bad = legs0.copy()
+    bad[0] *= 3.0
+    with pytest.raises(UnreachableLegsError):
+        p.solve(bad, 10_000_000)
+    return m, p, home
+
+
+def test_a_lost_segment_starts_from_the_controllers_pose_hint():
+    """The legs of a real run's lost segment that its own search never solves get their pose from the controller's
+    estimate (Proprioception.hint, the pose hint of SegmentLossPolicy.estimates): Newton's fast path from a hint 1 mm
+    and 0.01 rad off lands on the pose nearest to it, at the next state, of the eight poses the legs have."""
+    m, p, home = _lost_segment_6()
+    assert np.abs(m.leg_lengths(_pose(_HINTED)[None])[0] - _LOST_LEGS).max() <= 1e-12   # an exact pose of the legs
+    with pytest.raises(UnreachableLegsError):
+        p._recover(_LOST_LEGS, home, patient=True)                     # its own search: no start leads there
+    truth = _pose(_HINTED)
+    hint = truth.copy()
+    hint[:3, :3] = exp_so3(np.array([[0.01, 0.0, 0.0]]))[0] @ truth[:3, :3]
+    hint[:3, 3] += 1e-3
+    assert p.hint(hint) and p.hints == 1
+    T = p.solve(_LOST_LEGS, 20_000_000)
+    assert np.abs(m.leg_lengths(T[None])[0] - _LOST_LEGS).max() <= 1e-9
+    assert np.abs(T - truth).max() <= 1e-9                             # the hinted one of the eight
+    assert p.from_hint == 1
+    p.push(T, _LOST_LEGS, 20_000_000)
+    assert p.failures == 0 and p._hint is None                         # found: the hint is forgotten
+
+
+def test_a_search_with_a_hint_keeps_the_pose_nearest_to_it():
+    """A search (_recover) starts from the hint first and keeps the pose nearest to it: a hint 2 cm off, beyond the
+    fast path's reach, still gives the hinted pose, not another of the eight."""
+    m, p, home = _lost_segment_6()
+    truth = _pose(_HINTED)
+    hint = truth.copy()
+    hint[:3, 3] += 0.02
+    p.hint(hint)
+    T = p._recover(_LOST_LEGS, home, patient=True)
+    assert np.abs(T - truth).max() <= 1e-9
+
+
+def test_a_hint_is_ignored_unless_the_segment_is_lost():
+    """A segment that has its pose takes no hint (a hint only helps a lost segment find its pose)."""
+    m = ArmModel.from_preset("paper", 20).subset(5)
+    home = m.home_local_T()[0]
+    p = Proprioception(m, realtime=True)
+    assert not p.hint(_pose(_HINTED))
+    p.push(home, m.leg_lengths(home[None])[0], 0)
+    assert not p.hint(_pose(_HINTED)) and p._hint is None and p.hints == 0

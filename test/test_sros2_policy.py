@@ -144,7 +144,9 @@ def test_the_policy_equals_the_live_graph(ros_context):
         while not any(i.node_name == "segment_05" for i in observer.get_subscriptions_info_by_topic(topic)):
             assert time.monotonic() < t_end + 10, "the bridge subscription never showed"
             ex.spin_once(timeout_sec=0.05)
-        assert faults[f"{NS}/segment_05"]["subscribe"] == {topic} <= policy[f"{NS}/segment_05"]["subscribe"]
+        hint = f"{NS}/segment_05/pose_hint"         # the other fault path of a segment: its pose hint while lost
+        assert faults[f"{NS}/segment_05"]["subscribe"] == {topic, hint} <= policy[f"{NS}/segment_05"]["subscribe"]
+        assert faults[f"{NS}/controller"]["publish"] >= {hint} and hint in policy[f"{NS}/controller"]["publish"]
     finally:
         ex.shutdown()
         for n in nodes:

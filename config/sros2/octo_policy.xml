@@ -87,6 +87,10 @@
             <topic>segment_01/joint_states</topic>
             <topic>segment_02/local_pose</topic>
           </topics>
+          <!-- fault path (bridging a silent segment) -->
+          <topics subscribe="ALLOW">
+            <topic>segment_01/pose_hint</topic>
+          </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
             <service>~/get_parameter_types</service>
@@ -115,6 +119,10 @@
             <topic>segment_01/local_pose</topic>
             <topic>segment_02/joint_states</topic>
             <topic>segment_03/local_pose</topic>
+          </topics>
+          <!-- fault path (bridging a silent segment) -->
+          <topics subscribe="ALLOW">
+            <topic>segment_02/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -148,6 +156,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_01/chain</topic>
+            <topic>segment_03/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -181,6 +190,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_02/chain</topic>
+            <topic>segment_04/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -214,6 +224,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_03/chain</topic>
+            <topic>segment_05/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -247,6 +258,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_04/chain</topic>
+            <topic>segment_06/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -280,6 +292,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_05/chain</topic>
+            <topic>segment_07/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -313,6 +326,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_06/chain</topic>
+            <topic>segment_08/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -346,6 +360,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_07/chain</topic>
+            <topic>segment_09/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -379,6 +394,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_08/chain</topic>
+            <topic>segment_10/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -412,6 +428,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_09/chain</topic>
+            <topic>segment_11/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -445,6 +462,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_10/chain</topic>
+            <topic>segment_12/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -478,6 +496,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_11/chain</topic>
+            <topic>segment_13/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -511,6 +530,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_12/chain</topic>
+            <topic>segment_14/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -544,6 +564,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_13/chain</topic>
+            <topic>segment_15/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -577,6 +598,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_14/chain</topic>
+            <topic>segment_16/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -610,6 +632,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_15/chain</topic>
+            <topic>segment_17/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -643,6 +666,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_16/chain</topic>
+            <topic>segment_18/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -676,6 +700,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_17/chain</topic>
+            <topic>segment_19/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -708,6 +733,7 @@
           <!-- fault path (bridging a silent segment) -->
           <topics subscribe="ALLOW">
             <topic>segment_18/chain</topic>
+            <topic>segment_20/pose_hint</topic>
           </topics>
           <services reply="ALLOW">
             <service>~/describe_parameters</service>
@@ -756,25 +782,45 @@
             <topic>controller/target</topic>
             <topic>controller/tip_error</topic>
             <topic>segment_01/leg_velocity_cmd</topic>
+            <topic>segment_01/pose_hint</topic>
             <topic>segment_02/leg_velocity_cmd</topic>
+            <topic>segment_02/pose_hint</topic>
             <topic>segment_03/leg_velocity_cmd</topic>
+            <topic>segment_03/pose_hint</topic>
             <topic>segment_04/leg_velocity_cmd</topic>
+            <topic>segment_04/pose_hint</topic>
             <topic>segment_05/leg_velocity_cmd</topic>
+            <topic>segment_05/pose_hint</topic>
             <topic>segment_06/leg_velocity_cmd</topic>
+            <topic>segment_06/pose_hint</topic>
             <topic>segment_07/leg_velocity_cmd</topic>
+            <topic>segment_07/pose_hint</topic>
             <topic>segment_08/leg_velocity_cmd</topic>
+            <topic>segment_08/pose_hint</topic>
             <topic>segment_09/leg_velocity_cmd</topic>
+            <topic>segment_09/pose_hint</topic>
             <topic>segment_10/leg_velocity_cmd</topic>
+            <topic>segment_10/pose_hint</topic>
             <topic>segment_11/leg_velocity_cmd</topic>
+            <topic>segment_11/pose_hint</topic>
             <topic>segment_12/leg_velocity_cmd</topic>
+            <topic>segment_12/pose_hint</topic>
             <topic>segment_13/leg_velocity_cmd</topic>
+            <topic>segment_13/pose_hint</topic>
             <topic>segment_14/leg_velocity_cmd</topic>
+            <topic>segment_14/pose_hint</topic>
             <topic>segment_15/leg_velocity_cmd</topic>
+            <topic>segment_15/pose_hint</topic>
             <topic>segment_16/leg_velocity_cmd</topic>
+            <topic>segment_16/pose_hint</topic>
             <topic>segment_17/leg_velocity_cmd</topic>
+            <topic>segment_17/pose_hint</topic>
             <topic>segment_18/leg_velocity_cmd</topic>
+            <topic>segment_18/pose_hint</topic>
             <topic>segment_19/leg_velocity_cmd</topic>
+            <topic>segment_19/pose_hint</topic>
             <topic>segment_20/leg_velocity_cmd</topic>
+            <topic>segment_20/pose_hint</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>/clock</topic>

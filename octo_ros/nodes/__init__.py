@@ -12,11 +12,13 @@ node                 subscribes                                 publishes
 ``segment_NN``       ``segment_NN/joint_states``,               ``segment_NN/local_pose``, ``segment_NN/chain``,
                      ``segment_{NN-1}/local_pose``,             ``/diagnostics``
                      ``segment_{NN+1}/local_pose``,
-                     ``segment_{NN-1}/chain``
+                     ``segment_{NN-1}/chain`` (and its
+                     ``pose_hint`` while it has no pose)
 ``tip_vision``       ``simulator/tip_pose``                     ``tip_vision/tip_pose``
 ``controller``       ``segment_{N}/chain``,                     ``segment_NN/leg_velocity_cmd``,
                      ``tip_vision/tip_pose``, ``controller/path``  ``controller/target``, ``controller/tip_error``,
-                                                                ``/diagnostics``
+                                                                ``/diagnostics``; ``segment_NN/pose_hint`` to a
+                                                                segment missing from the chain
 ===================  =========================================  ============================================
 
 Each module here is one node and is wiring only: a callback converts a message, checks it, hands it to a

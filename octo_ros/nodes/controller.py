@@ -35,7 +35,11 @@ Faults (wall-clock timeouts, as in lock-step the simulated time waits for the co
   shared by the other segments (``locked`` in :meth:`~octo_ros.control.ArmController.step`). The last
   segment N has no segment above it: when its chain stays away ``chain_timeout`` while tip poses keep
   coming, the controller listens to segment N-1's chain too, and uses it with a gap at N once N-1's chain has
-  been ahead of N's for ``chain_timeout``. When the gap closes the lost segment is commanded again.
+  been ahead of N's for ``chain_timeout``. When the gap closes the lost segment is commanded again. Under either
+  policy every segment missing from the chain is told where the controller believes it is, on
+  ``segment_NN/pose_hint`` (TransformStamped, the frames of its local_pose; :meth:`~octo_ros.policy.
+  SegmentLossPolicy.estimates`): a segment whose legs got no pose (it passes the chain on with a gap at itself)
+  searches from there.
 - **tip_vision silent**: once tip poses have come, a state whose chain came but no tip pose within
   ``tip_timeout`` is answered by holding the arm (zero rates), reported, and so is every later state until
   a tip pose comes again; tracking then resumes from the next state. (Before the first tip pose the
@@ -72,7 +76,7 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TransformStamped, Vector3Stamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
@@ -92,7 +96,7 @@ from octo_ros.control.progress import (
     write_progress,
 )
 from octo_ros.control.tip_fusion import TipFusion
-from octo_ros.kinematics.quaternion import pq_matrix, pq_to_matrices
+from octo_ros.kinematics.quaternion import matrix_pq, pq_matrix, pq_to_matrices
 from octo_ros.policy import ChainBypass, LimitWatch, SegmentLossPolicy, StampPairing, StepCheck, resolve_node_name
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names
@@ -115,6 +119,7 @@ from octo_ros.ros.names import (
     DIAGNOSTICS,
     VISION_TIP,
     WORLD_FRAME,
+    segment_frame,
     segment_name,
     segment_topic,
     step_seconds,
@@ -124,6 +129,7 @@ from octo_ros.ros.path import reference_from_path
 from octo_ros.ros.qos import record_qos, state_qos
 from octo_ros.ros.report import ControllerReport
 from octo_ros.ros.wire import (
+    TransformLayout,
     decode_clock,
     encode_joint_trajectory,
     encode_pose_stamped,
@@ -268,6 +274,10 @@ class ControllerNode(Node):
         self._bypass = None                      # the subscription to segment_{N-1}/chain while bypassing
         self._lost_changed = False
         self._hold_why = ""
+        # where each segment's last command drives it (a lost segment's pose hint with several gaps), and the
+        # pose_hint publishers, made for a segment when it is first lost (a fault path, as the bypass)
+        self._commanded = np.full((N, 4, 4), np.nan)
+        self._pub_hint = {}
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
         self._cmd_publishers = None      # (publisher count per command topic, the other publishers' names)
         self._cmd_watch = self.create_timer(COMMAND_TOPICS_CHECK, self._watch_command_topics, clock=self._steady)
@@ -464,6 +474,9 @@ class ControllerNode(Node):
         self.controller.pause()             # a timed reference waits while the arm is held
         setpoints = self._hold_setpoints(pq)
         pairs = self._publish_cmds(self._act_ns(ns), setpoints, np.zeros_like(setpoints))
+        if pq is not None:                  # the segments heard are held where they were measured
+            known = np.all(np.isfinite(pq), axis=1) & ~self.lost
+            self._commanded[known] = pq_to_matrices(pq[known])
         last = self.last_output
         tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
         target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
@@ -544,6 +557,19 @@ class ControllerNode(Node):
             self.get_logger().info(f"t = {t:g} s: {', '.join(names)} heard again; commanding it again")
             self._lost_changed = True
         return verdict.pq, verdict.why
+
+    def _publish_hints(self, ns, pq, gaps, G_T_tip):
+        """Tell every segment missing from the chain of the state ``ns`` where it is believed to be
+        (``segment_NN/pose_hint``, :meth:`~octo_ros.policy.SegmentLossPolicy.estimates`): a segment that lost its
+        pose searches from there (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`)."""
+        idx, poses = self.loss.estimates(pq, gaps, G_T_tip, self._commanded)
+        for i, T in zip(idx.tolist(), poses):
+            pub = self._pub_hint.get(i)
+            if pub is None:
+                layout = TransformLayout(segment_frame(i), segment_frame(i + 1))
+                pub = self._pub_hint[i] = (self.create_publisher(TransformStamped, segment_topic(i + 1, "pose_hint"),
+                                                                 self._qos), layout)
+            pub[0].publish(pub[1].encode(ns, matrix_pq(T).tolist()))
 
     @property
     def n_silent(self) -> bool:
@@ -681,6 +707,8 @@ class ControllerNode(Node):
                     G_T_tip = fused
         measured = pq                        # NaN rows at the gaps (the chain's own)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
+        if gaps.any():
+            self._publish_hints(ns, measured, gaps, G_T_tip)
         if pq is None:
             self.hold(ns, why, measured)
             return
@@ -697,6 +725,7 @@ class ControllerNode(Node):
         self._watch_limits(t_a, out)
         if np.all(np.isfinite(cmd.setpoints[:, ~self.lost])):
             pairs = self._publish_cmds(act_ns, cmd.setpoints, cmd.rates)
+            self._commanded[~self.lost] = cmd.poses[-1][~self.lost]
         else:                                # a stop on non-finite input: hold at the measured legs
             setpoints = self._hold_setpoints(measured)
             pairs = self._publish_cmds(act_ns, setpoints, np.zeros_like(setpoints))

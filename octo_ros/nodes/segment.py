@@ -24,7 +24,12 @@ Segment i (NN = i, two digits):
   segment i-2 (created on demand, destroyed when i-1 is heard again) and relays a chain with a *gap* at
   i-1, a pose whose seven fields are NaN (:data:`~octo_ros.ros.guard.GAP_ROW`: "unknown", never a pose),
   so that the segments above and the controller keep hearing every segment that is alive. The controller
-  decides what to do with the gap (its ``on_segment_loss``). Two adjacent silent segments cannot be bridged.
+  decides what to do with the gap (its ``on_segment_loss``). Two adjacent silent segments cannot be bridged;
+- finds its pose again with help when it has lost it: while its legs get no pose (its states rejected, see below)
+  it listens to ``segment_NN/pose_hint`` (TransformStamped, the frames of its local_pose), where the controller
+  says where it believes a segment missing from the chain is (Eq. 15 from the tip and the other poses, or the pose
+  of its last command), and searches from there (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`); it
+  still solves its own legs. Logged when the pose is found again, with the count of states without one.
 
 A repeated stamp (the simulator resending a state) is answered with the cached pose and chain. Bad input
 (:mod:`octo_ros.ros.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
@@ -44,7 +49,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from octo_ros.kinematics.forward import UnreachableLegsError
-from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL, matrix_pq
+from octo_ros.kinematics.quaternion import DEFAULT_UNIT_TOL, matrix_pq, pq_matrix
 from octo_ros.ros import diagnostics as diag
 from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
@@ -90,6 +95,10 @@ SEGMENT_SPECS = [
     ParamSpec("publish_skipped", False, "Real time, with the simulator's publish_skipped (set both, e.g. in a /** "
               "section): hold up to 8 joint states and solve those behind the ROS clock (the ticks a late simulator "
               "callback stepped) without publishing them, so that the next solve starts a tick back.", read_only=True),
+    ParamSpec("lost_after", 5, "States in a row whose legs get no pose before this segment counts itself lost: its "
+              "chain then goes on with a gap at it (the controller holds or continues, its on_segment_loss, and tells "
+              "it where it believes it is, on its pose_hint); the states before get no chain, as late ones (the "
+              "commands in flight cover them).", min=1, max=1000),
     STAMP_TOLERANCE_SPEC,
     QOS_DEPTH_SPEC,
 ]
@@ -159,6 +168,9 @@ class SegmentNode(Node):
         self._chain_topic = "" if self._sub_chain is None else self._sub_chain.topic_name
         self.guard = InputGuard(self, self._pub_diag, lambda: self.stamp_ns)
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
+        self._lost_after = int(values["lost_after"])
+        self._hint_topic = segment_topic(i, "pose_hint")
+        self._sub_hint = None            # subscription to our pose_hint while our legs have no pose (lost)
         self._bypass = None              # subscription to segment_{i-2}/chain while segment i-1 is silent
         self._bypass_pending = {}        # stamp ns -> chain of segment i-2 not used yet
         self.relaying = False            # bridging a silent segment i-1 (chains carry a gap there)
@@ -188,6 +200,7 @@ class SegmentNode(Node):
         self._chain_bytes = None         # chain published for the current stamp (serialized)
         self._pending = {}               # stamp ns -> chain of segment i-1 not used yet
         self._recent = {}                # stamp ns -> our pose (7,) of the last RECENT_STATES states
+        self._unsolved = {}              # stamp ns -> True: states whose legs got no pose, their chain not yet here
 
     def _on_joint(self, data):
         """Own joint state (serialized JointState): FK of the six leg lengths, then local_pose and chain."""
@@ -217,16 +230,27 @@ class SegmentNode(Node):
             self._stamps.forget()
             self._stamps.newest["joint"] = ns
             self._nb_ns = {j: -1 for j in self._neighbours}
+        prop = self.proprioception
+        lost_for, hinted = prop.failures, prop.from_hint
         try:
-            T = self.proprioception.solve(legs, ns)
+            T = prop.solve(legs, ns)
         except (UnreachableLegsError, ValueError) as exc:
             if previous is None:
                 self._stamps.forget("joint")
             else:
                 self._stamps.newest["joint"] = previous
             self.guard.reject(self._joint_topic, f"t = {ns * 1e-9:g} s: leg lengths have no pose: {exc}")
+            if isinstance(exc, UnreachableLegsError):
+                self._unsolved_state(ns)
             return
-        self.proprioception.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
+        if lost_for:
+            how = " from the controller's pose hint" if prop.from_hint > hinted else ""
+            self.get_logger().info(f"t = {ns * 1e-9:g} s: pose found again{how} after {lost_for} state(s) without "
+                                   f"one (height {T[2, 3]:.4f} m)")
+        if self._sub_hint is not None:
+            self.destroy_subscription(self._sub_hint)
+            self._sub_hint = None
+        prop.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
         if self._behind_clock(ns):
             # a tick the real-time simulator stepped unpublished (simulator publish_skipped): its legs are solved
             # for the warm start of the next, the newest state (already on the clock) is the one published
@@ -261,6 +285,34 @@ class SegmentNode(Node):
             elif self.relaying and (bypass is not None or self.index == 2):
                 self._publish_gapped(bypass)
 
+    def _unsolved_state(self, ns):
+        """Our legs of the state ``ns`` got no pose: we listen to our pose_hint until a pose is found, and from the
+        ``lost_after``-th such state in a row the chain goes on up the arm with a gap at us (GAP_ROW), so that the
+        controller hears that this segment is lost (its ``on_segment_loss``) and tells us where it believes we are.
+        A state or a few without a pose get no chain, as late states: the later points of the commands in flight
+        cover them (a gap would hold the whole arm at once, with ``hold``).
+
+        Before, a segment that found no pose for its legs published no chain, and its heartbeat (its last local_pose
+        again) kept it from counting as silent, so the segment above never bridged it: the chain stopped there, the
+        controller heard no state at all, and the run stalled until the stall watch (four one-process switching
+        `reach` runs at 10 ms: segments 1, 4 and 15 rejected their legs for 30 s).
+        """
+        if self._sub_hint is None:
+            self._sub_hint = self.create_subscription(TransformStamped, self._hint_topic, self._on_hint,
+                                                      state_qos(2), raw=True)
+        if self.proprioception.failures < self._lost_after or self._behind_clock(ns):
+            return                       # not lost yet (answered as a late state), or a tick stepped unpublished
+        if self.index == 1:
+            self._pub_chain.publish(encode_pose_array(ns, BASE_FRAME, GAP_ROW[None]))
+            return
+        below = self._pending.pop(ns, None)
+        if below is not None:
+            self._pub_chain.publish(chain_append(below, GAP_ROW))
+            return
+        self._unsolved[ns] = True        # the chain from below is still on its way (_on_chain)
+        while len(self._unsolved) > RECENT_STATES:
+            del self._unsolved[min(self._unsolved)]
+
     def _behind_clock(self, ns):
         """Real time on simulated time, with ``publish_skipped``: whether state ``ns`` is older than the ROS clock,
         i.e. one of the ticks a late simulator callback stepped before the newest, whose /clock came first. Never
@@ -288,6 +340,9 @@ class SegmentNode(Node):
         if ns > self._nb_ns[j]:
             self._nb_ns[j] = ns
         self._nb_heard[j] = self._nb_ever[j] = True
+        if self._unsolved.pop(ns, None):
+            self._pub_chain.publish(chain_append(data, GAP_ROW))   # a state our legs got no pose for: a gap at us
+            return
         if ns > self.stamp_ns and len(self._pending) > 100:
             return                      # our joint states stopped: keep no more
         if ns == self.stamp_ns:
@@ -354,6 +409,29 @@ class SegmentNode(Node):
                 self._bypass = None
             self._bypass_pending.clear()
             self._stamps.forget("bypass")
+
+    def _on_hint(self, data):
+        """Our pose_hint (serialized TransformStamped, heard only while our legs have no pose): where the controller
+        believes we are; checked, then a start of our search."""
+        got = self._pose_layout.read(data)           # the usual message: our local_pose's frames
+        reason = None
+        if got is not None:
+            x = got[1]
+        else:
+            try:
+                _, frame, child, pq = decode_transform_stamped(data)
+                x = pq.tolist()
+                want = (segment_frame(self.index - 1), segment_frame(self.index))
+                if (frame, child) != want:
+                    reason = f"frames {frame!r} -> {child!r}, expected {want[0]!r} -> {want[1]!r}"
+            except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+                reason = "undecodable TransformStamped payload"
+        if reason is None:
+            reason = pose_row_problem(x, DEFAULT_UNIT_TOL)
+        if reason is not None:
+            self.guard.reject(self._hint_topic if self._sub_hint is None else self._sub_hint.topic_name, reason)
+            return
+        self.proprioception.hint(pq_matrix(np.asarray(x, dtype=float)))
 
     # ------------------------------------------------------------------ neighbours
     def _on_neighbour(self, j, data):

@@ -10,6 +10,10 @@ all-NaN pose). The controller never commands a segment it cannot hear (the simul
   recovered once, when the segment is first missed, by Eq. 15 from the tip pose and the other N-1 local poses
   (:func:`octo_ros.kinematics.chain.recover_local`) when it is the only gap, else its last pose heard.
 
+Either way a lost segment is told where the controller believes it is (:meth:`SegmentLossPolicy.estimates`,
+published on ``segment_NN/pose_hint``): a segment that lost its pose (its legs have no pose from its own
+history, :class:`~octo_ros.sim.proprioception.Proprioception`) starts its search there.
+
 Poses are (7,) rows (px, py, pz, qx, qy, qz, qw), as they travel in the chain.
 """
 from __future__ import annotations
@@ -84,6 +88,36 @@ class SegmentLossPolicy:
         if not np.all(np.isfinite(self.known[gaps])):
             return LossVerdict(None, f"{names} lost before its pose was ever heard", newly, back)
         return LossVerdict(np.where(gaps[:, None], self.known, pq), "", newly, back)
+
+    def estimates(self, pq: np.ndarray, gaps: np.ndarray, G_T_tip: np.ndarray, commanded=None):
+        """Where each segment missing from this state's chain is believed to be: the pose hints of the lost segments.
+
+        The only gap: Eq. 15 from this state's tip and the other N-1 poses (:func:`~octo_ros.kinematics.chain.
+        recover_local`), exact while the tip is (the arm held still by ``hold``, or moving with an exact tip). With
+        several gaps Eq. 15 has too many unknowns: the pose the last command sent to the segment drives it to
+        (``commanded``; a lost segment gets no command, so its legs end on that command's last set-points where
+        v_max let them), else its last pose heard.
+
+        :param pq: (N, 7) the chain's poses (NaN rows at the gaps).  :param gaps: (N,) bool.
+        :param G_T_tip: (4, 4) the tip pose of the state.
+        :param commanded: (N, 4, 4) the pose of each segment's last command (NaN: none), or None.
+        :return: (indices (k,) 0-based, poses (k, 4, 4)) of the gaps with an estimate (k may be 0).
+        """
+        idx = np.flatnonzero(gaps)
+        if len(idx) == 1 and np.all(np.isfinite(G_T_tip)):
+            i = int(idx[0])
+            filled = pq.copy()
+            filled[i] = _IDENTITY_ROW
+            return idx, recover_local(G_T_tip, pq_to_matrices(filled), i, self.G_T_0)[None]
+        poses = np.full((len(idx), 4, 4), np.nan)
+        if commanded is not None and len(idx):
+            poses[:] = np.asarray(commanded, dtype=float)[idx]
+        heard = np.all(np.isfinite(self.known[idx]), axis=1)
+        use_heard = ~np.all(np.isfinite(poses.reshape(len(idx), 16)), axis=1) & heard
+        if use_heard.any():
+            poses[use_heard] = pq_to_matrices(self.known[idx[use_heard]])
+        ok = np.all(np.isfinite(poses.reshape(len(idx), 16)), axis=1)
+        return idx[ok], poses[ok]
 
     def lost_names(self) -> list:
         """``segment_NN`` of every segment lost."""

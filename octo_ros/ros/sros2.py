@@ -8,11 +8,13 @@ Per node (names in ``namespace``, default ``/octo``; N segments):
   ``controller/path``; answers ``simulator/start``.
 - ``segment_NN``: publishes its own ``local_pose`` and ``chain`` and ``/diagnostics``, nothing else; subscribes its
   ``joint_states``, its neighbours' ``local_pose``, ``segment_{NN-1}/chain`` and ``/clock``; for a fault,
-  ``segment_{NN-2}/chain`` (the bridge over a silent segment below, NN >= 3).
+  ``segment_{NN-2}/chain`` (the bridge over a silent segment below, NN >= 3) and, while it has lost its pose, its
+  ``pose_hint``.
 - ``tip_vision``: publishes ``tip_vision/tip_pose``, ``/diagnostics``; subscribes ``simulator/tip_pose``, ``/clock``.
 - ``controller``: publishes ``segment_NN/leg_velocity_cmd`` (all N), ``controller/target``, ``controller/tip_error``,
   ``/diagnostics``; subscribes ``segment_N/chain``, ``tip_vision/tip_pose``, ``controller/path``, ``/clock``; for a
-  fault, ``segment_{N-1}/chain`` (the bypass of a silent last segment); calls ``simulator/get_parameters`` (who
+  fault, ``segment_{N-1}/chain`` (the bypass of a silent last segment) and publishes ``segment_NN/pose_hint`` to a
+  segment missing from the chain; calls ``simulator/get_parameters`` (who
   the commander is, :mod:`octo_ros.nodes.controller`).
 
 What every rclpy node has, decided here:
@@ -118,12 +120,17 @@ def policy_endpoints(N: int, namespace: str = DEFAULT_NAMESPACE, faults: bool = 
 
 
 def fault_endpoints(N: int, namespace: str = DEFAULT_NAMESPACE):
-    """The subscriptions a node makes only for a fault: segment_NN (NN >= 3) to ``segment_{NN-2}/chain`` (bridging a
-    silent segment below), the controller to ``segment_{N-1}/chain`` (the bypass of a silent last segment)."""
+    """The endpoints a node makes only for a fault: segment_NN (NN >= 3) subscribes to ``segment_{NN-2}/chain``
+    (bridging a silent segment below), the controller to ``segment_{N-1}/chain`` (the bypass of a silent last
+    segment); a segment that lost its pose subscribes to its ``pose_hint``, which the controller publishes for every
+    segment missing from the chain (where it believes the segment is)."""
     ns = "/" + namespace.strip("/") if namespace.strip("/") else "/"
-    out = {segment_name(i): {"subscribe": {_abs(segment_topic(i - 2, "chain"), ns)}} for i in range(3, N + 1)}
+    out = {segment_name(i): {"subscribe": {_abs(segment_topic(i, "pose_hint"), ns)}} for i in range(1, N + 1)}
+    for i in range(3, N + 1):
+        out[segment_name(i)]["subscribe"].add(_abs(segment_topic(i - 2, "chain"), ns))
+    out["controller"] = {"publish": {_abs(segment_topic(i, "pose_hint"), ns) for i in range(1, N + 1)}}
     if N > 1:
-        out["controller"] = {"subscribe": {_abs(segment_topic(N - 1, "chain"), ns)}}
+        out["controller"]["subscribe"] = {_abs(segment_topic(N - 1, "chain"), ns)}
     return out
 
 

@@ -52,6 +52,8 @@ class Proprioception:
             T = self._home.copy()
             T[2, 3] = z
             self._squashed.append(T)
+        self.hints = 0                   # pose hints received while lost (:meth:`hint`)
+        self.from_hint = 0               # poses found with a hint (its fast path, or a search that had one)
         self.reset()
 
     #: substeps of the chord fallback (:meth:`_along_chord`), as the simulator's ``ArmSimulator.CHORD_STEPS``
@@ -65,12 +67,33 @@ class Proprioception:
         self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
         self._start = None
+        self._hint = None                # (4, 4) where the controller believes this lost segment is (hint)
 
     def start_from(self, T):
         """The next solve (the first after a reset) starts from the pose ``T`` ((4, 4)) instead of home: a
         segment started again while the arm is bent, whose legs then have a pose on each side of the fold
         (DESIGN.md), takes the one on the side it was on."""
         self._start = np.array(T, dtype=float)
+
+    def hint(self, T):
+        """Where this segment is believed to be while it is lost: the controller's estimate ((4, 4) local pose; Eq. 15
+        from the tip and the other segments' poses, or the pose of its last command: :meth:`~octo_ros.policy.
+        SegmentLossPolicy.estimates`). Ignored unless the segment is lost (its last solve found no pose); from then
+        on every state tries Newton's fast path from it, and a search (:meth:`_recover`) starts there first and
+        keeps the pose nearest to it. Forgotten once a pose is found.
+
+        Why: six legs do not lead back to their pose from any start. A segment lost in a sheared, squashed shape
+        (legs with 8-10 poses) can find none from its own history, home or the pressed home; with the whole arm
+        held while it is missing (``on_segment_loss: hold``) its legs never change, and the run stalled until the
+        stall watch ended it. The estimate is a start, not a pose: the segment still solves its own legs.
+
+        :return: whether it was taken (the segment is lost).
+        """
+        if not self.failures:
+            return False
+        self._hint = np.array(T, dtype=float)
+        self.hints += 1
+        return True
 
     def guess(self, t=None):
         """(4, 4) the warm start of the next solve: the extrapolated motion (to the stamp ``t`` where the poses
@@ -158,6 +181,9 @@ class Proprioception:
         """
         self.failures += 1
         T = self._fast(legs, self.T)
+        if T is None and self._hint is not None:
+            T = self._fast(legs, self._hint)
+            self.from_hint += T is not None
         if T is not None:
             return T
         f = self.failures
@@ -186,21 +212,28 @@ class Proprioception:
         :param patient: also the patient starts (:meth:`_while_lost` says when).
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
+        hint = self._hint
         found = []
-        for start in (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home)):
+        starts = (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home))
+        for start in starts if hint is None else (hint,) + starts:
             try:
                 found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
         if not found and patient:
-            for start in (self.T, self._home, *self._squashed):
+            for start in (self.T, self._home, *self._squashed) if hint is None else (hint, self.T, self._home,
+                                                                                    *self._squashed):
                 try:
                     found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
                 except UnreachableLegsError:
                     continue
         if not found:
             raise self._lost.with_traceback(None)
-        return min(found, key=lambda T: float(np.abs(T - G).sum()))
+        near = G if hint is None else hint
+        best = min(found, key=lambda T: float(np.abs(T - near).sum()))
+        if hint is not None:
+            self.from_hint += 1
+        return best
 
     def _mirrored(self, T):
         """(4, 4) the pose ``T`` with its height mirrored across the fold height h* (2 h* - h, at least h* / 2)."""
@@ -259,7 +292,7 @@ class Proprioception:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
             self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
-        self.failures, self._lost = 0, None
+        self.failures, self._lost, self._hint = 0, None, None
 
 
 class PoseMemory:
