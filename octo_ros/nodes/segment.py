@@ -29,7 +29,8 @@ Segment i (NN = i, two digits):
   it listens to ``segment_NN/pose_hint`` (TransformStamped, the frames of its local_pose), where the controller
   says where it believes a segment missing from the chain is (Eq. 15 from the tip and the other poses, or the pose
   of its last command), and searches from there (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`); it
-  still solves its own legs. Logged when the pose is found again, with the count of states without one.
+  still solves its own legs. Logged when the gap starts (``lost_after`` states without a pose) and when a pose is
+  found again, with the count of states without one.
 
 A repeated stamp (the simulator resending a state) is answered with the cached pose and chain. Bad input
 (:mod:`octo_ros.ros.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
@@ -243,10 +244,10 @@ class SegmentNode(Node):
             if isinstance(exc, UnreachableLegsError):
                 self._unsolved_state(ns)
             return
-        if lost_for:
+        if lost_for >= self._lost_after:        # the end of the loss _unsolved_state announced
             how = " from the controller's pose hint" if prop.from_hint > hinted else ""
             self.get_logger().info(f"t = {ns * 1e-9:g} s: pose found again{how} after {lost_for} state(s) without "
-                                   f"one (height {T[2, 3]:.4f} m)")
+                                   f"one (height {T[2, 3]:.4f} m); the chain carries our pose again")
         if self._sub_hint is not None:
             self.destroy_subscription(self._sub_hint)
             self._sub_hint = None
@@ -300,8 +301,12 @@ class SegmentNode(Node):
         if self._sub_hint is None:
             self._sub_hint = self.create_subscription(TransformStamped, self._hint_topic, self._on_hint,
                                                       state_qos(2), raw=True)
-        if self.proprioception.failures < self._lost_after or self._behind_clock(ns):
+        failures = self.proprioception.failures
+        if failures < self._lost_after or self._behind_clock(ns):
             return                       # not lost yet (answered as a late state), or a tick stepped unpublished
+        if failures == self._lost_after:
+            self.get_logger().warning(f"t = {ns * 1e-9:g} s: no pose for our legs for {failures} states in a row: "
+                                      "passing the chain on with a gap here until one is found (pose_hint heard)")
         if self.index == 1:
             self._pub_chain.publish(encode_pose_array(ns, BASE_FRAME, GAP_ROW[None]))
             return
