@@ -72,6 +72,19 @@ def test_latency_estimator_measures_ticks_from_stamps():
         est.add(0.05, 0.04)
 
 
+@pytest.mark.parametrize("quantile", [0.0, 0.3, 0.5, 0.9, 1.0])
+def test_latency_estimate_is_numpys_quantile_rounded_up(quantile):
+    """The estimate is ceil(numpy.quantile(samples, q)) (linear interpolation) of the whole-tick samples in the
+    window, for any count of samples, spread and quantile."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        est = LatencyEstimator(DT, window=int(rng.integers(1, 60)), quantile=quantile)
+        for d in rng.integers(0, int(rng.integers(1, 12)), size=int(rng.integers(1, 80))):
+            est.add(0.0, d * DT)
+        want = int(np.ceil(np.quantile(np.asarray(est.samples, dtype=float), quantile) - 1e-9))
+        assert est.ticks == want, (est.samples, quantile)
+
+
 # --------------------------------------------------------------------------- prediction
 
 @pytest.fixture(scope="module")

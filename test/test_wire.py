@@ -26,6 +26,7 @@ from octo_ros.ros import wire  # noqa: E402
 from octo_ros.ros.guard import GAP_ROW, chain_rows_problem, leg_values, trajectory_values  # noqa: E402
 from octo_ros.ros.wire import (  # noqa: E402
     JointStateLayout,
+    JointTrajectoryLayout,
     Status,
     TransformLayout,
     decode_diagnostic_array,
@@ -219,6 +220,25 @@ def _same_but_padding(ours: bytes, ref: bytes, msg_type):
         except Exception:  # noqa: BLE001 - a count or length byte: not padding
             same = False
         assert same, f"byte {i} differs and is not padding"
+
+
+@pytest.mark.parametrize("names, frame, h", [([f"seg01_leg{k}" for k in range(1, 7)], "/octo/controller", 5),
+                                             (["a"], "", 1), (["ab", "c" * 7, "d" * 3], "odd", 3)])
+def test_joint_trajectory_layout_gives_the_bytes_of_the_general_encoder_and_of_rclpy(names, frame, h):
+    """The controller's per-segment command template (one struct.pack) writes the bytes of encode_joint_trajectory,
+    whatever the padding the names and the sender leave, and rclpy reads them as the message."""
+    blob = joint_names_blob(names, frame)
+    layout = JointTrajectoryLayout(blob, h, len(names), STEP)
+    for ns in (0, 12_345_678_901, 10**9 - 1):
+        pos, vel = RNG.normal(size=(h, len(names))), RNG.normal(size=(h, len(names)))
+        data = layout.encode(ns, pos.tolist(), vel.tolist())
+        assert data == encode_joint_trajectory(ns, blob, pos, vel, STEP)
+        m = deserialize_message(data, JointTrajectory)
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == divmod(ns, 10**9) and m.header.frame_id == frame
+        assert list(m.joint_names) == names and len(m.points) == h
+        for i, p in enumerate(m.points):
+            assert list(p.positions) == pos[i].tolist() and list(p.velocities) == vel[i].tolist()
+            assert p.time_from_start.sec * 10**9 + p.time_from_start.nanosec == (i + 1) * STEP
 
 
 @pytest.mark.parametrize("h", [1, 3])

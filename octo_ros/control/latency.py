@@ -126,7 +126,13 @@ class LatencyEstimator:
         """The latency estimate d, whole ticks (``initial`` before any sample)."""
         if not self.samples:
             return self.initial
-        return int(np.ceil(np.quantile(np.asarray(self.samples, dtype=float), self.quantile) - 1e-9))
+        # numpy.quantile's linear interpolation on the sorted whole-tick samples, in plain Python (a tenth of its
+        # call cost, read at every state's report)
+        s = sorted(self.samples)
+        at = self.quantile * (len(s) - 1)
+        lo = int(at)
+        x = s[lo] if lo + 1 >= len(s) else s[lo] + (at - lo) * (s[lo + 1] - s[lo])
+        return int(math.ceil(x - 1e-9))
 
     @property
     def seconds(self):

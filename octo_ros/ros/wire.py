@@ -26,7 +26,7 @@ __all__ = [
     "joint_names_blob", "frame_id_blob", "header_frame_id", "encode_joint_state", "JointStateLayout",
     "decode_joint_state",
     "decode_leg_values",
-    "encode_joint_trajectory", "decode_joint_trajectory", "decode_trajectory_values",
+    "encode_joint_trajectory", "JointTrajectoryLayout", "decode_joint_trajectory", "decode_trajectory_values",
     "encode_transform_stamped", "decode_transform_stamped", "TransformLayout",
     "encode_pose_array", "decode_pose_array", "chain_append", "chain_header",
     "encode_pose_stamped", "decode_pose_stamped", "encode_vector3_stamped", "decode_vector3_stamped",
@@ -312,6 +312,45 @@ def encode_joint_trajectory(stamp_ns: int, names_blob: bytes, positions, velocit
             values += vl[i]
         values += (0, 0, sec, nanosec)
     return head + st.pack(*values)
+
+
+class JointTrajectoryLayout:
+    """:func:`encode_joint_trajectory` of one segment's commands, with its names, ``count`` points of ``k``
+    positions and ``k`` velocities each and the points ``step_ns`` apart, in one ``struct.pack`` (the controller
+    writes N of them per state): the same bytes.
+
+    :param names_blob: :func:`joint_names_blob` of the names (and the sender's frame_id).
+    :param count: points H.  :param k: values per field (6 legs).  :param step_ns: time between the points, ns.
+    """
+
+    __slots__ = ("_struct", "_head", "_tail", "count", "k")
+
+    def __init__(self, names_blob: bytes, count: int, k: int, step_ns: int):
+        self.count, self.k = int(count), int(k)
+        o = 12 + len(names_blob)
+        head = names_blob + b"\0" * ((4 - o) % 4)
+        st = _points_layout(12 + len(head), self.count, self.k, self.k)
+        # the point fields between the numbers: kp, [positions], kv, [velocities], 0, 0, sec, nanosec
+        self._tail = []
+        for i in range(self.count):
+            sec, nanosec = divmod((i + 1) * int(step_ns), 1_000_000_000)
+            self._tail.append((sec, nanosec))
+        self._head = head
+        self._struct = struct.Struct("<4siI" + f"{len(head)}s" + st.format[1:])
+
+    def encode(self, stamp_ns: int, positions, velocities) -> bytes:
+        """The serialized JointTrajectory stamped ``stamp_ns``: ``positions`` and ``velocities`` nested sequences
+        (count, k) of floats (m, m/s)."""
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        values = [_CDR_LE, sec, nanosec, self._head, self.count]
+        k = self.k
+        for pos, vel, (s, n) in zip(positions, velocities, self._tail):
+            values.append(k)
+            values += pos
+            values.append(k)
+            values += vel
+            values += (0, 0, s, n)
+        return self._struct.pack(*values)
 
 
 _DOUBLES = {}
