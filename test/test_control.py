@@ -81,6 +81,25 @@ def test_switching_reaches_every_waypoint(preset, name):
     _no_nan(res)
 
 
+def test_steps_after_done_count_no_waypoint_again():
+    """A node answers every state after ``done`` (real time: the states in flight); the last waypoint, where the
+    tip stays, is counted once, and each later step says done with the last waypoint (before: one more entry in
+    dwell at every such step, a real-time switching run of fetch said 25 of 21 waypoints)."""
+    values = _paper_values(**{"controller.mode": "switching", "dt": 0.01})
+    arm = settings.arm_from(values)
+    ctrl = ArmController(arm, get_trajectory("line"),
+                         settings.controller_config_from(values, settings.leg_limits_from(values)))
+    res = run(arm, ctrl, time_limit=30.0)                 # a run of its own: the cached ones are shared
+    assert res.converged and len(ctrl.dwell) == 21
+    sim_tip = np.eye(4)
+    sim_tip[:3, 3] = ctrl.P[-1] + 1e-3                  # still at the last waypoint
+    local_T = arm.home_local_T()
+    for k in range(5):
+        out = ctrl.step(10.0 + 1e-3 * k, sim_tip, local_T)
+        assert out.status == "done" and out.waypoint == 20
+    assert [d["index"] for d in ctrl.dwell] == list(range(21))
+
+
 @pytest.mark.parametrize("preset", PRESETS)
 @pytest.mark.parametrize("name", BUILTIN_NAMES)
 def test_tracking_follows_the_timed_reference(preset, name):

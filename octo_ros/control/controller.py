@@ -239,7 +239,10 @@ class ArmController:
             if self.t_switch is None:
                 self.t_switch = t
                 self._pending_prediction = self._predicted_dwell(p_tip, 0)
-            while self.waypoint < len(self.P) and np.linalg.norm(p_tip - self.P[self.waypoint]) < cfg.gamma:
+            # once done, the last waypoint stays reached: a step after done (a real-time node answers every state)
+            # counted it again at each step its tip was within gamma (a run said 22-25 of 21 waypoints)
+            while not self.finished and self.waypoint < len(self.P) and \
+                    np.linalg.norm(p_tip - self.P[self.waypoint]) < cfg.gamma:
                 i = self.waypoint
                 self.dwell.append({"index": i, "t_reached": float(t), "predicted_s": self._pending_prediction,
                                    "observed_s": float(t - self.t_switch)})
