@@ -678,7 +678,8 @@ class ControllerNode(Node):
                 pass
 
     def _set_standby(self, commander):
-        """Stand by (publish no target, error or report) unless ``commander`` (fully qualified) is this node."""
+        """Stand by (publish no target, error, report or pose hint) unless ``commander`` (fully qualified) is this
+        node."""
         on = commander != self.get_fully_qualified_name()
         if on == self.standby:
             return
@@ -716,7 +717,7 @@ class ControllerNode(Node):
                     G_T_tip = fused
         measured = pq                        # NaN rows at the gaps (the chain's own)
         pq, why = self._update_lost(ns, pq, gaps, G_T_tip)
-        if gaps.any():
+        if gaps.any() and not self.standby:  # the commander's word only, as its target and report
             self._publish_hints(ns, measured, gaps, G_T_tip)
         if pq is None:
             self.hold(ns, why, measured)
