@@ -227,6 +227,7 @@ def test_controller_reports_a_simulator_step_other_than_its_dt(ros_context, sim_
             late = [r for r in ctrl_reports if r[3]["dt_problem"]]
             assert late and late[-1][1] in (b"\x01", 1) and "the controller's dt = 0.005 s" in late[-1][2]
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in [collector, io] + nodes:
             n.destroy_node()
 
@@ -254,6 +255,7 @@ def _camera_run(ros_context, params, stamps_ns):
             assert spin_until(ex, lambda n=int(ns): cam._last_ns == n)
         spin_until(ex, lambda: False, 0.2)
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         cam.destroy_node()
         io.destroy_node()
     return got
@@ -322,6 +324,7 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
         assert "segment_01" in warn[3]["held"] and "segment_03" in warn[3]["held"]
         assert np.array_equal(sim.sim.legs, legs0)      # held still
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         sim.destroy_node()
         io.destroy_node()
 
@@ -349,6 +352,7 @@ def test_a_silent_neighbour_is_reported_by_name(ros_context):
         assert segs[0].neighbour_report() == [] and segs[1].neighbour_report()[0][:2] == (3, "silent")
         assert not [x for x in reports if x[0] == "segment_01" and x[1] != b"\x00"]
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in [sim, io] + segs:
             n.destroy_node()
 
@@ -408,6 +412,7 @@ def test_controller_takes_a_new_reference_from_controller_path(ros_context):
         assert spin_until(ex, lambda: ctrl.controller.trajectory.name == "path")
         assert np.allclose(ctrl.controller.P[-1], [1.0, 1.0, 3.0]) and ctrl.controller.k == 0
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         ctrl.destroy_node()
         io.destroy_node()
 
@@ -531,5 +536,6 @@ def test_ticks_a_late_simulator_callback_stepped_reach_the_segments_which_publis
         else:
             assert np.any(steps > 1), late                   # a gap: the ticks in between were not published
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in [sim, io] + segs:
             n.destroy_node()
