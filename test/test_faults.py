@@ -584,6 +584,7 @@ def test_malformed_messages_are_rejected_counted_and_do_not_move_the_arm(ros_con
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in [collector, inj] + nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -644,6 +645,7 @@ def test_limits_the_controller_reports_a_target_out_of_reach_within_them(tmp_pat
             assert time.monotonic() < t_end
             ex.spin_once(timeout_sec=0.05)
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in [collector, obs] + nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -708,6 +710,7 @@ def test_limits_the_simulator_clamps_a_rogue_command_and_reports_it(ros_context)
         for _ in range(5):
             ex.spin_once(timeout_sec=0.05)
     finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
         for n in (sim, io, obs):
             n.destroy_node()
     legs = np.array([r[2] for r in obs.legs[1]])
