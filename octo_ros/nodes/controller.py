@@ -132,7 +132,6 @@ from octo_ros.ros.wire import (
     JointTrajectoryLayout,
     TransformLayout,
     decode_clock,
-    encode_joint_trajectory,
     encode_pose_stamped,
     encode_vector3_stamped,
     joint_names_blob,
@@ -255,9 +254,9 @@ class ControllerNode(Node):
         self._chain_topic = self._sub_chain.topic_name       # for rejections (rclpy asks rcl at every call)
         # the commands name their sender (header.frame_id): the simulator obeys its commander only
         me = self.get_fully_qualified_name()
-        self._blobs = [joint_names_blob(leg_joint_names(i), me) for i in range(1, N + 1)]
-        self._cmd_layouts = [JointTrajectoryLayout(b, int(values["command_horizon"]), 6, self.dt_ns)
-                             for b in self._blobs]
+        self._cmd_layouts = [JointTrajectoryLayout(joint_names_blob(leg_joint_names(i), me),
+                                                   int(values["command_horizon"]), 6, self.dt_ns)
+                             for i in range(1, N + 1)]
         self._sub_tip = self.create_subscription(PoseStamped, VISION_TIP, self._on_tip, qos, raw=True)
         self._sub_path = self.create_subscription(Path, CONTROLLER_PATH, self._on_path, state_qos(10))
         if self.realtime:   # the simulator's time now, for the tick a command will act at (_act_ns)
@@ -419,16 +418,10 @@ class ControllerNode(Node):
         trajectory_msgs/JointTrajectory stamped ``start_ns`` (the tick it acts from), point h the set-points
         (H, N, 6) m and feed-forward rates (H, N, 6) m/s for start + (h + 1) dt. Returns [(publisher, message)]
         for resends."""
-        layouts = self._cmd_layouts
-        if setpoints.shape[0] == layouts[0].count:     # the command's template: one struct.pack per segment
-            pos, vel = setpoints.transpose(1, 0, 2).tolist(), rates.transpose(1, 0, 2).tolist()
-            pairs = [(self._pub_cmd[i], layouts[i].encode(start_ns, pos[i], vel[i]))
-                     for i in range(self.arm.N) if not self.lost[i]]
-        else:
-            blobs = self._blobs
-            pairs = [(self._pub_cmd[i], encode_joint_trajectory(start_ns, blobs[i], setpoints[:, i], rates[:, i],
-                                                                self.dt_ns))
-                     for i in range(self.arm.N) if not self.lost[i]]
+        layouts = self._cmd_layouts             # every command has command_horizon points (fixed at start)
+        pos, vel = setpoints.transpose(1, 0, 2).tolist(), rates.transpose(1, 0, 2).tolist()
+        pairs = [(self._pub_cmd[i], layouts[i].encode(start_ns, pos[i], vel[i]))
+                 for i in range(self.arm.N) if not self.lost[i]]
         for pub, msg in pairs:
             pub.publish(msg)
         return pairs

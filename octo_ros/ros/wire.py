@@ -294,61 +294,42 @@ def encode_joint_trajectory(stamp_ns: int, names_blob: bytes, positions, velocit
         raise ValueError(f"positions must be (H, k), not of shape {pos.shape}")
     count, kp = pos.shape
     vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(count, -1)
-    kv = 0 if vel is None else vel.shape[1]
-    head = _CDR_LE + _stamp_bytes(stamp_ns) + names_blob
-    o = len(head)
-    head += b"\0" * ((4 - o) % 4)
-    st = _points_layout(len(head), count, kp, kv)
-    values = [count]
-    pl = pos.tolist()
-    vl = None if vel is None else vel.tolist()
-    step = int(step_ns)
-    for i in range(count):
-        sec, nanosec = divmod((i + 1) * step, 1_000_000_000)
-        values.append(kp)
-        values += pl[i]
-        values.append(kv)
-        if vl is not None:
-            values += vl[i]
-        values += (0, 0, sec, nanosec)
-    return head + st.pack(*values)
+    layout = JointTrajectoryLayout(names_blob, count, kp, step_ns, kv=0 if vel is None else vel.shape[1])
+    return layout.encode(stamp_ns, pos.tolist(), None if vel is None else vel.tolist())
 
 
 class JointTrajectoryLayout:
-    """:func:`encode_joint_trajectory` of one segment's commands, with its names, ``count`` points of ``k``
-    positions and ``k`` velocities each and the points ``step_ns`` apart, in one ``struct.pack`` (the controller
-    writes N of them per state): the same bytes.
+    """:func:`encode_joint_trajectory` of one message shape, in one ``struct.pack``: the names, ``count`` points of
+    ``k`` positions and ``kv`` velocities each, the points ``step_ns`` apart (the controller keeps one per segment
+    and writes N commands per state with them).
 
     :param names_blob: :func:`joint_names_blob` of the names (and the sender's frame_id).
-    :param count: points H.  :param k: values per field (6 legs).  :param step_ns: time between the points, ns.
+    :param count: points H.  :param k: positions per point (6 legs).  :param step_ns: time between the points, ns.
+    :param kv: velocities per point (default ``k``; 0: none).
     """
 
-    __slots__ = ("_struct", "_head", "_tail", "count", "k")
+    __slots__ = ("_struct", "_head", "_times", "count", "k", "kv")
 
-    def __init__(self, names_blob: bytes, count: int, k: int, step_ns: int):
+    def __init__(self, names_blob: bytes, count: int, k: int, step_ns: int, kv=None):
         self.count, self.k = int(count), int(k)
-        o = 12 + len(names_blob)
-        head = names_blob + b"\0" * ((4 - o) % 4)
-        st = _points_layout(12 + len(head), self.count, self.k, self.k)
-        # the point fields between the numbers: kp, [positions], kv, [velocities], 0, 0, sec, nanosec
-        self._tail = []
-        for i in range(self.count):
-            sec, nanosec = divmod((i + 1) * int(step_ns), 1_000_000_000)
-            self._tail.append((sec, nanosec))
-        self._head = head
-        self._struct = struct.Struct("<4siI" + f"{len(head)}s" + st.format[1:])
+        self.kv = self.k if kv is None else int(kv)
+        self._head = names_blob + b"\0" * ((4 - 12 - len(names_blob)) % 4)   # 12: encapsulation and stamp
+        st = _points_layout(12 + len(self._head), self.count, self.k, self.kv)
+        self._times = [divmod((i + 1) * int(step_ns), 1_000_000_000) for i in range(self.count)]
+        self._struct = struct.Struct(f"<4siI{len(self._head)}s" + st.format[1:])
 
-    def encode(self, stamp_ns: int, positions, velocities) -> bytes:
+    def encode(self, stamp_ns: int, positions, velocities=None) -> bytes:
         """The serialized JointTrajectory stamped ``stamp_ns``: ``positions`` and ``velocities`` nested sequences
-        (count, k) of floats (m, m/s)."""
+        (count, k) and (count, kv) of floats (m, m/s; ``velocities`` unused when kv = 0)."""
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         values = [_CDR_LE, sec, nanosec, self._head, self.count]
-        k = self.k
-        for pos, vel, (s, n) in zip(positions, velocities, self._tail):
+        k, kv = self.k, self.kv
+        for i, (s, n) in enumerate(self._times):
             values.append(k)
-            values += pos
-            values.append(k)
-            values += vel
+            values += positions[i]
+            values.append(kv)
+            if kv:
+                values += velocities[i]
             values += (0, 0, s, n)
         return self._struct.pack(*values)
 
