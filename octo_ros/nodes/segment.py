@@ -418,44 +418,16 @@ class SegmentNode(Node):
     def _on_hint(self, data):
         """Our pose_hint (serialized TransformStamped, heard only while our legs have no pose): where the controller
         believes we are; checked, then a start of our search."""
-        got = self._pose_layout.read(data)           # the usual message: our local_pose's frames
-        reason = None
-        if got is not None:
-            x = got[1]
-        else:
-            try:
-                _, frame, child, pq = decode_transform_stamped(data)
-                x = pq.tolist()
-                want = (segment_frame(self.index - 1), segment_frame(self.index))
-                if (frame, child) != want:
-                    reason = f"frames {frame!r} -> {child!r}, expected {want[0]!r} -> {want[1]!r}"
-            except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-                reason = "undecodable TransformStamped payload"
-        if reason is None:
-            reason = pose_row_problem(x, DEFAULT_UNIT_TOL)
+        _, x, reason = read_local_pose(self._pose_layout, self.index, data)   # the frames of our local_pose
         if reason is not None:
             self.guard.reject(self._hint_topic if self._sub_hint is None else self._sub_hint.topic_name, reason)
             return
-        self.proprioception.hint(pq_matrix(np.asarray(x, dtype=float)))
+        self.proprioception.hint(pq_matrix(x))
 
     # ------------------------------------------------------------------ neighbours
     def _on_neighbour(self, j, data):
         """local_pose of neighbour j (serialized TransformStamped): checked, then only its stamp is used."""
-        reason = None
-        got = self._nb_layout[j].read(data)          # the usual message: right frames, read without decoding
-        if got is not None:
-            ns, x = got
-        else:
-            try:
-                ns, frame, child, pq = decode_transform_stamped(data)
-                x = pq.tolist()
-                if child != segment_frame(j) or frame != segment_frame(j - 1):
-                    reason = (f"frames {frame!r} -> {child!r}, expected {segment_frame(j - 1)!r} -> "
-                              f"{segment_frame(j)!r}")
-            except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
-                ns, reason = None, "undecodable TransformStamped payload"
-        if reason is None:
-            reason = pose_row_problem(x, DEFAULT_UNIT_TOL)
+        ns, _, reason = read_local_pose(self._nb_layout[j], j, data)
         if reason is None:
             verdict = self._stamps.check(("local_pose", j), ns)
             if verdict not in (NEW, SAME, RESTART):
@@ -536,6 +508,29 @@ class SegmentNode(Node):
         else:
             st = diag.status(name, name, diag.OK, "neighbours OK", {"silent": [], "lagging": [], "gap": ""})
         self._pub_diag.publish(diag.array(max(self.stamp_ns, 0), st))
+
+
+def read_local_pose(layout, j, data):
+    """A serialized TransformStamped that should be segment ``j``'s local pose (frames ``segment_{j-1}`` ->
+    ``segment_j``): a neighbour's local_pose, or the pose_hint of segment j.
+
+    :param layout: the :class:`~octo_ros.ros.wire.TransformLayout` of those frames (the usual message, read without
+        decoding).
+    :return: (stamp ns or None, the seven numbers px, py, pz, qx, qy, qz, qw, or None, None or a one-line reason to
+        reject it: undecodable, other frames, NaN or a non-unit quaternion).
+    """
+    got = layout.read(data)
+    if got is not None:
+        ns, x = got
+    else:
+        try:
+            ns, frame, child, pq = decode_transform_stamped(data)
+        except Exception:  # noqa: BLE001 - an undecodable payload is a rejected message, never a crash
+            return None, None, "undecodable TransformStamped payload"
+        x = pq.tolist()
+        if child != segment_frame(j) or frame != segment_frame(j - 1):
+            return ns, x, f"frames {frame!r} -> {child!r}, expected {segment_frame(j - 1)!r} -> {segment_frame(j)!r}"
+    return ns, x, pose_row_problem(x, DEFAULT_UNIT_TOL)
 
 
 def main(args=None):
