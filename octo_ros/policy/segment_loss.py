@@ -74,9 +74,7 @@ class SegmentLossPolicy:
         if newly.any() and gaps.sum() == 1:
             i = int(np.flatnonzero(gaps)[0])
             before = self.known[i].copy()
-            filled = pq.copy()
-            filled[i] = _IDENTITY_ROW
-            self.known[i] = matrix_pq(recover_local(G_T_tip, pq_to_matrices(filled), i, self.G_T_0))
+            self.known[i] = matrix_pq(self._eq15(pq, i, G_T_tip))
             if np.all(np.isfinite(before)):
                 self.residual = float(np.linalg.norm(self.known[i, :3] - before[:3]))
         self.lost = gaps.copy()
@@ -105,19 +103,20 @@ class SegmentLossPolicy:
         """
         idx = np.flatnonzero(gaps)
         if len(idx) == 1 and np.all(np.isfinite(G_T_tip)):
-            i = int(idx[0])
-            filled = pq.copy()
-            filled[i] = _IDENTITY_ROW
-            return idx, recover_local(G_T_tip, pq_to_matrices(filled), i, self.G_T_0)[None]
-        poses = np.full((len(idx), 4, 4), np.nan)
-        if commanded is not None and len(idx):
-            poses[:] = np.asarray(commanded, dtype=float)[idx]
-        heard = np.all(np.isfinite(self.known[idx]), axis=1)
-        use_heard = ~np.all(np.isfinite(poses.reshape(len(idx), 16)), axis=1) & heard
+            return idx, self._eq15(pq, int(idx[0]), G_T_tip)[None]
+        poses = np.full((len(idx), 4, 4), np.nan) if commanded is None else np.asarray(commanded, dtype=float)[idx]
+        use_heard = ~np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(self.known[idx]).all(axis=1)
         if use_heard.any():
             poses[use_heard] = pq_to_matrices(self.known[idx[use_heard]])
-        ok = np.all(np.isfinite(poses.reshape(len(idx), 16)), axis=1)
+        ok = np.isfinite(poses).all(axis=(1, 2))
         return idx[ok], poses[ok]
+
+    def _eq15(self, pq, i, G_T_tip):
+        """(4, 4) segment i's (0-based) local pose by Eq. 15 from the tip and the chain ``pq`` (N, 7), its row i
+        ignored (:func:`~octo_ros.kinematics.chain.recover_local`)."""
+        filled = pq.copy()
+        filled[i] = _IDENTITY_ROW
+        return recover_local(G_T_tip, pq_to_matrices(filled), i, self.G_T_0)
 
     def lost_names(self) -> list:
         """``segment_NN`` of every segment lost."""
