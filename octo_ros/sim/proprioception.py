@@ -213,16 +213,15 @@ class Proprioception:
         :raises UnreachableLegsError: no start gives a pose (the first failure's error).
         """
         hint = self._hint
+        first = () if hint is None else (hint,)          # the controller's estimate leads every list of starts
         found = []
-        starts = (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home))
-        for start in starts if hint is None else (hint,) + starts:
+        for start in first + (G, self.T, self._home, self._mirrored(self.T), self._mirrored(self._home)):
             try:
                 found.append(self.model.forward_local(legs[None], guess=start[None], **QUICK_SOLVE)[0])
             except UnreachableLegsError:
                 continue
         if not found and patient:
-            for start in (self.T, self._home, *self._squashed) if hint is None else (hint, self.T, self._home,
-                                                                                    *self._squashed):
+            for start in first + (self.T, self._home, *self._squashed):
                 try:
                     found.append(self.model.forward_local(legs[None], guess=start[None], **PATIENT_SOLVE)[0])
                 except UnreachableLegsError:
