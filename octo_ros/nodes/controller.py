@@ -276,8 +276,10 @@ class ControllerNode(Node):
         self._bypass = None                      # the subscription to segment_{N-1}/chain while bypassing
         self._lost_changed = False
         self._hold_why = ""
-        # where each segment's last command drives it (a lost segment's pose hint with several gaps), and the
-        # pose_hint publishers, made for a segment when it is first lost (a fault path, as the bypass)
+        # where the last command drives each segment ((N, 4, 4), kept as sent), where it drove each lost segment when
+        # it was lost (its pose hint with several gaps), and the pose_hint publishers, made for a segment when it is
+        # first lost (a fault path, as the bypass)
+        self._last_poses = None
         self._commanded = np.full((N, 4, 4), np.nan)
         self._pub_hint = {}
         self._watch = self.create_timer(0.05, self._watch_tick, clock=self._steady)
@@ -477,8 +479,9 @@ class ControllerNode(Node):
         setpoints = self._hold_setpoints(pq)
         pairs = self._publish_cmds(self._act_ns(ns), setpoints, np.zeros_like(setpoints))
         if pq is not None:                  # the segments heard are held where they were measured
-            known = np.all(np.isfinite(pq), axis=1) & ~self.lost
-            self._commanded[known] = pq_to_matrices(pq[known])
+            known = np.all(np.isfinite(pq), axis=1)
+            self._last_poses = np.full((self.arm.N, 4, 4), np.nan)
+            self._last_poses[known] = pq_to_matrices(pq[known])
         last = self.last_output
         tx, ty, tz = (np.asarray(last.target, dtype=float) if last is not None else np.zeros(3)).tolist()
         target = encode_pose_stamped(ns, WORLD_FRAME, (tx, ty, tz, 0.0, 0.0, 0.0, 1.0))
@@ -550,6 +553,8 @@ class ControllerNode(Node):
         verdict = self.loss.update(pq, gaps, G_T_tip)
         t = ns * 1e-9
         if verdict.newly.any():
+            if self._last_poses is not None:  # they get no command from now on: their legs end on the last one's
+                self._commanded[verdict.newly] = self._last_poses[verdict.newly]
             names = [segment_name(i + 1) for i in np.flatnonzero(verdict.newly)]
             self.get_logger().warning(f"t = {t:g} s: {', '.join(names)} lost (a gap in the chain); "
                                       f"on_segment_loss = {self.policy}")
@@ -728,7 +733,7 @@ class ControllerNode(Node):
         self._watch_limits(t_a, out)
         if np.all(np.isfinite(cmd.setpoints[:, ~self.lost])):
             pairs = self._publish_cmds(act_ns, cmd.setpoints, cmd.rates)
-            self._commanded[~self.lost] = cmd.poses[-1][~self.lost]
+            self._last_poses = cmd.poses[-1]
         else:                                # a stop on non-finite input: hold at the measured legs
             setpoints = self._hold_setpoints(measured)
             pairs = self._publish_cmds(act_ns, setpoints, np.zeros_like(setpoints))
