@@ -161,7 +161,7 @@ def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch, r
         if k < 3 or k % 4 in (0, 1):
             states.append((k, sim.legs.copy(), sim.local_T.copy()))
         sim.step(ctrl.step(sim.t, sim.G_T[-1], sim.local_T).leg_rates)
-    solve_fast = proprioception.solve_forward_single
+    solve_fast = proprioception.solve_pose
     result = {}
     for stamped in (True, False):
         fast_failed = []
@@ -172,7 +172,7 @@ def test_states_that_come_ticks_apart_are_solved_on_the_fast_path(monkeypatch, r
                 failed.append(1)
             return r
 
-        monkeypatch.setattr(proprioception, "solve_forward_single", counted)
+        monkeypatch.setattr(proprioception, "solve_pose", counted)
         segs = [Proprioception(arm.subset(i), realtime=realtime) for i in range(arm.N)]
         lost, off, legs_err = 0, [], 0.0
         for k, legs, T_sim in states:

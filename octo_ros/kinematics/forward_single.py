@@ -1,64 +1,84 @@
-"""Forward kinematics of one segment: the warm Newton-Raphson of :mod:`.forward` without batch overhead.
+"""Forward kinematics of one segment: the warm Newton-Raphson of :mod:`.forward` in scalar arithmetic.
 
 A segment node solves its own pose from its own six legs once per control step, warm-started from its
-last two poses. The batched solver spends most of that time on numpy call overhead for arrays with a
-leading axis of 1 (about 100 us an iteration); this module runs the same Newton iteration on a (6, 3)
-geometry with scalar arithmetic for the scalars, about 6x faster.
+last two poses. On arrays of one segment, numpy's per-call cost is nearly all of the time (each of some
+forty calls an iteration costs about a microsecond, the arithmetic in them nanoseconds): this module runs
+the same Newton iteration on Python floats, the leg geometry and the inverse Jacobian unrolled over the six
+legs and the 6 x 6 system through LAPACK's LU solve (dgesv) directly, ~3x faster than its numpy form
+(``scripts/bench.py``, "segment FK").
 
 It takes only the common, well-behaved path: full Newton steps that shrink the residual and stay within
 the step limits of the batched solver. Anything else (a step that must be shortened by the line search,
 a step that must be scaled, a singular Jacobian, no convergence within a few iterations) returns None,
 and the caller runs the general solver from the same guess, with its line search, least-squares
 fallback and :class:`~octo_ros.kinematics.forward.UnreachableLegsError`. Where both succeed they take the
-same steps and agree to the tolerance.
+same steps and agree to the tolerance (round-off apart: the operations are the same, their order is not).
+
+Poses travel here as a position ``(px, py, pz)`` and a row-major rotation ``(r00, r01, ..., r22)`` of floats,
+the joint layouts as six ``(x, y, z)`` each (:func:`layout_rows`).
 """
 import math
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-_NEXT = np.array([1, 2, 0])   # cross product index pattern: (a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}
-_PREV = np.array([2, 0, 1])
+__all__ = ["solve_forward_single", "solve_pose", "layout_rows", "exp_times"]
 
 
-def _lengths(p, R, c, alpha, A_hat, B_hat):
+def layout_rows(A_hat, B_hat):
+    """The unit-radius joint layouts (each (6, 3)) as the tuples :func:`solve_pose` takes."""
+    return (tuple(tuple(r) for r in np.asarray(A_hat, dtype=float).tolist()),
+            tuple(tuple(r) for r in np.asarray(B_hat, dtype=float).tolist()))
+
+
+def _lengths(p, R, c, alpha, A, B):
     """Leg geometry of one segment at (p, R) (Eq. 3 with Eq. 7).
 
-    :return: (h, Rb (6, 3), Rb - a (6, 3), d (6, 3), l (6,)): height, platform joints R b_k, joint
-        offsets R b_k - a_k, leg vectors and leg lengths, m.
+    :param p: (px, py, pz), m.  :param R: the 9 entries of R, row-major.  :param c: volume constant r_a^2 h, m^3.
+    :param alpha: r_b / r_a.  :param A, B: the joint layouts (:func:`layout_rows`).
+    :return: (h, legs): the height, m, and per leg (R b_k, R b_k - a_k, the leg vector d_k, its length l_k) as
+        the 10 floats (Rb_x, Rb_y, Rb_z, o_x, o_y, o_z, d_x, d_y, d_z, l), m (joints at their radii).
     """
-    h = math.sqrt(float(p @ p))
-    r_a = math.sqrt(c / h)
-    Rb = (B_hat @ R.T) * (alpha * r_a)
-    Rb_a = Rb - A_hat * r_a
-    d = Rb_a + p
-    return h, Rb, Rb_a, d, np.sqrt(np.einsum("ki,ki->k", d, d))
+    px, py, pz = p
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    h = math.sqrt(px * px + py * py + pz * pz)
+    ra = math.sqrt(c / h)
+    rb = alpha * ra
+    out = []
+    for (ax, ay, az), (bx, by, bz) in zip(A, B):
+        bx, by, bz = rb * bx, rb * by, rb * bz
+        Rbx = r00 * bx + r01 * by + r02 * bz
+        Rby = r10 * bx + r11 * by + r12 * bz
+        Rbz = r20 * bx + r21 * by + r22 * bz
+        ox, oy, oz = Rbx - ra * ax, Rby - ra * ay, Rbz - ra * az
+        dx, dy, dz = ox + px, oy + py, oz + pz
+        out.append((Rbx, Rby, Rbz, ox, oy, oz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz)))
+    return h, out
 
 
-def _amax(x) -> float:
-    """max |x_k| of a short vector, NaN if any is NaN (as numpy's): plain Python, a third of numpy's call cost."""
-    v = x.tolist()
-    if sum(v) != sum(v):
-        return math.nan
-    return max(max(v), -min(v))
+def _inverse_jacobian(h, p, legs):
+    """M of one segment, rows [u_k - (u_k . (R b_k - a_k)) / (2h) p_hat, (R b_k) x u_k] (Eq. 11 exact).
 
-
-def _inverse_jacobian(h, p, Rb, Rb_a, d, l):
-    """M of one segment (rows [u_k - (u_k . (R b_k - a_k)) / (2h) p_hat, (R b_k) x u_k], Eq. 11 exact).
-
-    :return: (6, 6) dL = M xi, linear first.
+    :param h: height, m.  :param p: (px, py, pz), m.  :param legs: the per-leg tuples of :func:`_lengths`.
+    :return: (6, 6) array, dL = M xi, linear first.
     """
-    u = d / l[:, None]
-    coef = np.einsum("ki,ki->k", u, Rb_a) * (0.5 / (h * h))
-    M = np.empty((6, 6))
-    M[:, :3] = u - coef[:, None] * p
-    M[:, 3:] = Rb.take(_NEXT, 1) * u.take(_PREV, 1) - Rb.take(_PREV, 1) * u.take(_NEXT, 1)
-    return M
+    px, py, pz = p
+    k = 0.5 / (h * h)
+    rows = []
+    for Rbx, Rby, Rbz, ox, oy, oz, dx, dy, dz, l in legs:
+        ux, uy, uz = dx / l, dy / l, dz / l
+        f = (ux * ox + uy * oy + uz * oz) * k
+        rows.append((ux - f * px, uy - f * py, uz - f * pz, Rby * uz - Rbz * uy, Rbz * ux - Rbx * uz,
+                     Rbx * uy - Rby * ux))
+    return np.array(rows)
 
 
-def _exp(w):
-    """Rodrigues' formula for one rotation vector w (3,), rad: (3, 3) exp([w])."""
-    x, y, z = float(w[0]), float(w[1]), float(w[2])
+def exp_times(w, R):
+    """exp([w]) R (Rodrigues' formula) for a rotation vector ``w`` (wx, wy, wz), rad, and R (9 floats, row-major).
+
+    :return: the 9 entries of the product, row-major.
+    """
+    x, y, z = w
     th2 = x * x + y * y + z * z
     if th2 < 1e-12:
         A, B = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
@@ -66,9 +86,65 @@ def _exp(w):
         th = math.sqrt(th2)
         A, B = math.sin(th) / th, (1.0 - math.cos(th)) / th2
     diag = 1.0 - B * th2
-    return np.array([[diag + B * x * x, B * x * y - A * z, B * x * z + A * y],
-                     [B * x * y + A * z, diag + B * y * y, B * y * z - A * x],
-                     [B * x * z - A * y, B * y * z + A * x, diag + B * z * z]])
+    e00, e01, e02 = diag + B * x * x, B * x * y - A * z, B * x * z + A * y
+    e10, e11, e12 = B * x * y + A * z, diag + B * y * y, B * y * z - A * x
+    e20, e21, e22 = B * x * z - A * y, B * y * z + A * x, diag + B * z * z
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    return (e00 * r00 + e01 * r10 + e02 * r20, e00 * r01 + e01 * r11 + e02 * r21, e00 * r02 + e01 * r12 + e02 * r22,
+            e10 * r00 + e11 * r10 + e12 * r20, e10 * r01 + e11 * r11 + e12 * r21, e10 * r02 + e11 * r12 + e12 * r22,
+            e20 * r00 + e21 * r10 + e22 * r20, e20 * r01 + e21 * r11 + e22 * r21, e20 * r02 + e21 * r12 + e22 * r22)
+
+
+def _exp(w):
+    """Rodrigues' formula for one rotation vector w (3,), rad: (3, 3) exp([w])."""
+    return np.array(exp_times((float(w[0]), float(w[1]), float(w[2])), (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+                              )).reshape(3, 3)
+
+
+def _amax(x) -> float:
+    """max |x_k| of a short vector (array or list), NaN if any is NaN (as numpy's): plain Python, a third of numpy's
+    call cost."""
+    v = x.tolist() if isinstance(x, np.ndarray) else x
+    if sum(v) != sum(v):
+        return math.nan
+    return max(max(v), -min(v))
+
+
+def solve_pose(legs, p, R, c, alpha, A, B, tol=1e-12, max_iter=6, slow_ratio=None):
+    """Newton-Raphson on the local pose of one segment, on floats (:func:`solve_forward_single`'s core).
+
+    :param legs: the six leg lengths, m (a sequence of floats).
+    :param p: (px, py, pz) initial local position, m.  :param R: the 9 entries of the initial rotation, row-major.
+    :param c: volume constant r_a^2 h of the segment, m^3.  :param alpha: r_b / r_a.
+    :param A, B: the unit-radius joint layouts (:func:`layout_rows`).
+    :param tol, max_iter, slow_ratio: as :func:`solve_forward_single`.
+    :return: (p (3 floats), R (9 floats, row-major), iterations), or None when the general solver must take over.
+    """
+    h, geo = _lengths(p, R, c, alpha, A, B)
+    e = [lk - g[9] for lk, g in zip(legs, geo)]
+    err = _amax(e)
+    for it in range(max_iter + 1):
+        if err <= tol:
+            return p, R, it
+        if it == max_iter:
+            return None
+        # LAPACK's LU solve directly: numpy.linalg.solve spends 3x as long checking a 6x6 system
+        xi, info = dgesv(_inverse_jacobian(h, p, geo), e)[2:]
+        if info != 0:
+            return None
+        xi = xi.tolist()
+        # the batched solver would scale this step or search along it: leave it to the batched solver
+        if not _amax(xi) < min(0.25 * h, 0.25):
+            return None
+        p_c = (p[0] + xi[0], p[1] + xi[1], p[2] + xi[2])
+        R_c = exp_times(xi[3:], R)
+        h, geo = _lengths(p_c, R_c, c, alpha, A, B)
+        e = [lk - g[9] for lk, g in zip(legs, geo)]
+        err_c = _amax(e)
+        if not err_c <= err or (slow_ratio is not None and it >= 2 and tol < err_c > slow_ratio * err):
+            return None
+        p, R, err = p_c, R_c, err_c
+    return None
 
 
 def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter=6, slow_ratio=None):
@@ -85,27 +161,10 @@ def solve_forward_single(legs, p, R, c, alpha, A_hat, B_hat, tol=1e-12, max_iter
         basin of the guess, and the quick solve of the simulator's real-time step gives up there).
     :return: (p (3,), R (3, 3), iterations), or None when the general solver must take over.
     """
-    c = float(c)
-    h, Rb, Rb_a, d, l = _lengths(p, R, c, alpha, A_hat, B_hat)
-    e = legs - l
-    err = _amax(e)
-    for it in range(max_iter + 1):
-        if err <= tol:
-            return p, R, it
-        if it == max_iter:
-            return None
-        # LAPACK's LU solve directly: numpy.linalg.solve spends 3x as long checking a 6x6 system
-        xi, info = dgesv(_inverse_jacobian(h, p, Rb, Rb_a, d, l), e)[2:]
-        if info != 0:
-            return None
-        # the batched solver would scale this step or search along it: leave it to the batched solver
-        if not _amax(xi) < min(0.25 * h, 0.25):
-            return None
-        p_c, R_c = p + xi[:3], _exp(xi[3:]) @ R
-        h, Rb, Rb_a, d, l = _lengths(p_c, R_c, c, alpha, A_hat, B_hat)
-        e = legs - l
-        err_c = _amax(e)
-        if not err_c <= err or (slow_ratio is not None and it >= 2 and tol < err_c > slow_ratio * err):
-            return None
-        p, R, err = p_c, R_c, err_c
-    return None
+    A, B = layout_rows(A_hat, B_hat)
+    out = solve_pose(np.asarray(legs, dtype=float).tolist(), tuple(np.asarray(p, dtype=float).tolist()),
+                     tuple(np.asarray(R, dtype=float).ravel().tolist()), float(c), float(alpha), A, B, tol=tol,
+                     max_iter=max_iter, slow_ratio=slow_ratio)
+    if out is None:
+        return None
+    return np.array(out[0]), np.array(out[1]).reshape(3, 3), out[2]

@@ -4,7 +4,7 @@ A segment node solves the forward kinematics of its one segment once per state. 
 simulator's (:meth:`~octo_ros.kinematics.ArmModel.forward_local` from the :func:`~.warm_start.extrapolate`
 of the last three poses), so that the segment's pose is the simulator's to the solver's tolerance, but on
 (4, 4) arrays of one segment, through the unbatched Newton fast path
-(:func:`~octo_ros.kinematics.forward_single.solve_forward_single`), without the batched validation and
+(:func:`~octo_ros.kinematics.forward_single.solve_pose`, on floats), without the batched validation and
 wrapping: about half the cost per state of the general call (``scripts/bench.py``, "segment FK"). Where the
 fast path hands over (a step to shorten, no convergence in a few iterations), the general solver runs from
 the same guess, with its line search, least-squares fallback and
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from octo_ros.kinematics.forward import LEG_TOL, QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
-from octo_ros.kinematics.forward_single import _amax, solve_forward_single
+from octo_ros.kinematics.forward_single import _amax, layout_rows, solve_pose
 
 from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
@@ -44,6 +44,8 @@ class Proprioception:
         self.realtime = bool(realtime)
         self._home = model.home_local_T()[0]
         self._c = float(model.c[0])
+        self._alpha = float(model.alpha)
+        self._layout = layout_rows(model.A_hat, model.B_hat)      # the joint layouts as solve_pose takes them
         self._fold = float(model.fold_height()[0])
         # the home pose pressed to a third of the fold height, above and below the base plane: starts of the last
         # search of a lost segment (_recover), for legs of a squashed, sheared segment
@@ -150,19 +152,17 @@ class Proprioception:
                 raise exc from None
 
     def _fast(self, legs, G):
-        """Newton's fast path (:func:`~octo_ros.kinematics.forward_single.solve_forward_single`) from ``G``:
+        """Newton's fast path (:func:`~octo_ros.kinematics.forward_single.solve_pose`, on floats) from ``G``:
         the (4, 4) pose, or None where it hands over (in real time also where it converges slowly, as the quick
         solve of the simulator's real-time step gives up there)."""
-        m = self.model
-        fast = solve_forward_single(legs, G[:3, 3], G[:3, :3], self._c, m.alpha, m.A_hat, m.B_hat,
-                                    slow_ratio=QUICK_SOLVE["slow_ratio"] if self.realtime else None)
+        g = G.tolist()
+        (a, b, c, x), (d, e, f, y), (h, i, j, z) = g[0], g[1], g[2]
+        fast = solve_pose(legs.tolist(), (x, y, z), (a, b, c, d, e, f, h, i, j), self._c, self._alpha,
+                          *self._layout, slow_ratio=QUICK_SOLVE["slow_ratio"] if self.realtime else None)
         if fast is None:
             return None
-        T = np.empty((4, 4))
-        T[:3, :3] = fast[1]
-        T[:3, 3] = fast[0]
-        T[3] = (0.0, 0.0, 0.0, 1.0)
-        return T
+        (x, y, z), (a, b, c, d, e, f, h, i, j), _ = fast
+        return np.array([[a, b, c, x], [d, e, f, y], [h, i, j, z], [0.0, 0.0, 0.0, 1.0]])
 
     #: a segment lost (its last solve found no pose) searches afresh (:meth:`_recover`) at its next state and at
     #: every this many states after; the states between try only the fast path from the guess and the last pose

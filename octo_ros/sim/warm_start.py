@@ -67,25 +67,65 @@ def extrapolate(local_T_prev2, local_T_prev, local_T):
 
 
 def _extrapolate_one(T_prev2, T_prev, T):
-    """:func:`extrapolate` of one segment on (4, 4) arrays (a segment node's own guess; half the numpy calls)."""
-    R, Rp = T[:3, :3], T_prev[:3, :3]
-    D = R @ Rp.T
-    D_prev = Rp @ T_prev2[:3, :3].T
-    p = T[:3, 3]
-    v = p - T_prev[:3, 3]
-    dv = v - (T_prev[:3, 3] - T_prev2[:3, 3])
-    E, F = D - _I3, D - D_prev
-    step = math.sqrt(float(v @ v)) + math.sqrt(0.5 * float(np.vdot(E, E)))
-    change = math.sqrt(float(dv @ dv)) + math.sqrt(0.5 * float(np.vdot(F, F)))
+    """:func:`extrapolate` of one segment on (4, 4) arrays (a segment node's own guess), in scalar arithmetic: on
+    3 x 3 matrices numpy's per-call cost is nearly all of the time (~3x this).
+
+    :return: (4, 4) the predicted pose.
+    """
+    a, b, c = T.tolist(), T_prev.tolist(), T_prev2.tolist()
+    p, pp, ppp = (a[0][3], a[1][3], a[2][3]), (b[0][3], b[1][3], b[2][3]), (c[0][3], c[1][3], c[2][3])
+    R, Rp, Rpp = _rot(a), _rot(b), _rot(c)
+    D = _mul_t(R, Rp)                                  # R R_prev^T
+    D_prev = _mul_t(Rp, Rpp)
+    v = (p[0] - pp[0], p[1] - pp[1], p[2] - pp[2])
+    dv = (v[0] - (pp[0] - ppp[0]), v[1] - (pp[1] - ppp[1]), v[2] - (pp[2] - ppp[2]))
+    E = sum((x - y) * (x - y) for x, y in zip(D, _I9))
+    F = sum((x - y) * (x - y) for x, y in zip(D, D_prev))
+    step = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + math.sqrt(0.5 * E)
+    change = math.sqrt(dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]) + math.sqrt(0.5 * F)
     if change <= SMOOTH_RATIO * step:
-        X, p_next = D @ D_prev.T @ D @ R, p + v + dv
+        X = _mul(_mul(_mul_t(D, D_prev), D), R)
+        p_next = [p[k] + v[k] + dv[k] for k in range(3)]
     else:
-        X, p_next = D @ R, p + v
-    out = np.empty((4, 4))
-    out[:3, :3] = 1.5 * X - 0.5 * (X @ (X.T @ X))
-    out[:3, 3] = p_next
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
+        X = _mul(D, R)
+        p_next = [p[k] + v[k] for k in range(3)]
+    # back onto SO(3): one Newton step of the polar decomposition, 1.5 X - 0.5 X X^T X (see :func:`extrapolate`)
+    Y = _mul(X, _mul(_transpose(X), X))
+    Q = [1.5 * x - 0.5 * y for x, y in zip(X, Y)]
+    return np.array([[Q[0], Q[1], Q[2], p_next[0]], [Q[3], Q[4], Q[5], p_next[1]], [Q[6], Q[7], Q[8], p_next[2]],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+_I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def _rot(rows):
+    """The rotation block of a (4, 4) pose given as nested lists: its 9 entries, row-major."""
+    (a, b, c, _), (d, e, f, _), (g, h, i, _) = rows[0], rows[1], rows[2]
+    return a, b, c, d, e, f, g, h, i
+
+
+def _transpose(A):
+    a, b, c, d, e, f, g, h, i = A
+    return a, d, g, b, e, h, c, f, i
+
+
+def _mul(A, B):
+    """A B of two 3 x 3 matrices (9 floats each, row-major)."""
+    a, b, c, d, e, f, g, h, i = A
+    j, k, l, m, n, o, p, q, r = B
+    return (a * j + b * m + c * p, a * k + b * n + c * q, a * l + b * o + c * r,
+            d * j + e * m + f * p, d * k + e * n + f * q, d * l + e * o + f * r,
+            g * j + h * m + i * p, g * k + h * n + i * q, g * l + h * o + i * r)
+
+
+def _mul_t(A, B):
+    """A B^T of two 3 x 3 matrices (9 floats each, row-major)."""
+    a, b, c, d, e, f, g, h, i = A
+    j, k, l, m, n, o, p, q, r = B
+    return (a * j + b * k + c * l, a * m + b * n + c * o, a * p + b * q + c * r,
+            d * j + e * k + f * l, d * m + e * n + f * o, d * p + e * q + f * r,
+            g * j + h * k + i * l, g * m + h * n + i * o, g * p + h * q + i * r)
 
 
 #: the longest gap, in gaps of the last two states, that :func:`extrapolate_timed` extrapolates over (the ticks a late
