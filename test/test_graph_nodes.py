@@ -360,11 +360,6 @@ def test_a_silent_neighbour_is_reported_by_name(ros_context):
 def test_realtime_graph_runs(ros_context):
     s = coarse(6, "--time-limit", "0.3")
     res = run_graph(s, GraphOptions(realtime=True))
-    if not res.stop_reason.startswith("time limit"):
-        # seen in about one CI run in five on the loaded 2-core machine: the state at the time limit was never
-        # answered and the collector's stall watch ended the run (not explained yet); one more run
-        print(f"\nreal-time run ended early ({res.stop_reason}); running it again")
-        res = run_graph(s, GraphOptions(realtime=True))
     assert res.summary["graph"]["timing"] == "realtime"
     # real time: the simulator steps every 5 ms of wall time whether or not the graph keeps up, so on a
     # loaded machine only some of the 60 states are answered in full and recorded (7 seen at load 8)
@@ -372,10 +367,13 @@ def test_realtime_graph_runs(ros_context):
     # command acts at, past the time limit, and no tip of that tick comes), so they are not recorded: the record
     # ends within the last few ticks of the limit (one run in six of session 7 ended at 0.265 s)
     assert len(res.t) >= 3 and np.all(np.diff(res.t) > 0) and res.t[-1] >= 0.3 - 10 * 0.005 - 1e-9
+    # ... and when no answer was stamped for the tick at the limit, the record ends there after LIMIT_GRACE (before,
+    # in about one CI run in five, the stall watch ended it after 30 s: test_recording.py, "ends at the time limit")
     assert res.stop_reason.startswith("time limit 0.3 s reached")
     assert res.summary["dt_s"] == 0.005        # the step, not the spacing of the recorded (answered) states
-    rt = res.summary["realtime"]    # the simulator's figures: every tick of the 0.3 s is counted, published or not
-    assert rt["ticks"] >= round(0.3 / 0.005) - 2 and 0 <= rt["late_ticks"] <= rt["ticks"]
+    rt = res.summary["realtime"]    # the simulator's figures: every tick of the 0.3 s is counted, published or not,
+    # and none after the limit (its last callback may step a few ticks at once)
+    assert round(0.3 / 0.005) - 2 <= rt["ticks"] <= round(0.3 / 0.005) + 10 and 0 <= rt["late_ticks"] <= rt["ticks"]
     assert rt["published_ticks"] + rt["skipped_ticks"] == rt["ticks"]
     assert rt["sim_per_wall"] is not None and rt["command_age_max_ms"] is not None
 

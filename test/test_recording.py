@@ -743,3 +743,58 @@ def test_the_collector_keeps_the_controller_s_counts_of_reports_on_the_other_pos
     old = ControllerReport(step=1, reports_corrected=1, followed_other_pose=0)
     rb.on_diag(diag.array(20_000_000, diag.status("controller", "controller", diag.OK, "", old.values())))
     assert rb.other_pose == (3, 2)
+
+
+def test_a_real_time_record_ends_at_the_time_limit_when_no_answer_is_stamped_for_it():
+    """Real time: each recorded state pairs its tip and chain with the controller report stamped for that tick (the
+    state answered plus the latency). When the latency estimate changes over the last states, no report is stamped
+    for the tick at the time limit: the record holds that state incomplete, and the answers to the last states act
+    past the limit, where no tip comes. The record says so (``at_limit``) and ends there as the time limit, naming the
+    last state answered, live (the collector, after LIMIT_GRACE) and from a bag (``result``); before, the live run
+    waited for the 30 s stall watch and a bag said it was cut short. A record that has not heard the state at the
+    limit is not ended."""
+    from octo_ros.cli.common import build_parser, settings_from_args
+    from octo_ros.kinematics.quaternion import matrix_pq
+    from octo_ros.recording.replay import RunRebuilder
+    from octo_ros.ros import diagnostics as diag
+    from octo_ros.ros.report import ControllerReport
+    from octo_ros.ros.wire import encode_pose_array, encode_pose_stamped
+
+    s = settings_from_args(build_parser("t", "").parse_args(["--segments", "4", "--dt", "0.01", "--no-output",
+                                                               "--time-limit", "0.05", "--trajectory", "ellipse"]))
+    home = np.array([matrix_pq(T) for T in s.arm.home_local_T()])
+    ms = 1_000_000
+
+    def feed(rb, tips, answers):
+        for k in tips:                    # the simulator's states 0..k, each with its distal chain
+            rb.on_tip(encode_pose_stamped(k * 10 * ms, "world", (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)))
+            rb.on_chain(encode_pose_array(k * 10 * ms, "base", home))
+        for step, tick in enumerate(answers):      # the controller's answers, stamped for the tick they act at
+            rb.on_target(encode_pose_stamped(tick * 10 * ms, "world", (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)))
+            rep = ControllerReport(step=step, status="tracking", waypoint=0)
+            rb.on_diag(diag.array(tick * 10 * ms, diag.status("controller", "controller", diag.OK, "", rep.values())))
+
+    # answers to states 0..5 with a latency of 0, 1, 1, 3, 3, 3 ticks: stamped 0, 2, 3, 6, 7, 8 -- none for tick 4
+    # nor for tick 5, the limit, whose tip is the simulator's last
+    rb = RunRebuilder(s, realtime=True)
+    feed(rb, range(6), [0, 2, 3, 6, 7, 8])
+    assert not rb.finished and rb.last_ns == 30 * ms and rb.at_limit()
+    assert rb.end_at_limit() and rb.finished and not rb.at_limit()
+    assert rb.stop_reason == "time limit 0.05 s reached at step 2 (the last state answered before it: t = 0.03 s)"
+    assert list(rb.log.t) == [0.0, 0.02, 0.03]
+    # from a bag: the same record, ended by result()
+    bag = RunRebuilder(s, realtime=True)
+    feed(bag, range(6), [0, 2, 3, 6, 7, 8])
+    res = bag.result()
+    assert res.stop_reason == rb.stop_reason and not res.converged
+    # the state at the limit not heard yet (its tip on its way): not ended; lock-step never
+    early = RunRebuilder(s, realtime=True)
+    feed(early, range(5), [0, 2, 3])
+    assert not early.at_limit() and not early.end_at_limit() and not early.finished
+    lock = RunRebuilder(s, realtime=False)
+    feed(lock, range(6), [0, 2, 3, 6, 7, 8])
+    assert not lock.at_limit()
+    # an answer stamped for the limit completes it: the record ends there as before
+    full = RunRebuilder(s, realtime=True)
+    feed(full, range(6), [0, 2, 3, 5])
+    assert full.finished and full.stop_reason == "time limit 0.05 s reached at step 3" and not full.at_limit()

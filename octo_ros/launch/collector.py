@@ -260,6 +260,9 @@ class Collector(Node):
         if self.finished or self.last_record_wall is None:
             return
         quiet = (self.steady.now().nanoseconds - self.last_record_wall) * 1e-9
+        if quiet > LIMIT_GRACE and self.record.end_at_limit():
+            self._done()                # real time at the time limit: no state can be recorded any more
+            return
         if quiet > self.stall_timeout:
             rec = self.record
             silent = [f"{k}: {m}" for k, (lvl, m) in sorted(rec.neighbour_reports.items()) if lvl != "OK"]
@@ -267,6 +270,11 @@ class Collector(Node):
             at = "since the start" if rec.last_ns < 0 else f"after t = {step_seconds(rec.last_ns, self.dt):g} s"
             self.fail(f"graph stalled: no state recorded for {quiet:.0f} s {at}{extra}")
 
+
+#: wall seconds without a state recorded after which a real-time record whose simulator reached the time limit ends
+#: there (:meth:`~octo_ros.ros.run_record.RunRebuilder.at_limit`): the answers still on their way to the last states
+#: take a few ticks (at most ~0.15 s seen on a loaded machine); before, such a run waited for the 30 s stall watch
+LIMIT_GRACE = 1.0
 
 #: a segment's neighbour report naming a neighbour it never heard (``nodes.segment``: "segment_02 never heard")
 _NEVER_HEARD = re.compile(r"\b(segment_\d{2,}) never heard\b")

@@ -441,8 +441,8 @@ class SimulatorNode(Node):
         """
         if self.failed:
             return False
-        limit = float(self.values["time_limit"])
-        if limit > 0 and self.sim.t >= limit - 1e-12:
+        if self._at_limit():
+            limit = float(self.values["time_limit"])
             if not self._limit_logged:
                 self._limit_logged = True
                 self.get_logger().info(f"time limit {limit:g} s reached; holding the arm")
@@ -699,11 +699,13 @@ class SimulatorNode(Node):
         if self._advance(hold=self.barrier.lost.copy()):
             self.publish_state()
 
-    def _check_resend(self):
-        if not self.started or self.failed or self._state_wall is None:
-            return
+    def _at_limit(self):
+        """Whether the arm is at its time limit (``time_limit`` > 0): no more steps."""
         limit = float(self.values["time_limit"])
-        if limit > 0 and self.sim.t >= limit - 1e-12:
+        return limit > 0 and self.sim.t >= limit - 1e-12
+
+    def _check_resend(self):
+        if not self.started or self.failed or self._state_wall is None or self._at_limit():
             return
         now = self._steady.now()
         waited = (now - self._state_wall).nanoseconds * 1e-9
@@ -751,7 +753,13 @@ class SimulatorNode(Node):
     def _on_tick(self):
         """Real time: step every tick due on the wall clock (:class:`~octo_ros.sim.realtime.TickSchedule`); the
         ticks a late callback missed are simulated but not published (skipped, counted), so the loop never
-        accumulates lag. Commands received since the last tick go to the actuators first."""
+        accumulates lag. Commands received since the last tick go to the actuators first.
+
+        At the time limit the loop is over: its last state went out with the run's final figures, and the ticks
+        after it are neither counted nor published (before, every tick published that state again and counted as
+        late or skipped, and a run whose record waited at the limit reported 720 ticks, 70 % late, for 60)."""
+        if self._at_limit():
+            return
         steps, skipped, late = self._schedule.due(self._steady.now().nanoseconds)
         if steps == 0 or self.failed:
             return

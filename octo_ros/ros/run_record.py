@@ -268,6 +268,31 @@ class RunRebuilder:
             log.saturated += int(c.saturated > 0)
             log.feasible.append(bool(c.feasible))
 
+    def at_limit(self) -> bool:
+        """Real time: the simulator's last state (at the time limit) is in, but the record has not reached it.
+
+        The simulator steps no further than ``time_limit``, and each recorded state pairs its tip with the
+        controller report stamped for it, the tick its command acts at (the state answered, plus the measured
+        latency). The answers to the last states act past the limit, where no tip comes, and the state at the
+        limit is complete only if some answer was stamped for exactly that tick: with a latency estimate that
+        changes between the last states, none is (5 of 12 six-segment runs at dt = 5 ms on a loaded machine).
+        Such a record can take no more states; :meth:`end_at_limit` ends it.
+        """
+        limit_ns = round(self.time_limit * 1e9)
+        return (self.realtime and not self.finished and self.time_limit > 0 and self.newest_tip_ns >= limit_ns
+                and self.last_ns < limit_ns)
+
+    def end_at_limit(self) -> bool:
+        """End a record that :meth:`at_limit` says can take no more states, as the time limit (its last recorded
+        step named); True if it did. The launcher's collector calls it once the states still on their way have had
+        time to come (:data:`~octo_ros.launch.collector.LIMIT_GRACE`), :meth:`result` for a bag."""
+        if not self.at_limit():
+            return False
+        self.finish(f"time limit {self.time_limit:g} s reached at step {self.last_step} (the last state answered "
+                    f"before it: t = {step_seconds(self.last_ns, self.dt):g} s)" if self.last_ns >= 0 else
+                    f"time limit {self.time_limit:g} s reached with no state answered", 0)
+        return True
+
     def finish(self, reason: str, segment: int = 0) -> None:
         """End the record now with ``reason`` (a no-op once finished)."""
         if not self.finished:
@@ -278,12 +303,13 @@ class RunRebuilder:
         """The :class:`octo_ros.sim.RunResult` with its summary (section 4 metrics).
 
         A record that did not finish (a bag cut short) ends at its last step, not converged, with the
-        stop reason ``recording ends at t = ... s (step k): bag cut short``.
+        stop reason ``recording ends at t = ... s (step k): bag cut short``; a real-time one whose simulator
+        reached the time limit (:meth:`at_limit`) with the time limit, as the live run.
 
         :param wall: wall time of the run, s (default: between the receive times of the first and the
             last recorded step).
         """
-        if not self.finished:
+        if not self.finished and not self.end_at_limit():
             t_end = self.log.t[-1] if self.log.t else 0.0
             self.finish(f"recording ends at t = {t_end:g} s (step {self.last_step}): bag cut short", 0)
         log = self.log
