@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from octo_ros.kinematics.forward_single import _exp
+from octo_ros.kinematics.forward_single import _exp, exp_times
 from octo_ros.kinematics.legs import leg_geometry_pR
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
@@ -169,25 +169,40 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     r = gap_ratio(stamps, t_next)
     if r is None:
         return _extrapolate_one(T_prev2, T_prev, T)
-    out = np.empty((4, 4))
-    out[:3, :3] = _power(T[:3, :3] @ T_prev[:3, :3].T, r) @ T[:3, :3]
-    out[:3, 3] = T[:3, 3] + r * (T[:3, 3] - T_prev[:3, 3])
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
+    a, b = T.tolist(), T_prev.tolist()
+    R = _rot(a)
+    D = _mul_t(R, _rot(b))                             # R R_prev^T
+    w = _power_vector(D, r)
+    if w is None:                                      # a turn near pi: through the batched so3 maps
+        Q = (_power(np.array(D).reshape(3, 3), r) @ np.array(R).reshape(3, 3)).ravel().tolist()
+    else:
+        Q = exp_times(w, R)
+    p = [a[k][3] + r * (a[k][3] - b[k][3]) for k in range(3)]
+    return np.array([[Q[0], Q[1], Q[2], p[0]], [Q[3], Q[4], Q[5], p[1]], [Q[6], Q[7], Q[8], p[2]],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def _power_vector(D, r):
+    """The rotation vector r log D of one rotation D (9 floats, row-major), in scalar arithmetic; None for a turn
+    within 1e-4 of pi (where the axis from the skew part is ill-conditioned)."""
+    x, y, z = D[7] - D[5], D[2] - D[6], D[3] - D[1]
+    c = 0.5 * (D[0] + D[4] + D[8] - 1.0)
+    s = 0.5 * math.sqrt(x * x + y * y + z * z)                # sin of the angle
+    th = math.atan2(s, c)
+    if th > math.pi - 1e-4:
+        return None
+    f = r * (0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * s))
+    return f * x, f * y, f * z
 
 
 def _power(D, r):
     """D^r = exp(r log D) of one rotation D (3, 3), in scalar arithmetic (a segment node's guess, where the batched
     :func:`~octo_ros.kinematics.so3.log_so3` and :func:`~octo_ros.kinematics.so3.exp_so3` are mostly call overhead
     on one rotation); turns within 1e-4 of pi go through those."""
-    x, y, z = float(D[2, 1] - D[1, 2]), float(D[0, 2] - D[2, 0]), float(D[1, 0] - D[0, 1])
-    c = 0.5 * (float(D[0, 0] + D[1, 1] + D[2, 2]) - 1.0)
-    s = 0.5 * math.sqrt(x * x + y * y + z * z)                # sin of the angle
-    th = math.atan2(s, c)
-    if th > math.pi - 1e-4:
+    w = _power_vector(np.asarray(D, dtype=float).ravel().tolist(), r)
+    if w is None:
         return exp_so3(r * log_so3(D))
-    f = r * (0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * s))
-    return _exp(np.array([f * x, f * y, f * z]))
+    return _exp(np.array(w))
 
 
 _I3 = np.eye(3)
