@@ -65,8 +65,10 @@ def test_lost_commands_with_setpoints_keep_legs_reachable(arm):
 
 
 def test_one_tick_late_bare_rates_without_prediction_reach_unreachable_legs(arm):
-    """The failure the set-points and the prediction remove (DESIGN.md section 7)."""
-    res = run_delayed(arm, _controller(arm), delay=1, semantics="rates", predict=False, time_limit=30.0)
+    """The failure the set-points and the prediction remove (DESIGN.md section 7). The first second shows it (43
+    unreachable-leg steps, 9000x lock-step's rms); each such step costs the simulator's full solve, and the 30 s limit
+    this test had (the run ends at 5.6 s) took 136 s of the suite's 950 s on a slow day."""
+    res = run_delayed(arm, _controller(arm), delay=1, semantics="rates", predict=False, time_limit=1.0)
     assert res.summary["unreachable_steps"] > 0
     assert res.summary["rmse_time_m"] > 10 * _lock_step(arm).summary["rmse_time_m"]
 

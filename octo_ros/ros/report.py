@@ -72,24 +72,25 @@ class ControllerReport:
 
     def values(self) -> dict:
         """The fields in order, as :func:`octo_ros.ros.diagnostics.status` takes them."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return {name: getattr(self, name) for name, _ in _SCHEMA}
 
     @classmethod
     def parse(cls, values: dict) -> "ControllerReport":
         """A report from the key/value strings of a ``controller`` DiagnosticStatus (floats exact)."""
         kw = {}
-        for f in fields(cls):
-            if f.name not in values:
+        for name, kind in _SCHEMA:
+            if name not in values:
                 continue
-            text = values[f.name]
-            kind = type(getattr(_DEFAULT, f.name))
+            text = values[name]
             if kind is bool:
-                kw[f.name] = text == "true"
+                kw[name] = text == "true"
             elif kind is list:
-                kw[f.name] = json.loads(text)
+                kw[name] = json.loads(text)
             else:
-                kw[f.name] = kind(text)
+                kw[name] = kind(text)
         return cls(**kw)
 
 
-_DEFAULT = ControllerReport()
+#: (field name, type of its default) in order: the schema, read once (dataclasses.fields costs more than the
+#: report's other work, and the controller writes and the collector reads one report a state)
+_SCHEMA = tuple((f.name, type(getattr(ControllerReport(), f.name))) for f in fields(ControllerReport))

@@ -697,20 +697,35 @@ class Status(NamedTuple):
 
 
 def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
-    """diagnostic_msgs/DiagnosticArray as CDR (empty frame_id) from :class:`Status` tuples."""
-    out = _Out(stamp_ns)
-    out.string("")
-    out.u32(len(statuses))
+    """diagnostic_msgs/DiagnosticArray as CDR (empty frame_id) from :class:`Status` tuples.
+
+    The strings are written inline (the controller's report of every state has some sixty): :class:`_Out`'s calls
+    per string cost twice the encoding.
+    """
+    b = bytearray(_CDR_LE + _stamp_bytes(stamp_ns))
+    b += b"\x01\x00\x00\x00\x00\x00\x00\x00" + _U32.pack(len(statuses))   # frame_id "", padding, count
+    pack = _U32.pack
     for st in statuses:
-        out.b.append(int(st.level) & 0xFF)
-        out.string(st.name)
-        out.string(st.message)
-        out.string(st.hardware_id)
-        out.u32(len(st.values))
+        b.append(int(st.level) & 0xFF)
+        strings = [st.name, st.message, st.hardware_id]
         for k, v in st.values:
-            out.string(k)
-            out.string(v)
-    return bytes(out.b)
+            strings += (k, v)
+        for i, text in enumerate(strings):
+            if i == 3:                  # the key/value count after hardware_id
+                b += _PADS[-len(b) % 4]
+                b += pack(len(st.values))
+            d = text.encode()
+            b += _PADS[-len(b) % 4]
+            b += pack(len(d) + 1)
+            b += d
+            b.append(0)
+        if len(strings) == 3:
+            b += _PADS[-len(b) % 4]
+            b += pack(0)
+    return bytes(b)
+
+
+_PADS = (b"", b"\0", b"\0\0", b"\0\0\0")
 
 
 def decode_diagnostic_array(data: bytes):
