@@ -4,8 +4,8 @@ A segment node solves its own pose from its own six legs once per control step, 
 last two poses. On arrays of one segment, numpy's per-call cost is nearly all of the time (each of some
 forty calls an iteration costs about a microsecond, the arithmetic in them nanoseconds): this module runs
 the same Newton iteration on Python floats, the leg geometry and the inverse Jacobian unrolled over the six
-legs and the 6 x 6 system through LAPACK's LU solve (dgesv) directly, ~3x faster than its numpy form
-(``scripts/bench.py``, "segment FK").
+legs and the 6 x 6 system through LAPACK's LU solve (dgesv) directly: a segment node's guess and solve took 52 us
+instead of 91 us in its numpy form (``scripts/bench.py``, "one segment's FK", on one day of this machine).
 
 It takes only the common, well-behaved path: full Newton steps that shrink the residual and stay within
 the step limits of the batched solver. Anything else (a step that must be shortened by the line search,

@@ -68,7 +68,7 @@ def extrapolate(local_T_prev2, local_T_prev, local_T):
 
 def _extrapolate_one(T_prev2, T_prev, T):
     """:func:`extrapolate` of one segment on (4, 4) arrays (a segment node's own guess), in scalar arithmetic: on
-    3 x 3 matrices numpy's per-call cost is nearly all of the time (~3x this).
+    3 x 3 matrices numpy's per-call cost is nearly all of the time (twice this one's).
 
     :return: (4, 4) the predicted pose.
     """
@@ -121,11 +121,7 @@ def _mul(A, B):
 
 def _mul_t(A, B):
     """A B^T of two 3 x 3 matrices (9 floats each, row-major)."""
-    a, b, c, d, e, f, g, h, i = A
-    j, k, l, m, n, o, p, q, r = B
-    return (a * j + b * k + c * l, a * m + b * n + c * o, a * p + b * q + c * r,
-            d * j + e * k + f * l, d * m + e * n + f * o, d * p + e * q + f * r,
-            g * j + h * k + i * l, g * m + h * n + i * o, g * p + h * q + i * r)
+    return _mul(A, _transpose(B))
 
 
 #: the longest gap, in gaps of the last two states, that :func:`extrapolate_timed` extrapolates over (the ticks a late
