@@ -5,7 +5,7 @@ simulator's (:meth:`~octo_ros.kinematics.ArmModel.forward_local` from the :func:
 of the last three poses), so that the segment's pose is the simulator's to the solver's tolerance, but on
 (4, 4) arrays of one segment, through the unbatched Newton fast path
 (:func:`~octo_ros.kinematics.forward_single.solve_pose`, on floats), without the batched validation and
-wrapping: about half the cost per state of the general call (``scripts/bench.py``, "segment FK"). Where the
+wrapping (``scripts/bench.py``, "one segment's FK": 52 us a state against the general call's 61 us). Where the
 fast path hands over (a step to shorten, no convergence in a few iterations), the general solver runs from
 the same guess, with its line search, least-squares fallback and
 :class:`~octo_ros.kinematics.forward.UnreachableLegsError`; where that fails too, the solve walks the chord from
