@@ -219,3 +219,47 @@ def test_later_points_in_one_batch_are_the_point_by_point_ones_bit_for_bit(arm, 
         full = _later_points_one_by_one(arm, T1, L1, twists, trend, 4, DT, None)[1]
         steps = np.abs(np.diff(np.concatenate([L1[None], full]), axis=0)).max(axis=(1, 2))
         assert steps[0] <= limits.v_max * DT < steps.max()
+
+
+@pytest.mark.parametrize("second_late", [False, True])
+def test_a_second_step_for_the_same_tick_follows_the_trend_of_the_tick_before(arm, second_late):
+    """When the latency estimate falls by a tick, two steps are for the same tick a: the answer to state k - 1,
+    delayed a tick (it acts from t_k), and the answer to state k. The second's later points follow the trend of its
+    twists against those of the tick before, as every other step's do, not against the first step's (for the same
+    tick: no trend, the twists again). Here, on the ellipse at 20 ms, the tick after the second step runs on its
+    second point (the next answer late, ``second_late``) or on the next answer (on time): the tip stays within
+    O(dt^3) of the reference's jerk of lock-step's path. With the twists again it missed by O(dt^2) of the
+    reference's acceleration, 0.65-0.77 mm, three times in one two-process run (README, "Real time")."""
+    dt = 0.02
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+
+    def track(comp, sim, until):
+        while sim.t < until - 1e-9:
+            cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+            sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+            sim.step_command()
+
+    ref_ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    ref_comp, ref = LatencyCompensator(ref_ctrl, latency=0, horizon=5), ArmSimulator(arm, dt, limits=cfg.limits)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    comp, sim = LatencyCompensator(ctrl, latency=0, horizon=5), ArmSimulator(arm, dt, limits=cfg.limits)
+    track(comp, sim, 2.0)                          # well into the tracking phase, where the tip moves at ~1 m/s
+    assert ctrl.phase == "tracking"
+    # state k - 1 answered a tick late: the tick k - 1 -> k runs on the previous command's second point
+    late = comp.step(sim.t, sim.G_T[-1], sim.local_T, t_act=sim.t + dt)
+    sim.step_command()
+    sim.command(late.stamps, late.setpoints, late.rates)
+    # state k answered in time, for the same tick
+    second = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+    assert second.t_act == pytest.approx(late.t_act)
+    sim.command(second.stamps, second.setpoints, second.rates)
+    sim.step_command()
+    if second_late:
+        comp.step(sim.t, sim.G_T[-1], sim.local_T, t_act=sim.t + dt)    # computed, but after the tick
+        sim.step_command()                         # on the second command's second point
+    else:
+        track(comp, sim, sim.t + dt)
+    track(ref_comp, ref, sim.t)
+    assert abs(ref.t - sim.t) < 1e-9
+    off = float(np.linalg.norm(sim.G_T[-1][:3, 3] - ref.G_T[-1][:3, 3]))
+    assert off <= 50e-6, off             # 3 um in time, 14 um on the second point; 0.78 mm with the twists again

@@ -439,6 +439,11 @@ def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None):
 TREND_RATIO = 0.25
 
 
+#: the most ticks back a step's twists give the later points' trend (:class:`LatencyCompensator`): two when the
+#: latency estimate fell by one (no step for the tick before), three when it fell by two
+TREND_GAP = 3
+
+
 def smooth_trend(twists, twists_prev):
     """The trend xi_a - xi_{a-1} of each segment whose twists changed smoothly, 0 (the twists again) elsewhere;
     None where no segment's did.
@@ -494,9 +499,15 @@ class LatencyCompensator:
     later set-point covers a lost or late command). With latency 0 it is the controller itself (lock-step).
 
     The later points continue the twists along their own trend: point h + 1 drives the arm by the twists
-    xi_a + h (xi_a - xi_{a-1}) of the last two steps, when the last step was for the tick before, for each segment
-    whose twists changed smoothly (:func:`smooth_trend`; else, and where that would move a leg faster than v_max,
-    by xi_a again). In real time a state whose chain comes too late for
+    xi_a + h (xi_a - xi_b) / (a - b), xi_b those of the newest step for an earlier tick b >= a - :data:`TREND_GAP`
+    (kept per tick), for each segment whose twists changed smoothly (:func:`smooth_trend`; else, where no step was
+    for those ticks, and where that would move a leg faster than v_max, by xi_a again). Per tick, not the last step:
+    when the latency estimate falls by a tick, two steps are for the same tick a (the answer to state k - 1, delayed
+    a tick, and the answer to state k) and none for the tick before, and the trend was none for both. Their later
+    points applied the twists again, and a tick that then ran on a second point missed by O(dt^2) of the reference's
+    acceleration: 0.65-0.77 mm on the ellipse at 20 ms, three times in one two-process run (``python
+    scripts/launch_arm.py --realtime --processes split --controller tracking --dt 0.02 --record DIR``, its bag;
+    ``test/test_latency.py``). In real time a state whose chain comes too late for
     the next tick is answered for the tick after (``delay_ticks`` 1), and the tick between runs on the previous
     command's second point: with the twists applied again, each such step cost the ellipse's tracking ~0.05 mm
     rms at dt = 20 ms (0.0014, 0.046 and 0.168 mm with 1, 2 and 9 such steps, the first in the approach); the
@@ -523,7 +534,7 @@ class LatencyCompensator:
     def reset(self):
         """Forget the commands in flight (the controller's own progress is reset by controller.reset())."""
         self.predictor.reset()
-        self._last = None        # (tick a, (N, 6) twists) of the last step, for the later points' trend
+        self._twists_at = {}     # tick a -> (N, 6) twists of the newest step for it (the later points' trend)
 
     @property
     def delay(self):
@@ -559,10 +570,15 @@ class LatencyCompensator:
         if out.leg_setpoints is None:
             nan = np.full((H, arm.N, 6), np.nan)
             return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
+        kept = {tick: xi for tick, xi in self._twists_at.items() if a - TREND_GAP <= tick < a}
         trend = None
-        if self._last is not None and self._last[0] == a - 1 and out.twists is not None:
-            trend = smooth_trend(out.twists, self._last[1])
-        self._last = (a, None if out.twists is None else np.array(out.twists, dtype=float))
+        if kept and out.twists is not None:
+            b = max(kept)                 # the trend per tick from the newest earlier tick with a step
+            xi = np.asarray(out.twists, dtype=float)
+            trend = smooth_trend(xi, kept[b] if a - b == 1 else xi - (xi - kept[b]) / (a - b))
+        self._twists_at = kept
+        if out.twists is not None:
+            self._twists_at[a] = np.array(out.twists, dtype=float)
         later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, H - 1, dt,
                                          self.controller.config.limits)
         poses = [out.local_T_next] + list(later)
