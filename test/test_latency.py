@@ -263,3 +263,32 @@ def test_a_second_step_for_the_same_tick_follows_the_trend_of_the_tick_before(ar
     assert abs(ref.t - sim.t) < 1e-9
     off = float(np.linalg.norm(sim.G_T[-1][:3, 3] - ref.G_T[-1][:3, 3]))
     assert off <= 50e-6, off             # 3 um in time, 14 um on the second point; 0.78 mm with the twists again
+
+
+def test_the_last_tracking_command_holds_where_the_reference_ends(arm):
+    """The tracking reference stops at its end point at full speed, and the step after it (done) holds. The last
+    tracking command's later points hold the pose its first point reaches (the reference's end) instead of going on
+    with the motion: when the done step's answer comes after its tick, the arm stays at the end point. Before, it
+    followed the last command's second point a tick of the reference past the end (35.6 mm on the ellipse at 20 ms,
+    a two-process run's bag) and stayed there. Commands earlier on move all their points."""
+    dt = 0.02
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    comp, sim = LatencyCompensator(ctrl, latency=0, horizon=5), ArmSimulator(arm, dt, limits=cfg.limits)
+    moved = 0
+    while True:
+        t = sim.t
+        cmd = comp.step(t, sim.G_T[-1], sim.local_T)
+        last = ctrl.phase == "tracking" and t - ctrl.t_track0 >= cfg.duration - dt - 1e-9
+        if ctrl.phase == "tracking" and t - ctrl.t_track0 < cfg.duration - 5 * dt - 1e-9:
+            moved += bool(np.abs(cmd.setpoints[4] - cmd.setpoints[3]).max() > 1e-6)
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+        if last:
+            break
+    assert moved > 100                           # the tracking commands' last points move
+    assert all(np.array_equal(cmd.setpoints[h], cmd.setpoints[0]) for h in range(1, 5))
+    end = get_trajectory("ellipse").position(1.0)
+    at_end = float(np.linalg.norm(sim.G_T[-1][:3, 3] - end))
+    sim.step_command()                           # the done step's answer after its tick: on the second point
+    assert float(np.linalg.norm(sim.G_T[-1][:3, 3] - end)) <= at_end + 1e-9 <= 50e-6

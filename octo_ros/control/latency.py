@@ -393,10 +393,11 @@ class Command(NamedTuple):
     prediction: Prediction  #: the arm predicted at t_a the output was computed from
 
 
-def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None):
+def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None, moving=None):
     """Points 2 .. count + 1 of a command (:class:`LatencyCompensator`): from the first point's poses, each step
     applies the twists along their trend, xi + h (xi - xi_prev) at point h + 1 (``trend`` None: the twists
-    again), until a step would move a leg faster than v_max; from that step on the twists again.
+    again), until a step would move a leg faster than v_max; from that step on the twists again. With ``moving``,
+    only the first ``moving`` of them move; the others hold the last moving one (the reference ends there).
 
     The same poses and legs, bit for bit, as stepping :func:`~octo_ros.control.resolution.apply_twists` and
     :meth:`~octo_ros.kinematics.ArmModel.leg_lengths` point by point; the rotations of every point and the legs of
@@ -406,10 +407,15 @@ def later_points(arm, local_T_1, legs_1, twists, trend, count, dt, limits=None):
     :param arm: :class:`~octo_ros.kinematics.ArmModel`.  :param local_T_1: (N, 4, 4) the first point's poses.
     :param legs_1: (N, 6) its set-points, m.  :param twists: (N, 6) the step's twists, linear first.
     :param trend: (N, 6) xi - xi_prev, or None.  :param count: points to add (H - 1).  :param dt: s.
-    :param limits: the leg limits (v_max), or None.
+    :param limits: the leg limits (v_max), or None.  :param moving: points that move (0..count), or None (all).
     :return: ((count, N, 4, 4) poses, (count, N, 6) legs).
     """
     N = arm.N
+    if moving is not None and moving < count:
+        poses, legs = later_points(arm, local_T_1, legs_1, twists, trend, max(int(moving), 0), dt, limits)
+        still_T, still_legs = (poses[-1], legs[-1]) if len(poses) else (local_T_1, legs_1)
+        return (np.concatenate([poses, np.broadcast_to(still_T, (count - len(poses),) + still_T.shape)]),
+                np.concatenate([legs, np.broadcast_to(still_legs, (count - len(legs),) + still_legs.shape)]))
     poses = np.empty((count, N, 4, 4))
     legs = np.empty((count, N, 6))
     if count == 0:
@@ -563,6 +569,21 @@ class LatencyCompensator:
             out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)
         return self._plan(out, t_a, pred)
 
+    def _moving_after(self, t_a, count):
+        """How many of a command's ``count`` later points move: those for ticks within the tracking reference (a
+        tracking step's later points for ticks past its end hold the pose the reference ends at), else all (None).
+
+        The reference stops at its end point at full speed, and the step after it (done) holds; when that answer
+        came after its tick, the actuators followed the last tracking command's second point, the motion continued,
+        and the arm stayed a tick of the reference past its end (35.6 mm on the ellipse at 20 ms, a two-process
+        run's bag: README, "Real time")."""
+        ctrl = self.controller
+        if ctrl.config.mode != "tracking" or ctrl.phase != "tracking" or ctrl.t_track0 is None:
+            return None
+        # point 1 is for t_a + dt, later point h for t_a + (h + 1) dt: it moves while that is within the reference
+        left = (ctrl.t_track0 + ctrl.config.duration - t_a) / self.dt - 1.0
+        return int(min(count, max(0, math.floor(left + 1e-6))))
+
     def _plan(self, out, t_a, pred):
         dt, H, arm = self.dt, self.horizon, self.controller.arm
         a = self.predictor.tick_of(t_a)
@@ -580,7 +601,7 @@ class LatencyCompensator:
         if out.twists is not None:
             self._twists_at[a] = np.array(out.twists, dtype=float)
         later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, H - 1, dt,
-                                         self.controller.config.limits)
+                                         self.controller.config.limits, self._moving_after(t_a, H - 1))
         poses = [out.local_T_next] + list(later)
         setpoints = [out.leg_setpoints] + list(later_legs)
         rates = [out.leg_rates] + [(setpoints[h] - setpoints[h - 1]) / dt for h in range(1, H)]
