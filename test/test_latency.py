@@ -292,3 +292,34 @@ def test_the_last_tracking_command_holds_where_the_reference_ends(arm):
     at_end = float(np.linalg.norm(sim.G_T[-1][:3, 3] - end))
     sim.step_command()                           # the done step's answer after its tick: on the second point
     assert float(np.linalg.norm(sim.G_T[-1][:3, 3] - end)) <= at_end + 1e-9 <= 50e-6
+
+
+def test_a_late_first_tracking_command_starts_tracking_when_the_arm_leaves(arm):
+    """The tracking reference leaves its start point at full speed. When the first tracking step's command comes
+    after its tick (real time), that tick runs on the regulation's last point, at rest, and the tip would be a tick
+    of the reference behind (35.5 mm on the ellipse at 20 ms, a two-process run's bag), caught up by the loop's gain.
+    A tip still at the start point while the reference has left it starts tracking again at that step
+    (ArmController._reference, START_WAIT): the arm then follows the reference as lock-step does, a tick later. In
+    lock-step the tip leaves with the reference and nothing changes (test_graph.py: lock-step equals the ROS-free
+    loop; test_control.py: the tracking phase lasts T)."""
+    dt = 0.02
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    comp, sim = LatencyCompensator(ctrl, latency=0, horizon=5), ArmSimulator(arm, dt, limits=cfg.limits)
+    while True:
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        if ctrl.phase == "tracking":
+            break                                  # the first tracking step: its command comes after the tick
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+    t_start = ctrl.t_track0
+    sim.step_command()                             # on the regulation's second point
+    sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+    errors = []
+    for _ in range(10):
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        errors.append(float(np.linalg.norm(cmd.output.tip_error)))
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+    assert ctrl.t_track0 == pytest.approx(t_start + dt)          # tracking started a tick later
+    assert max(errors) <= 50e-6, errors                         # 35.5 mm without the restart

@@ -38,6 +38,9 @@ PAUSE_GAP = 0.1
 #: m: a tip that moved less than this between two steps stood still (held legs solved again: ~1e-13 m); a tracking
 #: tip moves millimetres per step, and a noisy camera's more than this
 HELD_TIP = 1e-9
+#: the first steps of tracking, in ticks, at which a tip still at the start point (within ``start_tolerance``) while
+#: the reference has left it starts tracking again (:meth:`ArmController._reference`)
+START_WAIT = 3
 
 
 @dataclass
@@ -270,6 +273,15 @@ class ArmController:
                                           f"{cfg.start_tolerance:g} m must exceed the tip measurement noise)")
                 return p0, self._approach(-K * (p_tip - p0))
         tau = t - self.t_track0
+        if 0.0 < tau <= START_WAIT * cfg.dt + 1e-12:
+            p0 = self.trajectory.position(0.0)
+            if np.linalg.norm(p_tip - p0) < cfg.start_tolerance < np.linalg.norm(self.trajectory.position(
+                    min(tau / cfg.duration, 1.0)) - p0):
+                # the arm has not left the start point while the reference has: the first tracking command acted
+                # late (real time: its tick ran on the regulation's last point, at rest), and the tip would be a tick
+                # of the reference behind (35.5 mm on the ellipse at 20 ms). Tracking starts now instead.
+                self.t_track0 = t
+                tau = 0.0
         if tau >= cfg.duration - 1e-12:
             self.finished = True
         s = np.clip(np.array([tau, tau + cfg.dt]) / cfg.duration, 0.0, 1.0)
