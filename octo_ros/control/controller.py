@@ -288,6 +288,13 @@ class ArmController:
         p_d, p_next = self.trajectory.position(s)
         return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
 
+    def reference_left(self, t):
+        """Seconds of the timed tracking reference left after the reference time ``t`` (<= 0 once it has ended), or
+        None where the reference is not timed (switching, regulating, the approach to the start)."""
+        if self.config.mode != "tracking" or self.phase != "tracking" or self.t_track0 is None:
+            return None
+        return self.t_track0 + self.config.duration - t
+
     def _approach(self, v):
         """The approach velocity v (3,), m/s, with its length cut to ``approach_speed`` (direction kept)."""
         cap = self.config.approach_speed

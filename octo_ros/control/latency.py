@@ -577,12 +577,11 @@ class LatencyCompensator:
         came after its tick, the actuators followed the last tracking command's second point, the motion continued,
         and the arm stayed a tick of the reference past its end (35.6 mm on the ellipse at 20 ms, a two-process
         run's bag: README, "Real time")."""
-        ctrl = self.controller
-        if ctrl.config.mode != "tracking" or ctrl.phase != "tracking" or ctrl.t_track0 is None:
+        left = self.controller.reference_left(t_a)
+        if left is None:
             return None
         # point 1 is for t_a + dt, later point h for t_a + (h + 1) dt: it moves while that is within the reference
-        left = (ctrl.t_track0 + ctrl.config.duration - t_a) / self.dt - 1.0
-        return int(min(count, max(0, math.floor(left + 1e-6))))
+        return int(min(count, max(0, math.floor(left / self.dt - 1.0 + 1e-6))))
 
     def _plan(self, out, t_a, pred):
         dt, H, arm = self.dt, self.horizon, self.controller.arm

@@ -14,15 +14,46 @@ and the caller runs the general solver from the same guess, with its line search
 fallback and :class:`~octo_ros.kinematics.forward.UnreachableLegsError`. Where both succeed they take the
 same steps and agree to the tolerance (round-off apart: the operations are the same, their order is not).
 
-Poses travel here as a position ``(px, py, pz)`` and a row-major rotation ``(r00, r01, ..., r22)`` of floats,
-the joint layouts as six ``(x, y, z)`` each (:func:`layout_rows`).
+Poses travel here as a position ``(px, py, pz)`` and a row-major rotation ``(r00, r01, ..., r22)`` of floats
+(:func:`split_pose` and :func:`join_pose` from and to a (4, 4) array; :func:`mul3` and :func:`transpose3` on the
+rotations), the joint layouts as six ``(x, y, z)`` each (:func:`layout_rows`).
 """
 import math
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-__all__ = ["solve_forward_single", "solve_pose", "layout_rows", "exp_times"]
+__all__ = ["solve_forward_single", "solve_pose", "layout_rows", "exp_times", "split_pose", "join_pose", "mul3",
+           "transpose3"]
+
+_I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def split_pose(T):
+    """A (4, 4) pose as floats: ((px, py, pz), the 9 entries of R row-major)."""
+    (a, b, c, x), (d, e, f, y), (g, h, i, z) = T.tolist()[:3]
+    return (x, y, z), (a, b, c, d, e, f, g, h, i)
+
+
+def join_pose(p, R):
+    """(4, 4) array of a position (3 floats) and a rotation (9 floats, row-major): :func:`split_pose` inverted."""
+    return np.array([[R[0], R[1], R[2], p[0]], [R[3], R[4], R[5], p[1]], [R[6], R[7], R[8], p[2]],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def transpose3(A):
+    """A^T of a 3 x 3 matrix (9 floats, row-major)."""
+    a, b, c, d, e, f, g, h, i = A
+    return a, d, g, b, e, h, c, f, i
+
+
+def mul3(A, B):
+    """A B of two 3 x 3 matrices (9 floats each, row-major)."""
+    a, b, c, d, e, f, g, h, i = A
+    j, k, l, m, n, o, p, q, r = B
+    return (a * j + b * m + c * p, a * k + b * n + c * q, a * l + b * o + c * r,
+            d * j + e * m + f * p, d * k + e * n + f * q, d * l + e * o + f * r,
+            g * j + h * m + i * p, g * k + h * n + i * q, g * l + h * o + i * r)
 
 
 def layout_rows(A_hat, B_hat):
@@ -74,7 +105,8 @@ def _inverse_jacobian(h, p, legs):
 
 
 def exp_times(w, R):
-    """exp([w]) R (Rodrigues' formula) for a rotation vector ``w`` (wx, wy, wz), rad, and R (9 floats, row-major).
+    """exp([w]) R (Rodrigues' formula) for a rotation vector ``w`` (wx, wy, wz), rad, and R (9 floats, row-major;
+    None: exp([w]) itself).
 
     :return: the 9 entries of the product, row-major.
     """
@@ -86,19 +118,15 @@ def exp_times(w, R):
         th = math.sqrt(th2)
         A, B = math.sin(th) / th, (1.0 - math.cos(th)) / th2
     diag = 1.0 - B * th2
-    e00, e01, e02 = diag + B * x * x, B * x * y - A * z, B * x * z + A * y
-    e10, e11, e12 = B * x * y + A * z, diag + B * y * y, B * y * z - A * x
-    e20, e21, e22 = B * x * z - A * y, B * y * z + A * x, diag + B * z * z
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    return (e00 * r00 + e01 * r10 + e02 * r20, e00 * r01 + e01 * r11 + e02 * r21, e00 * r02 + e01 * r12 + e02 * r22,
-            e10 * r00 + e11 * r10 + e12 * r20, e10 * r01 + e11 * r11 + e12 * r21, e10 * r02 + e11 * r12 + e12 * r22,
-            e20 * r00 + e21 * r10 + e22 * r20, e20 * r01 + e21 * r11 + e22 * r21, e20 * r02 + e21 * r12 + e22 * r22)
+    E = (diag + B * x * x, B * x * y - A * z, B * x * z + A * y,
+         B * x * y + A * z, diag + B * y * y, B * y * z - A * x,
+         B * x * z - A * y, B * y * z + A * x, diag + B * z * z)
+    return E if R is None else mul3(E, R)
 
 
 def _exp(w):
     """Rodrigues' formula for one rotation vector w (3,), rad: (3, 3) exp([w])."""
-    return np.array(exp_times((float(w[0]), float(w[1]), float(w[2])), (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-                              )).reshape(3, 3)
+    return np.array(exp_times((float(w[0]), float(w[1]), float(w[2])), None)).reshape(3, 3)
 
 
 def _amax(x) -> float:

@@ -288,9 +288,12 @@ class RunRebuilder:
         time to come (:data:`~octo_ros.launch.collector.LIMIT_GRACE`), :meth:`result` for a bag."""
         if not self.at_limit():
             return False
-        self.finish(f"time limit {self.time_limit:g} s reached at step {self.last_step} (the last state answered "
-                    f"before it: t = {step_seconds(self.last_ns, self.dt):g} s)" if self.last_ns >= 0 else
-                    f"time limit {self.time_limit:g} s reached with no state answered", 0)
+        reason = f"time limit {self.time_limit:g} s reached"
+        if self.last_ns < 0:
+            self.finish(f"{reason} with no state answered", 0)
+        else:
+            self.finish(f"{reason} at step {self.last_step} (the last state answered before it: t = "
+                        f"{step_seconds(self.last_ns, self.dt):g} s)", 0)
         return True
 
     def finish(self, reason: str, segment: int = 0) -> None:

@@ -699,30 +699,28 @@ class Status(NamedTuple):
 def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
     """diagnostic_msgs/DiagnosticArray as CDR (empty frame_id) from :class:`Status` tuples.
 
-    The strings are written inline (the controller's report of every state has some sixty): :class:`_Out`'s calls
-    per string cost twice the encoding.
+    The strings go in a group at a time (:func:`_put_strings`; the controller's report of every state has some
+    sixty): :class:`_Out`'s three calls per string cost twice the encoding.
     """
     b = bytearray(_CDR_LE + _stamp_bytes(stamp_ns))
     b += b"\x01\x00\x00\x00\x00\x00\x00\x00" + _U32.pack(len(statuses))   # frame_id "", padding, count
-    pack = _U32.pack
     for st in statuses:
         b.append(int(st.level) & 0xFF)
-        strings = [st.name, st.message, st.hardware_id]
-        for k, v in st.values:
-            strings += (k, v)
-        for i, text in enumerate(strings):
-            if i == 3:                  # the key/value count after hardware_id
-                b += _PADS[-len(b) % 4]
-                b += pack(len(st.values))
-            d = text.encode()
-            b += _PADS[-len(b) % 4]
-            b += pack(len(d) + 1)
-            b += d
-            b.append(0)
-        if len(strings) == 3:
-            b += _PADS[-len(b) % 4]
-            b += pack(0)
+        _put_strings(b, (st.name, st.message, st.hardware_id))
+        b += _PADS[-len(b) % 4]
+        b += _U32.pack(len(st.values))
+        _put_strings(b, [text for kv in st.values for text in kv])
     return bytes(b)
+
+
+def _put_strings(b: bytearray, texts):
+    """Append CDR strings (each 4-aligned: length with its NUL, the UTF-8 bytes, NUL) to ``b``."""
+    for text in texts:
+        d = text.encode()
+        b += _PADS[-len(b) % 4]
+        b += _U32.pack(len(d) + 1)
+        b += d
+        b.append(0)
 
 
 _PADS = (b"", b"\0", b"\0\0", b"\0\0\0")

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from octo_ros.kinematics.forward import LEG_TOL, QUICK_HALVINGS, QUICK_ITER, QUICK_SOLVE, UnreachableLegsError
-from octo_ros.kinematics.forward_single import _amax, layout_rows, solve_pose
+from octo_ros.kinematics.forward_single import _amax, join_pose, layout_rows, solve_pose, split_pose
 
 from .warm_start import _extrapolate_one, extrapolate_timed, gap_ratio
 
@@ -155,14 +155,9 @@ class Proprioception:
         """Newton's fast path (:func:`~octo_ros.kinematics.forward_single.solve_pose`, on floats) from ``G``:
         the (4, 4) pose, or None where it hands over (in real time also where it converges slowly, as the quick
         solve of the simulator's real-time step gives up there)."""
-        g = G.tolist()
-        (a, b, c, x), (d, e, f, y), (h, i, j, z) = g[0], g[1], g[2]
-        fast = solve_pose(legs.tolist(), (x, y, z), (a, b, c, d, e, f, h, i, j), self._c, self._alpha,
-                          *self._layout, slow_ratio=QUICK_SOLVE["slow_ratio"] if self.realtime else None)
-        if fast is None:
-            return None
-        (x, y, z), (a, b, c, d, e, f, h, i, j), _ = fast
-        return np.array([[a, b, c, x], [d, e, f, y], [h, i, j, z], [0.0, 0.0, 0.0, 1.0]])
+        fast = solve_pose(legs.tolist(), *split_pose(G), self._c, self._alpha, *self._layout,
+                          slow_ratio=QUICK_SOLVE["slow_ratio"] if self.realtime else None)
+        return None if fast is None else join_pose(fast[0], fast[1])
 
     #: a segment lost (its last solve found no pose) searches afresh (:meth:`_recover`) at its next state and at
     #: every this many states after; the states between try only the fast path from the guess and the last pose

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from octo_ros.kinematics.forward_single import _exp, exp_times
+from octo_ros.kinematics.forward_single import _I9, _exp, exp_times, join_pose, mul3, split_pose, transpose3
 from octo_ros.kinematics.legs import leg_geometry_pR
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
@@ -72,9 +72,7 @@ def _extrapolate_one(T_prev2, T_prev, T):
 
     :return: (4, 4) the predicted pose.
     """
-    a, b, c = T.tolist(), T_prev.tolist(), T_prev2.tolist()
-    p, pp, ppp = (a[0][3], a[1][3], a[2][3]), (b[0][3], b[1][3], b[2][3]), (c[0][3], c[1][3], c[2][3])
-    R, Rp, Rpp = _rot(a), _rot(b), _rot(c)
+    (p, R), (pp, Rp), (ppp, Rpp) = split_pose(T), split_pose(T_prev), split_pose(T_prev2)
     D = _mul_t(R, Rp)                                  # R R_prev^T
     D_prev = _mul_t(Rp, Rpp)
     v = (p[0] - pp[0], p[1] - pp[1], p[2] - pp[2])
@@ -84,44 +82,19 @@ def _extrapolate_one(T_prev2, T_prev, T):
     step = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + math.sqrt(0.5 * E)
     change = math.sqrt(dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]) + math.sqrt(0.5 * F)
     if change <= SMOOTH_RATIO * step:
-        X = _mul(_mul(_mul_t(D, D_prev), D), R)
+        X = mul3(mul3(_mul_t(D, D_prev), D), R)
         p_next = [p[k] + v[k] + dv[k] for k in range(3)]
     else:
-        X = _mul(D, R)
+        X = mul3(D, R)
         p_next = [p[k] + v[k] for k in range(3)]
     # back onto SO(3): one Newton step of the polar decomposition, 1.5 X - 0.5 X X^T X (see :func:`extrapolate`)
-    Y = _mul(X, _mul(_transpose(X), X))
-    Q = [1.5 * x - 0.5 * y for x, y in zip(X, Y)]
-    return np.array([[Q[0], Q[1], Q[2], p_next[0]], [Q[3], Q[4], Q[5], p_next[1]], [Q[6], Q[7], Q[8], p_next[2]],
-                     [0.0, 0.0, 0.0, 1.0]])
-
-
-_I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-
-def _rot(rows):
-    """The rotation block of a (4, 4) pose given as nested lists: its 9 entries, row-major."""
-    (a, b, c, _), (d, e, f, _), (g, h, i, _) = rows[0], rows[1], rows[2]
-    return a, b, c, d, e, f, g, h, i
-
-
-def _transpose(A):
-    a, b, c, d, e, f, g, h, i = A
-    return a, d, g, b, e, h, c, f, i
-
-
-def _mul(A, B):
-    """A B of two 3 x 3 matrices (9 floats each, row-major)."""
-    a, b, c, d, e, f, g, h, i = A
-    j, k, l, m, n, o, p, q, r = B
-    return (a * j + b * m + c * p, a * k + b * n + c * q, a * l + b * o + c * r,
-            d * j + e * m + f * p, d * k + e * n + f * q, d * l + e * o + f * r,
-            g * j + h * m + i * p, g * k + h * n + i * q, g * l + h * o + i * r)
+    Y = mul3(X, mul3(transpose3(X), X))
+    return join_pose(p_next, [1.5 * x - 0.5 * y for x, y in zip(X, Y)])
 
 
 def _mul_t(A, B):
     """A B^T of two 3 x 3 matrices (9 floats each, row-major)."""
-    return _mul(A, _transpose(B))
+    return mul3(A, transpose3(B))
 
 
 #: the longest gap, in gaps of the last two states, that :func:`extrapolate_timed` extrapolates over (the ticks a late
@@ -165,17 +138,15 @@ def extrapolate_timed(T_prev2, T_prev, T, stamps, t_next):
     r = gap_ratio(stamps, t_next)
     if r is None:
         return _extrapolate_one(T_prev2, T_prev, T)
-    a, b = T.tolist(), T_prev.tolist()
-    R = _rot(a)
-    D = _mul_t(R, _rot(b))                             # R R_prev^T
+    (p, R), (pp, Rp) = split_pose(T), split_pose(T_prev)
+    D = _mul_t(R, Rp)                                  # R R_prev^T
     w = _power_vector(D, r)
     if w is None:                                      # a turn near pi: through the batched so3 maps
-        Q = (_power(np.array(D).reshape(3, 3), r) @ np.array(R).reshape(3, 3)).ravel().tolist()
+        Dm = np.array(D).reshape(3, 3)
+        Q = (exp_so3(r * log_so3(Dm)) @ np.array(R).reshape(3, 3)).ravel().tolist()
     else:
         Q = exp_times(w, R)
-    p = [a[k][3] + r * (a[k][3] - b[k][3]) for k in range(3)]
-    return np.array([[Q[0], Q[1], Q[2], p[0]], [Q[3], Q[4], Q[5], p[1]], [Q[6], Q[7], Q[8], p[2]],
-                     [0.0, 0.0, 0.0, 1.0]])
+    return join_pose([p[k] + r * (p[k] - pp[k]) for k in range(3)], Q)
 
 
 def _power_vector(D, r):
