@@ -323,3 +323,77 @@ def test_a_late_first_tracking_command_starts_tracking_when_the_arm_leaves(arm):
         sim.step_command()
     assert ctrl.t_track0 == pytest.approx(t_start + dt)          # tracking started a tick later
     assert max(errors) <= 50e-6, errors                         # 35.5 mm without the restart
+
+
+def _first_tracking_command_late(arm, start_margin, dt=0.01, steps=20):
+    """The loop one tick late (latency 1: the command computed at state k acts from k + 1, delivered during tick
+    k), except the first tracking step's command, which comes after the tick it was computed for. Returns the
+    recorded error of every state after it, |tip(t_a) - target reported for t_a|, m, as the run record pairs
+    them, and the controller."""
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    comp = LatencyCompensator(ctrl, latency=1, horizon=10, start_margin=start_margin)
+    sim = ArmSimulator(arm, dt, limits=cfg.limits)
+    targets, errors, held, first = {}, [], None, None
+    while first is None or len(errors) < steps:
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        tick = int(round(cmd.t_act / dt))
+        targets[tick] = np.array(cmd.output.target, dtype=float)
+        sim.step_command()
+        now = int(round(sim.t / dt))
+        if first is not None and now in targets:
+            errors.append(float(np.linalg.norm(sim.G_T[-1, :3, 3] - targets[now])))
+        if held is not None:
+            sim.command(held.stamps, held.setpoints, held.rates)      # after the tick it was computed for
+            held = None
+        if first is None and ctrl.phase == "tracking":
+            first = held = cmd
+        else:
+            sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+    return errors, ctrl
+
+
+def test_the_command_that_starts_tracking_is_put_off_a_tick_in_real_time(arm):
+    """The tracking reference leaves its start point at full speed, and the commands before it regulate at rest.
+    With latency, the controller steps on the arm predicted from its own commands, and a first tracking command
+    that came a tick late left the tip a tick of the reference behind for a state: 17.8 mm on the ellipse at
+    10 ms (one-process real-time runs, their tip.csv), ~0.9 mm of a run's rms by itself. With ``start_margin``
+    (the controller node's START_MARGIN in real time) that step's command acts a tick later: the tick between
+    runs on the regulation's point, where the reference still is."""
+    late, _ = _first_tracking_command_late(arm, start_margin=0)
+    assert max(late) > 10e-3, late                        # the glitch this guards against (17.8 mm)
+    errors, ctrl = _first_tracking_command_late(arm, start_margin=1)
+    assert max(errors) <= 50e-6, errors
+    assert ctrl.phase == "tracking"
+
+
+@pytest.mark.parametrize("forward", [False, True])
+def test_a_prediction_and_a_later_one_from_one_measurement(arm, forward):
+    """StatePredictor.predict with ``then``: the arm at t_a and at a later t_b from one reconciliation of the
+    measurement, each equal to a prediction asked for that time alone (the pose of the last command in flight,
+    and forward kinematics tick by tick)."""
+    dt = 0.01
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    legs_after = (lambda tick, legs, setpoints, rates: setpoints) if forward else None   # FK of the legs
+    comp = LatencyCompensator(ctrl, latency=1, horizon=4, legs_after=legs_after)
+    sim = ArmSimulator(arm, dt, limits=cfg.limits)
+    for _ in range(30):
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+    pred = comp.predictor
+    t_k = sim.t
+    saved, base = dict(pred.sent), pred._base
+    alone_a = pred.predict(t_k, sim.local_T, sim.G_T[-1], t_k + dt)
+    pred.sent, pred._base = dict(saved), base
+    alone_b = pred.predict(t_k, sim.local_T, sim.G_T[-1], t_k + 3 * dt)
+    pred.sent, pred._base = dict(saved), base
+    both = pred.predict(t_k, sim.local_T, sim.G_T[-1], t_k + dt, then=t_k + 3 * dt)
+    assert alone_b.in_flight > alone_a.in_flight > 0
+    for one, two in zip((alone_a, alone_b), both):
+        assert one.tick == two.tick and one.in_flight == two.in_flight
+        np.testing.assert_array_equal(one.local_T, two.local_T)
+        np.testing.assert_array_equal(one.G_T_tip, two.G_T_tip)
+    with pytest.raises(ValueError, match="t_a <= then"):
+        pred.predict(t_k, sim.local_T, sim.G_T[-1], t_k + dt, then=t_k)

@@ -288,6 +288,14 @@ class ArmController:
         p_d, p_next = self.trajectory.position(s)
         return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
 
+    def starts_tracking(self, p_tip):
+        """Whether a step with the tip at ``p_tip`` (3,), m, would start the tracking phase: tracking mode, still
+        regulating to p_d(0), and the tip within ``start_tolerance`` of it (the test of :meth:`_reference`)."""
+        if self.config.mode != "tracking" or self.phase != "regulating":
+            return False
+        return bool(np.linalg.norm(np.asarray(p_tip, dtype=float) - self.trajectory.position(0.0))
+                    < self.config.start_tolerance)
+
     def reference_left(self, t):
         """Seconds of the timed tracking reference left after the reference time ``t`` (<= 0 once it has ended), or
         None where the reference is not timed (switching, regulating, the approach to the start)."""

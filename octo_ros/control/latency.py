@@ -262,45 +262,64 @@ class StatePredictor:
             nxt = lim.clamp_lengths(legs, nxt)[0]
         return nxt
 
-    def predict(self, t_k, local_T_k, G_T_tip_k, t_a):
+    def predict(self, t_k, local_T_k, G_T_tip_k, t_a, then=None):
         """The arm at t_a >= t_k from the state measured at t_k and the commands in flight.
 
         :param t_k: time of the measurement, s.  :param local_T_k: (N, 4, 4) measured local poses.
         :param G_T_tip_k: (4, 4) measured tip pose.  :param t_a: time the next command will act from, s.
-        :return: a :class:`Prediction` (the measurement itself when no command in flight acts before t_a).
+        :param then: a later time t_b >= t_a, s, or None: the arm there as well, from the same measurement (a
+            measurement is reconciled with its command once: :meth:`_reconcile` keeps count, and the command for
+            t_k is forgotten once it is in a measurement).
+        :return: a :class:`Prediction` (the measurement itself when no command in flight acts before t_a); with
+            ``then``, the pair (at t_a, at t_b).
         """
         k, a = self.tick_of(t_k), self.tick_of(t_a)
-        if a < k:
-            raise ValueError(f"t_a = {t_a} precedes the measurement t_k = {t_k}")
+        wanted = [a] if then is None else [a, self.tick_of(then)]
+        if a < k or wanted[-1] < a:
+            raise ValueError(f"need t_k <= t_a <= then, got t_k = {t_k}, t_a = {t_a}, then = {then}")
         at_k = self.sent.get(k)
         for j in [j for j in self.sent if j <= k]:
             del self.sent[j]      # already in the measurement
         local_T_k = np.asarray(local_T_k, dtype=float)
         G_T_tip_k = np.asarray(G_T_tip_k, dtype=float)
-        ticks = sorted(j for j in self.sent if j <= a)
+        ticks = sorted(j for j in self.sent if j <= wanted[-1])
+        preds = []
         if not ticks:
-            return Prediction(local_T_k.copy(), G_T_tip_k.copy(), a, 0)
+            preds = [Prediction(local_T_k.copy(), G_T_tip_k.copy(), w, 0) for w in wanted]
+            return preds[0] if then is None else tuple(preds)
         arm = self.arm
         local_T_k, G_T_0, other = self._reconcile(local_T_k, G_T_tip_k, at_k)
         if self.legs_after is None and self.actuators == "setpoints":
             # the legs reach each on-time set-point wherever they start, and the set-points are the inverse
             # kinematics of the pose the command drives the arm to: the arm is at that pose of the last tick
             # (what forward kinematics of the set-points from the moved pose finds, to its tolerance)
-            T = self.sent[ticks[-1]][1].copy()
-            if len(other):
-                T[other] = self._from_measured(other, local_T_k, ticks)
-            return Prediction(T, G_T_0 @ arm.chain(T)[-1], a, len(ticks))
+            for w in wanted:
+                before = [j for j in ticks if j <= w]
+                if not before:
+                    preds.append(Prediction(local_T_k.copy(), G_T_tip_k.copy(), w, 0))
+                    continue
+                T = self.sent[before[-1]][1].copy()
+                if len(other):
+                    T[other] = self._from_measured(other, local_T_k, before)
+                preds.append(Prediction(T, G_T_0 @ arm.chain(T)[-1], w, len(before)))
+            return preds[0] if then is None else tuple(preds)
         T = local_T_k
         legs = arm.leg_lengths(T)
-        for j in ticks:
-            T_from, T_to, setpoints, rates = self.sent[j]
-            guess = apply_displacements(T, ((T_from, T_to),))
-            legs = self._legs_after(j, legs, setpoints, rates)
-            try:
-                T = arm.forward_local(legs, guess=guess)
-            except UnreachableLegsError:
-                T, legs = guess, arm.leg_lengths(guess)
-        return Prediction(T, G_T_0 @ arm.chain(T)[-1], a, len(ticks))
+        done = 0
+        for w in wanted:
+            for j in ticks[done:]:
+                if j > w:
+                    break
+                T_from, T_to, setpoints, rates = self.sent[j]
+                guess = apply_displacements(T, ((T_from, T_to),))
+                legs = self._legs_after(j, legs, setpoints, rates)
+                try:
+                    T = arm.forward_local(legs, guess=guess)
+                except UnreachableLegsError:
+                    T, legs = guess, arm.leg_lengths(guess)
+                done += 1
+            preds.append(Prediction(T, G_T_0 @ arm.chain(T)[-1], w, done))
+        return preds[0] if then is None else tuple(preds)
 
     def _reconcile(self, local_T_k, G_T_tip_k, at_k):
         """The reported poses at t_k against the command that set their legs: the base frame recovered from the
@@ -525,15 +544,24 @@ class LatencyCompensator:
     :param horizon: H, set-points per command (>= 1).
     :param actuators: "setpoints" | "rates", how the actuators follow a command (:class:`StatePredictor`).
     :param legs_after: the actuators' model for the predictor (:class:`StatePredictor`), or None.
+    :param start_margin: ticks by which the step that starts the tracking phase puts its command off (real time;
+        0: none, lock-step). The reference leaves its start point at full speed, and the commands before it
+        regulate there, their later points at rest: a first tracking command that came after its tick left the
+        arm a tick of the reference behind for a state (17.8 mm on the ellipse at 10 ms; one such state is
+        ~0.9 mm of a run's rms). Put off by a tick, that tick runs on the regulation's point, where the
+        reference still is, and the first moving command has a tick more to arrive.
     """
 
-    def __init__(self, controller, latency=0, horizon=1, actuators="setpoints", legs_after=None):
+    def __init__(self, controller, latency=0, horizon=1, actuators="setpoints", legs_after=None, start_margin=0):
         self.controller = controller
         self.dt = float(controller.config.dt)
         self.latency = latency
         self.horizon = int(horizon)
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1 set-point, got {horizon!r}")
+        self.start_margin = int(start_margin)
+        if self.start_margin < 0:
+            raise ValueError(f"start_margin must be >= 0 ticks, got {start_margin!r}")
         self.predictor = StatePredictor(controller.arm, self.dt, controller.config.limits, actuators, legs_after)
         self.reset()
 
@@ -564,6 +592,12 @@ class LatencyCompensator:
                 or not np.all(np.isfinite(G_T_tip)):
             out = self.controller.step(t_a, G_T_tip, local_T, locked=locked)   # stops with its reason
             pred = Prediction(local_T, np.asarray(G_T_tip, dtype=float), self.predictor.tick_of(t_a), 0)
+        elif self.start_margin and self.controller.phase == "regulating":
+            t_b = t_a + self.start_margin * dt
+            pred, later = self.predictor.predict(t, local_T, G_T_tip, t_a, then=t_b)
+            if self.controller.starts_tracking(pred.G_T_tip[:3, 3]):
+                t_a, pred = t_b, later       # the first tracking command acts a margin later (start_margin)
+            out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)
         else:
             pred = self.predictor.predict(t, local_T, G_T_tip, t_a)
             out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)

@@ -155,6 +155,9 @@ __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "main"]
 DT_CHECK_STATES = 20
 #: Wall seconds between two looks at the publishers of the controller's command topics (graph queries).
 COMMAND_TOPICS_CHECK = 1.0
+#: Real time with latency compensation: ticks by which the step that starts tracking puts its command off, so
+#: that a first tracking command a tick late costs nothing (LatencyCompensator ``start_margin``).
+START_MARGIN = 1
 
 #: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.spec.settings).
 CONTROLLER_NODE_SPECS = [
@@ -177,10 +180,10 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("stuck_time", 0.5, "Report a target as unreachable within the leg limits when the steps have "
               "been scaled by the limits this long without the tip error falling by 1 %, sim s.", min=0.0),
     STAMP_TOLERANCE_SPEC,
-    ParamSpec("command_horizon", 5, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one tick "
-              "apart): the first for the tick the command acts over, the others the step's twists continued along "
-              "their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
-              "commands.", min=1, max=10),
+    ParamSpec("command_horizon", 10, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one "
+              "tick apart): the first for the tick the command acts over, the others the step's twists continued "
+              "along their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
+              "commands.", min=1, max=20),
     ParamSpec("latency_compensation", True, "Step the controller on the arm predicted at the tick its command will "
               "act (the measured latency and the commands in flight: a Smith predictor, "
               "octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step "
@@ -442,7 +445,9 @@ class ControllerNode(Node):
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
             self._delay = 0
+            self.compensator.start_margin = 0
             return ns
+        self.compensator.start_margin = START_MARGIN
         now = self.bypass.newest_tip_ns
         if self._clock_seen is not None and self._clock_seen[0] > 0:
             # not from t = 0: the simulator waits there for the first commands before its clock runs (its
@@ -728,6 +733,10 @@ class ControllerNode(Node):
         if self._resume_from is not None:
             self._resume(t_a, G_T_tip)
         cmd = self.compensator.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None, t_act=t_a)
+        put_off = int(round((cmd.t_act - t_a) / self.dt))
+        if put_off:                          # the step that starts tracking, put off (START_MARGIN)
+            act_ns, t_a = act_ns + put_off * self.dt_ns, cmd.t_act
+            self._delay += put_off
         out = cmd.output
         self.last_output = out
         self._watch_limits(t_a, out)

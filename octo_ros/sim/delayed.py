@@ -55,6 +55,28 @@ class DropAfterSwitch:
         return 0 in self._due
 
 
+class LostBursts:
+    """Lose ``count`` commands in a row in every ``every`` steps once the arm has left regulation (the tracking
+    phase, or switching): a stall of a real-time graph's process, which answers no state for a while. The burst
+    ends each period, so the start of tracking is never in one.
+
+    :param count: commands lost per burst (0..every).  :param every: steps per period (>= 1).
+    """
+
+    def __init__(self, count, every=37):
+        if not 1 <= int(every) or not 0 <= int(count) <= int(every):
+            raise ValueError(f"need every >= 1 and 0 <= count <= every, got {count}, {every}")
+        self.count, self.every = int(count), int(every)
+        self._steps = 0         # steps since the arm left regulation
+
+    def __call__(self, out):
+        """Whether the command of this step (its :class:`~octo_ros.control.ControlOutput`) is lost."""
+        if out.status == "regulating":
+            return False
+        m, self._steps = self._steps, self._steps + 1
+        return m % self.every >= self.every - self.count
+
+
 def run_delayed(arm, controller, delay=1, semantics="setpoints", predict=True, loss=0.0, seed=0, horizon=1,
                 max_command_age=None, actuator_mode="servo", time_limit=60.0, info=None, drop=None):
     """Run the closed loop with each command acting ``delay`` ticks after the state it was computed from.
