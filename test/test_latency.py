@@ -325,46 +325,71 @@ def test_a_late_first_tracking_command_starts_tracking_when_the_arm_leaves(arm):
     assert max(errors) <= 50e-6, errors                         # 35.5 mm without the restart
 
 
-def _first_tracking_command_late(arm, start_margin, dt=0.01, steps=20):
+def _first_tracking_command_late(arm, start_margin, late=1, dt=0.01, steps=20, early=False):
     """The loop one tick late (latency 1: the command computed at state k acts from k + 1, delivered during tick
-    k), except the first tracking step's command, which comes after the tick it was computed for. Returns the
-    recorded error of every state after it, |tip(t_a) - target reported for t_a|, m, as the run record pairs
+    k), except the first tracking step's command, which comes ``late`` ticks after the tick it was computed for
+    (``early``: every command comes before tick k instead, a tick before it acts, and is followed early). Returns
+    the recorded error of every state after it, |tip(t_a) - target reported for t_a|, m, as the run record pairs
     them, and the controller."""
     cfg = ControllerConfig(mode="tracking", dt=dt)
     ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
     comp = LatencyCompensator(ctrl, latency=1, horizon=10, start_margin=start_margin)
     sim = ArmSimulator(arm, dt, limits=cfg.limits)
-    targets, errors, held, first = {}, [], None, None
+    targets, errors, held, first = {}, [], [], None
     while first is None or len(errors) < steps:
         cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
         tick = int(round(cmd.t_act / dt))
         targets[tick] = np.array(cmd.output.target, dtype=float)
+        if early:
+            sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+            first = cmd if first is None and ctrl.phase == "tracking" else first
         sim.step_command()
         now = int(round(sim.t / dt))
         if first is not None and now in targets:
             errors.append(float(np.linalg.norm(sim.G_T[-1, :3, 3] - targets[now])))
-        if held is not None:
-            sim.command(held.stamps, held.setpoints, held.rates)      # after the tick it was computed for
-            held = None
+        due = [c for c, at in held if at <= now]
+        held = [(c, at) for c, at in held if at > now]
+        for c in due:                                         # after the tick it was computed for
+            sim.command(c.stamps, c.setpoints, c.rates)
+        if early:
+            continue
         if first is None and ctrl.phase == "tracking":
-            first = held = cmd
+            first = cmd
+            held.append((cmd, now + late - 1))
+        elif held:
+            held.append((cmd, held[-1][1]))                   # behind the late one (a stalled process)
         else:
             sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
     return errors, ctrl
 
 
-def test_the_command_that_starts_tracking_is_put_off_a_tick_in_real_time(arm):
+@pytest.mark.parametrize("late", [1, 3])
+def test_the_command_that_starts_tracking_is_put_off_in_real_time(arm, late):
     """The tracking reference leaves its start point at full speed, and the commands before it regulate at rest.
     With latency, the controller steps on the arm predicted from its own commands, and a first tracking command
     that came a tick late left the tip a tick of the reference behind for a state: 17.8 mm on the ellipse at
-    10 ms (one-process real-time runs, their tip.csv), ~0.9 mm of a run's rms by itself. With ``start_margin``
-    (the controller node's START_MARGIN in real time) that step's command acts a tick later: the tick between
-    runs on the regulation's point, where the reference still is."""
-    late, _ = _first_tracking_command_late(arm, start_margin=0)
-    assert max(late) > 10e-3, late                        # the glitch this guards against (17.8 mm)
-    errors, ctrl = _first_tracking_command_late(arm, start_margin=1)
+    10 ms (one-process real-time runs, their tip.csv and bag), ~0.9 mm of a run's rms by itself. With
+    ``start_margin`` M (the controller node's ``tracking_start_margin``, 3, in real time) that step's command acts
+    M ticks later: the ticks between run on the regulation's points, where the reference still is, and a first
+    command up to M ticks late costs nothing."""
+    missed, _ = _first_tracking_command_late(arm, start_margin=0, late=late)
+    assert max(missed) > 10e-3, missed                    # the miss this guards against (17.8 mm)
+    errors, ctrl = _first_tracking_command_late(arm, start_margin=3, late=late)
     assert max(errors) <= 50e-6, errors
     assert ctrl.phase == "tracking"
+
+
+def test_an_early_command_at_the_start_of_tracking_is_followed_from_rest(arm):
+    """The actuators meet a command that comes a tick before it acts along its first point's feed-forward
+    (``PositionActuators``, servo): for the first tracking step that is the tracking motion run back a tick
+    from a tip at rest, 18.2 mm off on the ellipse at 10 ms where the command itself was put off (a first
+    version of ``start_margin`` that stamped it later: one-process real-time runs). The waiting points hold
+    the start with no feed-forward, so an early command is followed from rest. (Commands early all along miss
+    by up to 3 mm further on, with or without the wait: the early following itself, not the start.)"""
+    missed, _ = _first_tracking_command_late(arm, start_margin=0, early=True, steps=10)
+    assert missed[0] > 10e-3, missed                      # 17.6 mm: the motion run back from rest
+    errors, _ = _first_tracking_command_late(arm, start_margin=3, early=True, steps=10)
+    assert max(errors) <= 100e-6, errors
 
 
 @pytest.mark.parametrize("forward", [False, True])

@@ -544,12 +544,16 @@ class LatencyCompensator:
     :param horizon: H, set-points per command (>= 1).
     :param actuators: "setpoints" | "rates", how the actuators follow a command (:class:`StatePredictor`).
     :param legs_after: the actuators' model for the predictor (:class:`StatePredictor`), or None.
-    :param start_margin: ticks by which the step that starts the tracking phase puts its command off (real time;
-        0: none, lock-step). The reference leaves its start point at full speed, and the commands before it
+    :param start_margin: M, ticks the tracking reference waits at its start point once the tip is there (real
+        time; 0: none, lock-step). The reference leaves its start point at full speed, and the commands before it
         regulate there, their later points at rest: a first tracking command that came after its tick left the
-        arm a tick of the reference behind for a state (17.8 mm on the ellipse at 10 ms; one such state is
-        ~0.9 mm of a run's rms). Put off by a tick, that tick runs on the regulation's point, where the
-        reference still is, and the first moving command has a tick more to arrive.
+        arm a tick of the reference behind for a state (17.8 mm on the ellipse at 10 ms; one such state is ~0.9 mm
+        of a run's rms). With M, the step that finds the tip at the start point at t_a starts the reference at
+        t_b = t_a + M dt, and its command holds the start for M points and then carries the first tracking step,
+        computed at t_b on the arm predicted there; so does every step for a tick before t_b, from its newer
+        state. A command up to M ticks late then costs nothing, and one that comes early is followed back
+        from a point at rest (the actuators meet an early point along its feed-forward, which for the first
+        moving point is not the motion before it).
     """
 
     def __init__(self, controller, latency=0, horizon=1, actuators="setpoints", legs_after=None, start_margin=0):
@@ -569,6 +573,7 @@ class LatencyCompensator:
         """Forget the commands in flight (the controller's own progress is reset by controller.reset())."""
         self.predictor.reset()
         self._twists_at = {}     # tick a -> (N, 6) twists of the newest step for it (the later points' trend)
+        self._start_tick = None  # the tick the tracking reference starts at, while steps are for ticks before it
 
     @property
     def delay(self):
@@ -592,14 +597,23 @@ class LatencyCompensator:
                 or not np.all(np.isfinite(G_T_tip)):
             out = self.controller.step(t_a, G_T_tip, local_T, locked=locked)   # stops with its reason
             pred = Prediction(local_T, np.asarray(G_T_tip, dtype=float), self.predictor.tick_of(t_a), 0)
-        elif self.start_margin and self.controller.phase == "regulating":
-            t_b = t_a + self.start_margin * dt
-            pred, later = self.predictor.predict(t, local_T, G_T_tip, t_a, then=t_b)
-            if self.controller.starts_tracking(pred.G_T_tip[:3, 3]):
-                t_a, pred = t_b, later       # the first tracking command acts a margin later (start_margin)
-            out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)
         else:
-            pred = self.predictor.predict(t, local_T, G_T_tip, t_a)
+            a, start = self.predictor.tick_of(t_a), self._start_tick
+            if start is not None and a >= start:
+                start = self._start_tick = None
+            if start is None and self.start_margin and self.controller.phase == "regulating":
+                pred, later = self.predictor.predict(t, local_T, G_T_tip, t_a, then=t_a + self.start_margin * dt)
+                ctrl = self.controller
+                if ctrl.starts_tracking(pred.G_T_tip[:3, 3]) and ctrl.starts_tracking(later.G_T_tip[:3, 3]):
+                    start = a + self.start_margin       # the reference waits there (start_margin)
+            elif start is not None:                      # a step for a tick of the wait: the start from newer news
+                pred, later = self.predictor.predict(t, local_T, G_T_tip, t_a, then=start * dt)
+            else:
+                pred = self.predictor.predict(t, local_T, G_T_tip, t_a)
+            if start is not None:
+                self._start_tick = start
+                out = self.controller.step(start * dt, later.G_T_tip, later.local_T, locked=locked)
+                return self._plan(out, t_a, later, wait=start - a)
             out = self.controller.step(t_a, pred.G_T_tip, pred.local_T, locked=locked)
         return self._plan(out, t_a, pred)
 
@@ -617,27 +631,35 @@ class LatencyCompensator:
         # point 1 is for t_a + dt, later point h for t_a + (h + 1) dt: it moves while that is within the reference
         return int(min(count, max(0, math.floor(left / self.dt - 1.0 + 1e-6))))
 
-    def _plan(self, out, t_a, pred):
+    def _plan(self, out, t_a, pred, wait=0):
+        """The command of the step ``out``: H points for t_a + dt ... t_a + H dt. With ``wait`` w > 0 (the start of
+        tracking, ``start_margin``), ``out`` is the step at t_b = t_a + w dt on the arm ``pred`` predicted there:
+        the first w points hold that pose (at most H - 1 of them), the others are the step's."""
         dt, H, arm = self.dt, self.horizon, self.controller.arm
         a = self.predictor.tick_of(t_a)
         stamps = (a + np.arange(1, H + 1)) * dt
         if out.leg_setpoints is None:
             nan = np.full((H, arm.N, 6), np.nan)
             return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
-        kept = {tick: xi for tick, xi in self._twists_at.items() if a - TREND_GAP <= tick < a}
+        w = min(int(wait), H - 1)
+        b = a + w                         # the tick the step's own motion acts from
+        kept = {tick: xi for tick, xi in self._twists_at.items() if b - TREND_GAP <= tick < b}
         trend = None
         if kept and out.twists is not None:
-            b = max(kept)                 # the trend per tick from the newest earlier tick with a step
+            c = max(kept)                 # the trend per tick from the newest earlier tick with a step
             xi = np.asarray(out.twists, dtype=float)
-            trend = smooth_trend(xi, kept[b] if a - b == 1 else xi - (xi - kept[b]) / (a - b))
+            trend = smooth_trend(xi, kept[c] if b - c == 1 else xi - (xi - kept[c]) / (b - c))
         self._twists_at = kept
         if out.twists is not None:
-            self._twists_at[a] = np.array(out.twists, dtype=float)
-        later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, H - 1, dt,
-                                         self.controller.config.limits, self._moving_after(t_a, H - 1))
-        poses = [out.local_T_next] + list(later)
-        setpoints = [out.leg_setpoints] + list(later_legs)
-        rates = [out.leg_rates] + [(setpoints[h] - setpoints[h - 1]) / dt for h in range(1, H)]
+            self._twists_at[b] = np.array(out.twists, dtype=float)
+        count = H - w - 1
+        later, later_legs = later_points(arm, out.local_T_next, out.leg_setpoints, out.twists, trend, count, dt,
+                                         self.controller.config.limits, self._moving_after(b * dt, count))
+        still = arm.leg_lengths(pred.local_T) if w else None
+        poses = [pred.local_T] * w + [out.local_T_next] + list(later)
+        setpoints = [still] * w + [out.leg_setpoints] + list(later_legs)
+        rates = [np.zeros_like(out.leg_rates)] * w + [out.leg_rates] + [
+            (setpoints[h] - setpoints[h - 1]) / dt for h in range(w + 1, H)]
         froms = [pred.local_T] + poses[:-1]
         for h in range(H):
             self.predictor.remember(a + h + 1, froms[h], poses[h], setpoints[h], rates[h])

@@ -155,9 +155,6 @@ __all__ = ["ControllerNode", "CONTROLLER_NODE_SPECS", "DT_CHECK_STATES", "main"]
 DT_CHECK_STATES = 20
 #: Wall seconds between two looks at the publishers of the controller's command topics (graph queries).
 COMMAND_TOPICS_CHECK = 1.0
-#: Real time with latency compensation: ticks by which the step that starts tracking puts its command off, so
-#: that a first tracking command a tick late costs nothing (LatencyCompensator ``start_margin``).
-START_MARGIN = 1
 
 #: Parameters of the controller node besides ``arm.*``, ``controller.*`` and ``limits.*`` (octo_ros.spec.settings).
 CONTROLLER_NODE_SPECS = [
@@ -184,6 +181,11 @@ CONTROLLER_NODE_SPECS = [
               "tick apart): the first for the tick the command acts over, the others the step's twists continued "
               "along their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
               "commands.", min=1, max=20),
+    ParamSpec("tracking_start_margin", 3, "Real time with latency_compensation: ticks by which the step that "
+              "starts the tracking phase puts its command off (the reference waits at its start point that long): "
+              "the tracking reference leaves at full speed, the commands before it are at rest, and a first "
+              "tracking command later than its tick left the arm a tick of the reference behind (0: act at once; "
+              "lock-step never waits).", min=0, max=50),
     ParamSpec("latency_compensation", True, "Step the controller on the arm predicted at the tick its command will "
               "act (the measured latency and the commands in flight: a Smith predictor, "
               "octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step "
@@ -447,7 +449,7 @@ class ControllerNode(Node):
             self._delay = 0
             self.compensator.start_margin = 0
             return ns
-        self.compensator.start_margin = START_MARGIN
+        self.compensator.start_margin = int(self.values["tracking_start_margin"])
         now = self.bypass.newest_tip_ns
         if self._clock_seen is not None and self._clock_seen[0] > 0:
             # not from t = 0: the simulator waits there for the first commands before its clock runs (its
@@ -518,6 +520,7 @@ class ControllerNode(Node):
     def _restart(self, why):
         self.get_logger().info(f"{why}; the controller starts over")
         self.controller.reset()
+        self.compensator.reset()
         self._answered_ns = -1
         self._answer = None
         self._dwell_sent = 0
@@ -733,10 +736,6 @@ class ControllerNode(Node):
         if self._resume_from is not None:
             self._resume(t_a, G_T_tip)
         cmd = self.compensator.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None, t_act=t_a)
-        put_off = int(round((cmd.t_act - t_a) / self.dt))
-        if put_off:                          # the step that starts tracking, put off (START_MARGIN)
-            act_ns, t_a = act_ns + put_off * self.dt_ns, cmd.t_act
-            self._delay += put_off
         out = cmd.output
         self.last_output = out
         self._watch_limits(t_a, out)
