@@ -97,6 +97,36 @@ def test_early_setpoint_is_approached_along_the_feed_forward(arm):
     assert np.allclose(legs, L, atol=1e-12, rtol=0)
 
 
+def test_a_command_that_acts_later_waits_while_the_one_before_runs(arm):
+    """A command whose first point is for a later step than this one (it acts from its stamp, t*_1 - dt) waits:
+    the step follows the command before it while that one has a point for it, as ros2_control's joint trajectory
+    controller runs a trajectory stamped in the future from its stamp on. Before, the new command's first point
+    was met early along its feed-forward, leg by leg, which mixes two poses where legs slow down or turn: the
+    loop with every command a tick early missed by up to 3 mm at the tip, and by 17.6 mm at the start of
+    tracking, where the feed-forward is the motion and the arm is at rest (test_latency.py)."""
+    act = PositionActuators(arm.N, DT)
+    Q = arm.home_legs()
+    old = np.stack([Q + 0.001 * (h + 1) for h in range(4)])
+    act.command(DT * np.arange(1, 5), old, np.full((4,) + Q.shape, 0.1))
+    legs, _ = act.advance(0.0, Q)                                   # the old command's first point
+    new = np.stack([Q - 0.001 * (h + 1) for h in range(3)])         # acts from 3 dt: points for 4, 5, 6 dt
+    act.command(DT * np.arange(4, 7), new, np.full((3,) + Q.shape, -0.1))
+    for k in (1, 2):
+        legs, rep = act.advance(k * DT, legs)
+        assert np.allclose(legs, old[k], atol=1e-12, rtol=0)       # the old command runs until the new acts
+        assert not rep.stale.any()
+    for k in range(3):
+        legs, _ = act.advance((3 + k) * DT, legs)
+        assert np.allclose(legs, new[k], atol=1e-12, rtol=0)
+    # with nothing of the command before it left for the step, an early point is met along its feed-forward
+    act = PositionActuators(arm.N, DT)
+    act.command(DT, old[0], np.full(Q.shape, 0.1))
+    legs, _ = act.advance(0.0, Q)
+    act.command(4 * DT, Q + 0.004, np.full(Q.shape, 0.1))
+    legs, _ = act.advance(DT, legs)
+    assert np.allclose(legs, Q + 0.002, atol=1e-12, rtol=0)        # L* - v (t* - t - dt) = 4 mm - 2 mm
+
+
 def test_v_max_bounds_every_leg_and_keeps_the_segment_on_its_chord(arm):
     limits = LegLimits(v_max=0.05)
     act = PositionActuators(arm.N, DT, limits)

@@ -379,17 +379,14 @@ def test_the_command_that_starts_tracking_is_put_off_in_real_time(arm, late):
     assert ctrl.phase == "tracking"
 
 
-def test_an_early_command_at_the_start_of_tracking_is_followed_from_rest(arm):
-    """The actuators meet a command that comes a tick before it acts along its first point's feed-forward
-    (``PositionActuators``, servo): for the first tracking step that is the tracking motion run back a tick
-    from a tip at rest, 18.2 mm off on the ellipse at 10 ms where the command itself was put off (a first
-    version of ``start_margin`` that stamped it later: one-process real-time runs). The waiting points hold
-    the start with no feed-forward, so an early command is followed from rest. (Commands early all along miss
-    by up to 3 mm further on, with or without the wait: the early following itself, not the start.)"""
-    missed, _ = _first_tracking_command_late(arm, start_margin=0, early=True, steps=10)
-    assert missed[0] > 10e-3, missed                      # 17.6 mm: the motion run back from rest
-    errors, _ = _first_tracking_command_late(arm, start_margin=3, early=True, steps=10)
-    assert max(errors) <= 100e-6, errors
+def test_commands_that_come_a_tick_before_they_act_are_followed_as_on_time(arm):
+    """Every command a tick early (the latency estimate a tick too high): each waits while the one before it runs
+    (PositionActuators, test_actuator.py), and the loop tracks as with commands on time, start of tracking
+    included. Met early along their feed-forward instead, they missed by 17.6 mm at the start of tracking (the
+    motion run back from a tip at rest) and by up to 2.96 mm further on."""
+    for margin in (0, 3):
+        errors, _ = _first_tracking_command_late(arm, start_margin=margin, early=True, steps=60)
+        assert max(errors) <= 20e-6, (margin, max(errors))
 
 
 @pytest.mark.parametrize("forward", [False, True])

@@ -10,9 +10,12 @@ Semantics over one step [t, t + dt) (decided here; :func:`octo_ros.sim.run` and 
 this model, the simulator node is meant to):
 
 - **Point of the step.** The newest command of a segment replaces the older one (one stamped before the
-  one held is ignored; the same command twice changes nothing). Of its points, the step follows the first
-  whose stamp is after t (on time: t* = t + dt; early: t* > t + dt); if every stamp is at or before t (a
-  late command) it follows the last point.
+  one held is ignored; the same command twice changes nothing) from the step it acts over on, t*_1 - dt: a
+  command that comes before then waits while the one before it has a point for the step (a queued trajectory,
+  as ros2_control's joint trajectory controller runs one stamped in the future from its stamp). Of the
+  command's points, the step follows the first whose stamp is after t (on time: t* = t + dt; early: t* > t + dt,
+  with nothing of the command before it left); if every stamp is at or before t (a late command) it follows
+  the last point.
 - **Toward the set-point, never past it** (``mode="servo"``, the default). The leg's target at t + dt is
   L* for a point on time or late, and L* - v (t* - t - dt) for an early one (where the feed-forward puts
   the leg on its way to L*), kept between the leg's length Q and L*. On time with the leg where the command
@@ -109,6 +112,8 @@ class PositionActuators:
         self.setpoints = np.full((1, self.N, 6), np.nan)   # (H, N, 6) L*, m
         self.rates = np.zeros((1, self.N, 6))              # (H, N, 6) v, m/s
         self.commanded = np.zeros(self.N, dtype=bool)      # (N,) segments with a command
+        # the command each segment held before its newest (same shapes): it runs until the newest acts
+        self.prev_stamps, self.prev_setpoints, self.prev_rates = self.stamps, self.setpoints, self.rates
 
     def command(self, stamps, setpoints, rates, segments=None):
         """Take a command: H points (t*_h, L*_h, v_h) for the given segments.
@@ -145,24 +150,36 @@ class PositionActuators:
         elif H > Hs:
             self.stamps, self.setpoints, self.rates = (np.concatenate([a, np.repeat(a[-1:], H - Hs, axis=0)])
                                                        for a in (self.stamps, self.setpoints, self.rates))
+        # the held command becomes the previous one where the new one acts later (a repeat leaves it be)
+        newer = mask & (stamps[0] > self.stamps[0])
+        self.prev_stamps, self.prev_setpoints, self.prev_rates = (
+            np.where(newer[:, None] if a.ndim == 3 else newer, a, b) for a, b in (
+                (self.stamps, self._prev(self.prev_stamps)), (self.setpoints, self._prev(self.prev_setpoints)),
+                (self.rates, self._prev(self.prev_rates))))
         self.stamps[:, mask] = stamps[:, None]
         self.setpoints[:, mask] = L[:, mask]
         self.rates[:, mask] = v[:, mask]
         self.commanded |= mask
         return mask
 
-    def _latest_within_reach(self, legs, goal, slow, h, reach):
-        """For the segments in ``slow`` ((N,) bool) whose point ``h`` ((N,) int) is out of one tick's ``reach``
-        (m): the latest earlier point of their command within it (its set-point as the goal), if any.
+    def _prev(self, a):
+        """The previous commands' array ``a`` padded (its last point repeated) to the held commands' H."""
+        H, Hp = self.stamps.shape[0], a.shape[0]
+        return a if Hp == H else np.concatenate([a, np.repeat(a[-1:], H - Hp, axis=0)])
+
+    def _latest_within_reach(self, setpoints, legs, goal, slow, h, reach):
+        """For the segments in ``slow`` ((N,) bool) whose point ``h`` ((N,) int) of the command ``setpoints``
+        ((H, N, 6), m) is out of one tick's ``reach`` (m): the latest earlier point of that command within it (its
+        set-point as the goal), if any.
 
         :return: (goal (N, 6), (N,) bool the segments still out of reach).
         """
-        H = self.setpoints.shape[0]
-        within = np.max(np.abs(self.setpoints - legs), axis=2) <= reach * (1.0 + 1e-12)    # (H, N)
-        within &= (np.arange(H)[:, None] < h) & slow                                     # earlier points only
+        H = setpoints.shape[0]
+        within = np.max(np.abs(setpoints - legs), axis=2) <= reach * (1.0 + 1e-12)    # (H, N)
+        within &= (np.arange(H)[:, None] < h) & slow                                # earlier points only
         found = within.any(axis=0)
         latest = H - 1 - np.argmax(within[::-1], axis=0)
-        goal = np.where(found[:, None], self.setpoints[latest, np.arange(self.N)], goal)
+        goal = np.where(found[:, None], setpoints[latest, np.arange(self.N)], goal)
         return goal, slow & ~found
 
     def advance(self, t, legs, hold=None):
@@ -175,13 +192,23 @@ class PositionActuators:
         N, dt = self.N, self.dt
         legs = np.asarray(legs, dtype=float)
         eps = 1e-9 * dt
+        stamps, setpoints, rates = self.stamps, self.setpoints, self.rates
+        # a newest command that acts after this step (its first point is early) waits while the one before it
+        # still has a point for the step: a queued trajectory, as ros2_control's joint trajectory controller
+        # runs one stamped in the future from its stamp on
+        waits = self.commanded & (stamps[0] > t + dt + eps) & np.any(self.prev_stamps > t + eps, axis=0) \
+            & (self.prev_stamps[0] > -np.inf)
+        if waits.any():
+            stamps = np.where(waits, self._prev(self.prev_stamps), stamps)
+            setpoints = np.where(waits[:, None], self._prev(self.prev_setpoints), setpoints)
+            rates = np.where(waits[:, None], self._prev(self.prev_rates), rates)
         # the point of the step: first with t* > t, else the last
-        after = self.stamps > t + eps                                   # (H, N)
-        h = np.where(after.any(axis=0), after.argmax(axis=0), self.stamps.shape[0] - 1)
+        after = stamps > t + eps                                        # (H, N)
+        h = np.where(after.any(axis=0), after.argmax(axis=0), stamps.shape[0] - 1)
         cols = np.arange(N)
-        t_star = self.stamps[h, cols]
-        L = self.setpoints[h, cols]
-        v = self.rates[h, cols]
+        t_star = stamps[h, cols]
+        L = setpoints[h, cols]
+        v = rates[h, cols]
         age = np.where(self.commanded, t + dt - t_star, np.inf)
         held = ~self.commanded.copy()
         if hold is not None:
@@ -213,7 +240,7 @@ class PositionActuators:
                 # a late command asks a segment for more than a tick of motion: it takes the latest earlier point
                 # of the command within v_max instead (a set-point, so a pose: the arm runs the command late and
                 # stays reachable, where the chord to the later point leaves the reachable set near the fold)
-                goal, still = self._latest_within_reach(legs, goal, late, h, reach)
+                goal, still = self._latest_within_reach(setpoints, legs, goal, late, h, reach)
                 slow &= ~late | still
                 step = goal - legs
                 peak = np.max(np.abs(step), axis=1)
