@@ -419,3 +419,31 @@ def test_a_prediction_and_a_later_one_from_one_measurement(arm, forward):
         np.testing.assert_array_equal(one.G_T_tip, two.G_T_tip)
     with pytest.raises(ValueError, match="t_a <= then"):
         pred.predict(t_k, sim.local_T, sim.G_T[-1], t_k + dt, then=t_k)
+
+
+def test_a_wait_longer_than_the_command_holds_and_the_motion_comes_with_its_end(arm):
+    """start_margin at least H: the steps more than H - 1 ticks before the reference starts hold for all their
+    points (a command never carries motion for a tick the reference has not reached), the later ones carry it."""
+    dt, H, margin = 0.01, 4, 6
+    cfg = ControllerConfig(mode="tracking", dt=dt)
+    ctrl = ArmController(arm, get_trajectory("ellipse"), cfg)
+    comp = LatencyCompensator(ctrl, latency=1, horizon=H, start_margin=margin)
+    sim = ArmSimulator(arm, dt, limits=cfg.limits)
+    waits, errors = [], []
+    while len(errors) < 20:
+        cmd = comp.step(sim.t, sim.G_T[-1], sim.local_T)
+        if ctrl.phase == "tracking":
+            a = int(round(cmd.t_act / dt))
+            start = int(round(ctrl.t_track0 / dt))
+            if a < start:
+                moved = np.abs(cmd.setpoints - cmd.setpoints[0]).max(axis=(1, 2))
+                waits.append((start - a, moved))
+            else:
+                errors.append(float(np.linalg.norm(cmd.output.tip_error)))
+        sim.command(cmd.stamps, cmd.setpoints, cmd.rates)
+        sim.step_command()
+    assert [w for w, _ in waits] == list(range(margin, 0, -1))
+    for w, moved in waits:
+        assert np.all(moved[:min(w, H)] == 0.0), (w, moved)           # the points of the wait hold
+        assert w >= H or moved[w] > 1e-4, (w, moved)                  # then the motion
+    assert max(errors) <= 50e-6, errors

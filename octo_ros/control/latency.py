@@ -551,9 +551,8 @@ class LatencyCompensator:
         of a run's rms). With M, the step that finds the tip at the start point at t_a starts the reference at
         t_b = t_a + M dt, and its command holds the start for M points and then carries the first tracking step,
         computed at t_b on the arm predicted there; so does every step for a tick before t_b, from its newer
-        state. A command up to M ticks late then costs nothing, and one that comes early is followed back
-        from a point at rest (the actuators meet an early point along its feed-forward, which for the first
-        moving point is not the motion before it).
+        state (a step more than H - 1 ticks before t_b holds for all its points). A command up to M ticks late then
+        costs nothing.
     """
 
     def __init__(self, controller, latency=0, horizon=1, actuators="setpoints", legs_after=None, start_margin=0):
@@ -634,14 +633,20 @@ class LatencyCompensator:
     def _plan(self, out, t_a, pred, wait=0):
         """The command of the step ``out``: H points for t_a + dt ... t_a + H dt. With ``wait`` w > 0 (the start of
         tracking, ``start_margin``), ``out`` is the step at t_b = t_a + w dt on the arm ``pred`` predicted there:
-        the first w points hold that pose (at most H - 1 of them), the others are the step's."""
+        the first w points hold that pose, the others are the step's (none of them when w >= H)."""
         dt, H, arm = self.dt, self.horizon, self.controller.arm
         a = self.predictor.tick_of(t_a)
         stamps = (a + np.arange(1, H + 1)) * dt
         if out.leg_setpoints is None:
             nan = np.full((H, arm.N, 6), np.nan)
             return Command(out, t_a, stamps, nan, np.zeros_like(nan), np.full((H, arm.N, 4, 4), np.nan), pred)
-        w = min(int(wait), H - 1)
+        w = int(wait)
+        if w >= H:                        # the wait outlasts the command: it holds
+            still = np.repeat(arm.leg_lengths(pred.local_T)[None], H, axis=0)
+            poses = np.repeat(pred.local_T[None], H, axis=0)
+            for h in range(H):
+                self.predictor.remember(a + h + 1, pred.local_T, pred.local_T, still[h], np.zeros_like(still[h]))
+            return Command(out, t_a, stamps, still, np.zeros_like(still), poses, pred)
         b = a + w                         # the tick the step's own motion acts from
         kept = {tick: xi for tick, xi in self._twists_at.items() if b - TREND_GAP <= tick < b}
         trend = None
