@@ -1,12 +1,14 @@
 """The ROS-free model of the real-time loop (octo_ros.sim.delayed): dt = 10 ms, the ellipse, tracking,
 N = 20, the paper preset, the command computed from state k acting over [t_{k+d}, t_{k+d+1})."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from octo_ros.control import ArmController, ControllerConfig
 from octo_ros.kinematics import ArmModel
 from octo_ros.sim import run
-from octo_ros.sim.delayed import DropAfterSwitch, run_delayed
+from octo_ros.sim.delayed import DropAfterSwitch, LostBursts, run_delayed
 from octo_ros.trajectories import get_trajectory
 
 DT = 0.01
@@ -107,3 +109,15 @@ def test_commands_lost_after_each_waypoint_switch_cost_switching_little(arm):
     assert s["rmse_curve_m"] <= 1.2 * lock["rmse_curve_m"], (s["rmse_curve_m"], lock["rmse_curve_m"])
     assert s["max_error_m"] <= 2.0 * lock["max_error_m"], (s["max_error_m"], lock["max_error_m"])
     _finite(res)
+
+
+def test_lost_bursts_lose_commands_in_a_row_after_regulation():
+    """LostBursts (scripts/rt_model.py --burst): none lost while regulating, then ``count`` in a row at the end of
+    every ``every`` steps."""
+    drop = LostBursts(2, every=5)
+    statuses = ["regulating"] * 3 + ["tracking"] * 10
+    lost = [drop(SimpleNamespace(status=s)) for s in statuses]
+    assert lost == [False] * 3 + [False, False, False, True, True] * 2
+    assert not any(LostBursts(0)(SimpleNamespace(status="tracking")) for _ in range(40))
+    with pytest.raises(ValueError, match="count <= every"):
+        LostBursts(6, every=5)

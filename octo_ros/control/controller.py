@@ -263,7 +263,7 @@ class ArmController:
         # tracking
         if self.phase == "regulating":
             p0 = self.trajectory.position(0.0)
-            if np.linalg.norm(p_tip - p0) < cfg.start_tolerance:
+            if self._at_start(p_tip):
                 self.phase = "tracking"
                 self.t_track0 = t
             else:
@@ -291,8 +291,10 @@ class ArmController:
     def starts_tracking(self, p_tip):
         """Whether a step with the tip at ``p_tip`` (3,), m, would start the tracking phase: tracking mode, still
         regulating to p_d(0), and the tip within ``start_tolerance`` of it (the test of :meth:`_reference`)."""
-        if self.config.mode != "tracking" or self.phase != "regulating":
-            return False
+        return self.config.mode == "tracking" and self.phase == "regulating" and self._at_start(p_tip)
+
+    def _at_start(self, p_tip):
+        """Whether the tip (3,), m, is within ``start_tolerance`` of the tracking reference's start point p_d(0)."""
         return bool(np.linalg.norm(np.asarray(p_tip, dtype=float) - self.trajectory.position(0.0))
                     < self.config.start_tolerance)
 

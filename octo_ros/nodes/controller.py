@@ -181,11 +181,11 @@ CONTROLLER_NODE_SPECS = [
               "tick apart): the first for the tick the command acts over, the others the step's twists continued "
               "along their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
               "commands.", min=1, max=20),
-    ParamSpec("tracking_start_margin", 3, "Real time with latency_compensation: ticks by which the step that "
-              "starts the tracking phase puts its command off (the reference waits at its start point that long): "
-              "the tracking reference leaves at full speed, the commands before it are at rest, and a first "
-              "tracking command later than its tick left the arm a tick of the reference behind (0: act at once; "
-              "lock-step never waits).", min=0, max=50),
+    ParamSpec("tracking_start_margin", 3, "Real time with latency_compensation: ticks the tracking reference "
+              "waits at its start point once the tip is there. The commands of the wait hold the start and then "
+              "carry the first tracking step, so that a first tracking command up to this many ticks late costs "
+              "nothing (the reference leaves at full speed, the commands before it are at rest: one that late "
+              "left the arm a tick of the reference behind). 0: no wait; lock-step never waits.", min=0, max=50),
     ParamSpec("latency_compensation", True, "Step the controller on the arm predicted at the tick its command will "
               "act (the measured latency and the commands in flight: a Smith predictor, "
               "octo_ros.control.latency); false: every command is computed for the state it answers. Lock-step "
