@@ -23,7 +23,13 @@ from octo_ros.kinematics.quaternion import (  # noqa: E402
 )
 from octo_ros.ros import diagnostics as diag  # noqa: E402
 from octo_ros.ros import wire  # noqa: E402
-from octo_ros.ros.guard import GAP_ROW, chain_rows_problem, leg_values, trajectory_values  # noqa: E402
+from octo_ros.ros.guard import (  # noqa: E402
+    GAP_ROW,
+    MAX_COMMAND_POINTS,
+    chain_rows_problem,
+    leg_values,
+    trajectory_values,
+)
 from octo_ros.ros.wire import (  # noqa: E402
     JointStateLayout,
     JointTrajectoryLayout,
@@ -343,7 +349,7 @@ def test_trajectory_values_word_their_reasons():
          "joint names [seg03_leg1, seg03_leg2, seg03_leg3, seg03_leg4, seg03_leg5, seg03_leg6], "
          "expected seg02_leg1..seg02_leg6"),
         (_traj(np.empty((0, 6))), "no points"),
-        (_traj(np.zeros((11, 6))), "11 points, more than 10"),
+        (_traj(np.zeros((21, 6))), "21 points, more than 20"),
         (serialize_message(_trajectory_msg(0, NAMES, bad_pos, None, [1, 2, 3])),
          "point 2: 5 positions, expected 6 (seg02_leg1..seg02_leg6)"),
         (_traj(nan_pos), "point 0: positions hold NaN or inf"),
@@ -358,7 +364,9 @@ def test_trajectory_values_word_their_reasons():
         got = trajectory_values(data, BLOB, NAMES)
         assert got[:4] == (None, None, None, None) and got[4] == reason
         assert "\n" not in reason
-    assert trajectory_values(_traj(np.zeros((11, 6))), BLOB, NAMES, max_points=11)[4] is None
+    assert trajectory_values(_traj(np.zeros((21, 6))), BLOB, NAMES, max_points=21)[4] is None
+    # the longest command the controller sends (command_horizon at its upper end) is taken
+    assert trajectory_values(_traj(np.zeros((MAX_COMMAND_POINTS, 6))), BLOB, NAMES)[4] is None
     # the JointState check words wrong names the same way
     js = encode_joint_state(0, joint_names_blob(NAMES[:5]), np.zeros(5))
     assert leg_values(js, BLOB, NAMES, "position")[2] == trajectory_values(_traj(good, names=NAMES[:5]), BLOB, NAMES)[4]

@@ -103,6 +103,7 @@ from octo_ros.ros.conversions import leg_joint_names
 from octo_ros.ros.executor import default_use_sim_time, node_main
 from octo_ros.ros.guard import (
     GAP_ROW,
+    MAX_COMMAND_POINTS,
     NEW,
     RESTART,
     SAME,
@@ -180,7 +181,7 @@ CONTROLLER_NODE_SPECS = [
     ParamSpec("command_horizon", 10, "Set-points per leg command (trajectory_msgs/JointTrajectory points, one "
               "tick apart): the first for the tick the command acts over, the others the step's twists continued "
               "along their trend, so that the arm runs on through up to this many ticks minus one of late or lost "
-              "commands.", min=1, max=20),
+              "commands.", min=1, max=MAX_COMMAND_POINTS),
     ParamSpec("tracking_start_margin", 3, "Real time with latency_compensation: ticks the tracking reference "
               "waits at its start point once the tip is there. The commands of the wait hold the start and then "
               "carry the first tracking step, so that a first tracking command up to this many ticks late costs "

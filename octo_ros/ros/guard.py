@@ -43,6 +43,8 @@ NEW, SAME, RESTART = "new", "same", "restart"
 
 #: The pose a segment relays for a neighbour it cannot hear: every field NaN ("unknown"), never a pose.
 GAP_ROW = np.full(7, np.nan)
+#: most points a leg command may carry (the upper end of the controller's command_horizon)
+MAX_COMMAND_POINTS = 20
 
 
 class StampGate:
@@ -222,7 +224,7 @@ def _names_reason(other, names) -> str:
     return f"{what} [{shown}], expected {names[0]}..{names[-1]}"
 
 
-def trajectory_values(data: bytes, blob: bytes, names, max_points: int = 10):
+def trajectory_values(data: bytes, blob: bytes, names, max_points: int = MAX_COMMAND_POINTS):
     """The leg command of one segment's serialized JointTrajectory, checked.
 
     Point h holds the six leg set-points (m) for the absolute time stamp + time_from_start and, optionally,
