@@ -37,6 +37,7 @@ ROWS = [
     ("set-points, controller predicts (H = 3)", dict(semantics="setpoints", predict=True, horizon=3)),
     ("set-points, controller predicts (H = 5)", dict(semantics="setpoints", predict=True, horizon=5)),
     ("set-points, controller predicts (H = 10)", dict(semantics="setpoints", predict=True, horizon=10)),
+    ("set-points, controller predicts (H = 20)", dict(semantics="setpoints", predict=True, horizon=20)),
     ("set-points, feed-forward actuators, predicts (H = 1)",
      dict(semantics="setpoints", predict=True, horizon=1, actuator_mode="feedforward")),
 ]
