@@ -7,6 +7,7 @@ import pytest
 
 from octo_ros.control import ArmController, ControllerConfig
 from octo_ros.control.latency import (
+    ActTicks,
     LatencyCompensator,
     LatencyEstimator,
     StatePredictor,
@@ -447,3 +448,17 @@ def test_a_wait_longer_than_the_command_holds_and_the_motion_comes_with_its_end(
         assert np.all(moved[:min(w, H)] == 0.0), (w, moved)           # the points of the wait hold
         assert w >= H or moved[w] > 1e-4, (w, moved)                  # then the motion
     assert max(errors) <= 50e-6, errors
+
+
+def test_act_ticks_round_down_and_never_go_back():
+    """ActTicks: t_a = t_k + d dt with d the whole ticks to the arm's time now plus a tenth of a tick; an estimate
+    that steps back (a newer /clock) acts from the last command's tick, which the simulator takes as that command
+    again, where a command stamped before it was refused as from the past with a warning."""
+    dt = 10_000_000
+    ticks = ActTicks(dt)
+    assert ticks.act_ns(50 * dt, 50 * dt) == (50 * dt, 0)                 # lock-step-like: no latency
+    assert ticks.act_ns(51 * dt, 53 * dt + dt // 2) == (53 * dt, 2)       # 2.5 ticks on: rounded down
+    assert ticks.act_ns(52 * dt, 54 * dt - dt // 20) == (54 * dt, 2)      # within a tenth of a tick: the next one
+    assert ticks.act_ns(53 * dt, 53 * dt) == (54 * dt, 0)                 # the estimate stepped back: not before 54
+    ticks.reset()                                                          # a simulator that restarted
+    assert ticks.act_ns(0, 0) == (0, 0)

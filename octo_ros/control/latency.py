@@ -84,6 +84,35 @@ def max_stable_delay(gain_dt, d_max=1000):
 
 # --------------------------------------------------------------------------- latency estimate
 
+class ActTicks:
+    """The tick each command acts from in real time, t_a = t_k + d dt, never before the last command's.
+
+    d is the whole ticks from the state t_k to the arm's time now plus a tenth of a tick for the command's way
+    (rounded down: the state the simulator will have published when the command gets there). The arm's time now
+    is an estimate (the controller node extrapolates the simulator's /clock on the wall clock), and it can step
+    back by a tick when a newer /clock arrives; a command stamped before the last one is from the past to the
+    simulator, which refuses it with a warning (a one-process reach run at 10 ms). Such a step acts from the last
+    command's tick instead: the simulator takes it as that command again and keeps the first.
+
+    :param dt_ns: the tick, ns.
+    """
+
+    def __init__(self, dt_ns):
+        self.dt_ns = int(dt_ns)
+        self.reset()
+
+    def reset(self):
+        """Forget the last command (a restarted simulator: its clock went back)."""
+        self.last_ns = -1
+
+    def act_ns(self, ns, now_ns):
+        """(t_a ns, d ticks of the estimate) for the state stamped ``ns``, with the arm's time ``now_ns`` (ns)."""
+        d = max(0, (now_ns + self.dt_ns // 10 - ns) // self.dt_ns)
+        act = max(ns + d * self.dt_ns, self.last_ns)
+        self.last_ns = act
+        return act, int(d)
+
+
 class LatencyEstimator:
     """Command latency in whole ticks, from stamps: a running quantile over the last ``window`` samples.
 

@@ -86,7 +86,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import JointTrajectory
 
 from octo_ros.control import ArmController
-from octo_ros.control.latency import LatencyCompensator, LatencyEstimator
+from octo_ros.control.latency import ActTicks, LatencyCompensator, LatencyEstimator
 from octo_ros.control.progress import (
     ProgressWriter,
     progress_of,
@@ -246,6 +246,7 @@ class ControllerNode(Node):
         self.latency = LatencyEstimator(self.dt, window=50, quantile=0.5)   # measured ticks, for the report
         self._clock_seen = None                  # real time: (newest /clock ns, steady ns it arrived)
         self._delay = 0                          # the last step's d (ticks between its state and t_a)
+        self._act_ticks = ActTicks(self.dt_ns)   # real time: t_a of each command, never before the last one
         self.compensator = LatencyCompensator(self.controller, latency=0, horizon=int(values["command_horizon"]))
         self.max_age_ns = int(round(float(values["tip_max_age"]) * 1e9))
         qos = state_qos(int(values["qos_depth"]))
@@ -444,7 +445,8 @@ class ControllerNode(Node):
         Lock-step: ``ns`` itself (the simulator waits for the command). Real time: the simulator's time now,
         extrapolated on the wall clock from its newest /clock after t = 0 (or tip pose) and when that arrived,
         plus a tenth of a tick for the command's way to the simulator, rounded down to a tick: the state the
-        simulator will have published when the command gets there. The latency d is recorded
+        simulator will have published when the command gets there, and never before the last command's tick
+        (:class:`~octo_ros.control.latency.ActTicks`). The latency d is recorded
         (:class:`~octo_ros.control.latency.LatencyEstimator`) and reported."""
         if not (self.realtime and bool(self.values["latency_compensation"])):
             self._delay = 0
@@ -457,10 +459,10 @@ class ControllerNode(Node):
             # realtime_start_wait), so the time since that /clock is not the arm's
             stamp, wall = self._clock_seen
             now = max(now, stamp + (self._steady.now().nanoseconds - wall))
-        d = max(0, (now + self.dt_ns // 10 - ns) // self.dt_ns)
+        act, d = self._act_ticks.act_ns(ns, now)
         self.latency.add(ns * 1e-9, (ns + d * self.dt_ns) * 1e-9)
-        self._delay = int(d)
-        return ns + d * self.dt_ns
+        self._delay = int((act - ns) // self.dt_ns)
+        return act
 
     def _hold_setpoints(self, pq):
         """(H, N, 6) set-points holding every segment heard at its measured legs (zeros for the others, which
@@ -522,6 +524,7 @@ class ControllerNode(Node):
         self.get_logger().info(f"{why}; the controller starts over")
         self.controller.reset()
         self.compensator.reset()
+        self._act_ticks.reset()
         self._answered_ns = -1
         self._answer = None
         self._dwell_sent = 0
