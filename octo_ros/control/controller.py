@@ -274,9 +274,7 @@ class ArmController:
                 return p0, self._approach(-K * (p_tip - p0))
         tau = t - self.t_track0
         if 0.0 < tau <= START_WAIT * cfg.dt + 1e-12:
-            p0 = self.trajectory.position(0.0)
-            if np.linalg.norm(p_tip - p0) < cfg.start_tolerance < np.linalg.norm(self.trajectory.position(
-                    min(tau / cfg.duration, 1.0)) - p0):
+            if self._at_start(p_tip) and not self._at_start(self.trajectory.position(min(tau / cfg.duration, 1.0))):
                 # the arm has not left the start point while the reference has: the first tracking command acted
                 # late (real time: its tick ran on the regulation's last point, at rest), and the tip would be a tick
                 # of the reference behind (35.5 mm on the ellipse at 20 ms). Tracking starts now instead.
@@ -289,9 +287,10 @@ class ArmController:
         return p_d, (p_next - p_d) / cfg.dt - K * (p_tip - p_d)
 
     def starts_tracking(self, p_tip):
-        """Whether a step with the tip at ``p_tip`` (3,), m, would start the tracking phase: tracking mode, still
-        regulating to p_d(0), and the tip within ``start_tolerance`` of it (the test of :meth:`_reference`)."""
-        return self.config.mode == "tracking" and self.phase == "regulating" and self._at_start(p_tip)
+        """Whether a step with the tip at ``p_tip`` (3,), m, would start the tracking phase: still regulating to
+        p_d(0) (a phase of the tracking mode only), and the tip within ``start_tolerance`` of it (the test of
+        :meth:`_reference`)."""
+        return self.phase == "regulating" and self._at_start(p_tip)
 
     def _at_start(self, p_tip):
         """Whether the tip (3,), m, is within ``start_tolerance`` of the tracking reference's start point p_d(0)."""

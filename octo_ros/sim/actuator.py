@@ -112,8 +112,9 @@ class PositionActuators:
         self.setpoints = np.full((1, self.N, 6), np.nan)   # (H, N, 6) L*, m
         self.rates = np.zeros((1, self.N, 6))              # (H, N, 6) v, m/s
         self.commanded = np.zeros(self.N, dtype=bool)      # (N,) segments with a command
-        # the command each segment held before its newest (same shapes): it runs until the newest acts
-        self.prev_stamps, self.prev_setpoints, self.prev_rates = self.stamps, self.setpoints, self.rates
+        # the command each segment held before its newest (the same H): it runs until the newest acts
+        self.prev_stamps, self.prev_setpoints, self.prev_rates = self.stamps.copy(), self.setpoints.copy(), \
+            self.rates.copy()
 
     def command(self, stamps, setpoints, rates, segments=None):
         """Take a command: H points (t*_h, L*_h, v_h) for the given segments.
@@ -148,24 +149,19 @@ class PositionActuators:
         if H < Hs:
             stamps, L, v = (np.concatenate([a, np.repeat(a[-1:], Hs - H, axis=0)]) for a in (stamps, L, v))
         elif H > Hs:
-            self.stamps, self.setpoints, self.rates = (np.concatenate([a, np.repeat(a[-1:], H - Hs, axis=0)])
-                                                       for a in (self.stamps, self.setpoints, self.rates))
+            (self.stamps, self.setpoints, self.rates, self.prev_stamps, self.prev_setpoints, self.prev_rates) = (
+                np.concatenate([a, np.repeat(a[-1:], H - Hs, axis=0)]) for a in (
+                    self.stamps, self.setpoints, self.rates, self.prev_stamps, self.prev_setpoints, self.prev_rates))
         # the held command becomes the previous one where the new one acts later (a repeat leaves it be)
         newer = mask & (stamps[0] > self.stamps[0])
-        self.prev_stamps, self.prev_setpoints, self.prev_rates = (
-            np.where(newer[:, None] if a.ndim == 3 else newer, a, b) for a, b in (
-                (self.stamps, self._prev(self.prev_stamps)), (self.setpoints, self._prev(self.prev_setpoints)),
-                (self.rates, self._prev(self.prev_rates))))
+        self.prev_stamps[:, newer] = self.stamps[:, newer]
+        self.prev_setpoints[:, newer] = self.setpoints[:, newer]
+        self.prev_rates[:, newer] = self.rates[:, newer]
         self.stamps[:, mask] = stamps[:, None]
         self.setpoints[:, mask] = L[:, mask]
         self.rates[:, mask] = v[:, mask]
         self.commanded |= mask
         return mask
-
-    def _prev(self, a):
-        """The previous commands' array ``a`` padded (its last point repeated) to the held commands' H."""
-        H, Hp = self.stamps.shape[0], a.shape[0]
-        return a if Hp == H else np.concatenate([a, np.repeat(a[-1:], H - Hp, axis=0)])
 
     def _latest_within_reach(self, setpoints, legs, goal, slow, h, reach):
         """For the segments in ``slow`` ((N,) bool) whose point ``h`` ((N,) int) of the command ``setpoints``
@@ -195,13 +191,12 @@ class PositionActuators:
         stamps, setpoints, rates = self.stamps, self.setpoints, self.rates
         # a newest command that acts after this step (its first point is early) waits while the one before it
         # still has a point for the step: a queued trajectory, as ros2_control's joint trajectory controller
-        # runs one stamped in the future from its stamp on
-        waits = self.commanded & (stamps[0] > t + dt + eps) & np.any(self.prev_stamps > t + eps, axis=0) \
-            & (self.prev_stamps[0] > -np.inf)
+        # runs one stamped in the future from its stamp on (never commanded, or no command before: stamps -inf)
+        waits = (stamps[0] > t + dt + eps) & np.any(self.prev_stamps > t + eps, axis=0)
         if waits.any():
-            stamps = np.where(waits, self._prev(self.prev_stamps), stamps)
-            setpoints = np.where(waits[:, None], self._prev(self.prev_setpoints), setpoints)
-            rates = np.where(waits[:, None], self._prev(self.prev_rates), rates)
+            stamps = np.where(waits, self.prev_stamps, stamps)
+            setpoints = np.where(waits[:, None], self.prev_setpoints, setpoints)
+            rates = np.where(waits[:, None], self.prev_rates, rates)
         # the point of the step: first with t* > t, else the last
         after = stamps > t + eps                                        # (H, N)
         h = np.where(after.any(axis=0), after.argmax(axis=0), stamps.shape[0] - 1)
