@@ -324,6 +324,41 @@ def test_killed_recorder_is_readable(ros_context, ros_subprocess_env, tmp_path):
     assert f"{NS}/run_info" not in info.counts and "/elsewhere/chatter" not in info.counts
 
 
+def test_a_recorder_stopped_while_behind_records_what_had_arrived(ros_context, ros_subprocess_env, tmp_path):
+    """SIGINT to a recorder process that runs behind (here: suspended with SIGSTOP while 8 cycles are
+    published, the SIGINT pending when it resumes): it records those cycles before it closes the bag."""
+    src = _Source(ros_context, name="source_behind")
+    bag = tmp_path / "behind"
+    proc = _recorder_process(bag, ros_subprocess_env)
+    try:
+        end = time.monotonic() + 20.0
+        while not src.recorder_matched() and time.monotonic() < end:
+            time.sleep(0.02)
+        assert src.recorder_matched(), "recorder process did not subscribe"
+        time.sleep(0.1)
+        for _ in range(5):
+            src.publish()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGSTOP)
+        for _ in range(8):  # within the publishers' history of 10: DDS delivers all of it on resume
+            src.publish()
+        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGCONT)
+        rc = proc.wait(timeout=10)
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        src.node.destroy_node()
+    assert rc == 0, err
+    info = bag_info(bag)
+    assert info.complete
+    js = [m.position[0] for _, _, _, m in read_bag(bag, topics=[f"{NS}/segment_01/joint_states"])]
+    assert js == [float(k) for k in range(13)]
+    assert info.counts["/clock"] == 13
+
+
 # --------------------------------------------------------------------------- replay of a launcher run
 
 

@@ -32,7 +32,8 @@ In-process use (the launcher)::
     rec.drain(executor)              # the last messages still queued
     rec.close()                      # at the end, on Ctrl-C too
 
-As its own process (multi-process runs; SIGINT/SIGTERM close the bag)::
+As its own process (multi-process runs; SIGINT/SIGTERM close the bag once nothing new has come for
+``STOP_QUIET`` s, within ``STOP_TIMEOUT`` s; a second signal closes it at once)::
 
     python -m octo_ros.recording.recorder runs/ellipse --namespace /octo
 """
@@ -581,6 +582,12 @@ def add_recorder(executor, path, namespace: str = "/octo", context=None, run_inf
     return rec
 
 
+STOP_QUIET = 0.1
+"""s without a new message after which a stopped recorder process closes its bag."""
+STOP_TIMEOUT = 1.0
+"""s at most that a stopped recorder process records before it closes its bag."""
+
+
 def main(argv=None) -> int:
     """``python -m octo_ros.recording.recorder DIR [--namespace NS] [--topic T ...] [--wall-time]``."""
     import argparse
@@ -603,7 +610,7 @@ def main(argv=None) -> int:
     rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    rec = None
+    rec = executor = None
     try:
         rec = Recorder(
             args.namespace,
@@ -619,7 +626,13 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        # a stop records what has already reached the process: the publishers' last messages may wait in
+        # its queues when it runs behind. A second SIGINT/SIGTERM closes at once.
+        if executor is not None and rclpy.ok():
+            try:
+                rec.drain(executor, quiet=STOP_QUIET, timeout=STOP_TIMEOUT)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
     finally:
         if rec is not None:
             rec.close()
