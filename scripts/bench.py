@@ -18,7 +18,8 @@ Sections (each can be skipped):
 - ``realtime``: the graph in real time (N = 20, ellipse, tracking, T = 5 s) at dt = 10 ms and 20 ms, in one
   process, with one process per node and in the two-process split (``--processes split``), beside the lock-step
   (ROS-free) run at the same dt: rmse and max error, waypoints, late and skipped ticks, command age p50 / p99 /
-  max, stale segment-steps, unreachable-leg steps, simulated / wall time. ``--realtime-trajectories all``,
+  max, stale segment-steps, unreachable-leg steps, simulated / wall time (and the ticks that waited for the graph's
+  answer, simulator ``answer_wait``). ``--realtime-trajectories all``,
   ``--realtime-modes``, ``--realtime-dt``, ``--realtime-segments``, ``--realtime-controller`` and
   ``--realtime-config`` (a camera, e.g. config/examples/camera_30hz.yaml) choose the runs.
 
@@ -578,7 +579,8 @@ def print_tables(res, out):
         out.write(f"\nReal time, N = {rt['segments']}, {rt.get('controller', 'tracking')}, T = {rt['duration_s']:g} s"
                   f"{', ' + extra if extra else ''} (rmse: in time when tracking, to the curve when switching)\n")
         out.write(f"{'trajectory/dt':>14} {'mode':>10} {'rmse mm':>9} {'max mm':>8} {'wp':>3} {'late %':>7} "
-                  f"{'skipped':>7} {'age p50/p99/max ms':>20} {'stale':>6} {'unreach':>7} {'sim/wall':>8} conv\n")
+                  f"{'skipped':>7} {'waiting':>7} {'age p50/p99/max ms':>20} {'stale':>6} {'unreach':>7} "
+                  f"{'sim/wall':>8} conv\n")
 
         def f(x, spec):
             return "-" if x is None else format(x, spec)
@@ -594,7 +596,8 @@ def print_tables(res, out):
                     out.write(f"{key:>14} {mode:>10} {f(r.get('rmse_mm'), '9.4g'):>9} "
                               f"{f(r.get('max_error_mm'), '8.1f'):>8} {f(r.get('waypoints'), 'd'):>3} "
                               f"{100 * (r.get('late_share') or 0) if rt_only else 0:7.2f} "
-                              f"{r.get('skipped_ticks', 0):>7} {age if rt_only else '':>20} "
+                              f"{r.get('skipped_ticks', 0):>7} {r.get('waiting_ticks', 0):>7} "
+                              f"{age if rt_only else '':>20} "
                               f"{r.get('stale_segment_steps', 0):>6} {r.get('unreachable_steps', 0):>7} "
                               f"{f(r.get('sim_per_wall'), '8.3f'):>8} {'yes' if r.get('converged') else 'no'}\n")
 

@@ -244,7 +244,8 @@ def test_realtime_graph_tracks_at_20_ms_within_its_bound(layout):
     assert sm["rmse_time_m"] <= 0.010, sm["rmse_time_m"]
     rt = sm["realtime"]
     assert rt["unreachable_steps"] == 0
-    assert rt["ticks"] == rt["published_ticks"] + rt["skipped_ticks"] and rt["late_ticks"] <= rt["ticks"]
+    assert rt["ticks"] == rt["published_ticks"] + rt["skipped_ticks"] + rt["waiting_ticks"]
+    assert rt["late_ticks"] <= rt["ticks"] and 0 <= rt["answer_timeouts"] <= rt["published_ticks"]
     assert 0.9 <= rt["sim_per_wall"] <= 1.05, rt
     assert rt["command_age_p50_ms"] is not None and rt["command_age_max_ms"] >= rt["command_age_p50_ms"]
     assert 0 <= rt["delayed_steps"] <= sm["steps"]

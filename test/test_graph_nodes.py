@@ -18,6 +18,7 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from octo_ros.cli.common import build_parser, settings_from_args  # noqa: E402
 from octo_ros.kinematics import exp_so3  # noqa: E402
@@ -329,6 +330,71 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
         io.destroy_node()
 
 
+def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_context):
+    """Real time, ``answer_wait``: a commander that answers each state 2.5 ticks after it came (N = 3, dt = 50 ms).
+    The ticks in between are stepped but their states wait for the answer: the states published are 3 ticks apart
+    (never 1), the waiting ticks are counted. When the answers stop, a state is still published after
+    ``answer_wait`` ticks, and once three in a row got no answer, every tick is (nobody commands)."""
+    from octo_ros.ros.conversions import leg_joint_names
+    from octo_ros.ros.wire import encode_joint_trajectory, joint_names_blob
+
+    N, dt, dt_ns = 3, 0.05, 50_000_000
+    sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
+        Parameter(k, value=v) for k, v in {"arm.segments": N, "limits.l_max": 2.0, "realtime": True, "dt": dt,
+                                           "autostart": False, "realtime_start_wait": 0.0,
+                                           "answer_wait": 3}.items()])
+    cmdr = Node("controller", namespace="/octo", context=ros_context)     # the simulator's commander by name
+    pubs = [cmdr.create_publisher(JointTrajectory, f"segment_{i:02d}/leg_velocity_cmd", state_qos())
+            for i in range(1, N + 1)]
+    blobs = [joint_names_blob(leg_joint_names(i), "/octo/controller") for i in range(1, N + 1)]
+    seen, due = [], []                      # stamps of segment_01's joint states; (wall due, stamp, legs)
+    answering = [True]
+
+    def on_state(m):
+        ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        seen.append(ns)
+        if answering[0]:
+            due.append((time.monotonic() + 2.5 * dt, ns))
+
+    def answer():
+        now = time.monotonic()
+        while due and due[0][0] <= now:
+            _, ns = due.pop(0)
+            for i, (pub, blob) in enumerate(zip(pubs, blobs)):      # hold the legs where they are
+                pub.publish(encode_joint_trajectory(ns + dt_ns, blob, [sim.sim.legs[i].tolist()], [[0.0] * 6],
+                                                    dt_ns))
+
+    cmdr.create_subscription(JointState, "/octo/segment_01/joint_states", on_state, state_qos(1000))
+    cmdr.create_timer(0.005, answer)
+    ex = make_executor("events", ros_context)
+    for n in (sim, cmdr):
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for p in pubs)
+                          and sim._pub_joint[0].get_subscription_count() >= 1)
+        sim.start()
+        assert spin_until(ex, lambda: len(seen) >= 12, timeout=20.0)
+        gaps = np.diff(sorted(set(seen[2:]))) // dt_ns           # after the start
+        gate = sim.rt.answers
+        assert np.all(gaps >= 2), gaps                            # a state never follows an unanswered one at once
+        assert np.mean(gaps == 3) >= 0.6, gaps                    # the tick after the answer, 2.5 ticks on
+        assert gate.waited >= 2 * len(gaps) - gate.timeouts and gate.timeouts <= 2, (gate.waited, gate.timeouts)
+        answering[0] = False
+        n0, k0 = len(seen), sim.sim.k
+        assert spin_until(ex, lambda: sim.sim.k >= k0 + 24, timeout=20.0)
+        quiet = np.diff(sorted(set(seen[n0:]))) // dt_ns
+        assert gate.free and gate.timeouts >= 3, (gate.timeouts, quiet)
+        assert np.all(quiet <= 4), quiet                          # at most answer_wait ticks waited in a row
+        assert np.all(quiet[-5:] == 1), quiet                     # nobody answers: every tick
+        rt = sim.rt.summary(sim.sim.t, 1.0)
+        assert rt["waiting_ticks"] == gate.waited and rt["answer_timeouts"] == gate.timeouts
+        assert rt["published_ticks"] + rt["skipped_ticks"] + rt["waiting_ticks"] == rt["ticks"]
+    finally:
+        ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph
+        sim.destroy_node()
+        cmdr.destroy_node()
+
+
 def test_a_silent_neighbour_is_reported_by_name(ros_context):
     """Segments 1 and 2 of a 3-segment arm run, segment 3 never comes: segment 2 reports it."""
     base = {"arm.segments": 3, "silence_timeout": 0.3, "watch_period": 0.1}
@@ -374,7 +440,7 @@ def test_realtime_graph_runs(ros_context):
     rt = res.summary["realtime"]    # the simulator's figures: every tick of the 0.3 s is counted, published or not,
     # and none after the limit (its last callback may step a few ticks at once)
     assert round(0.3 / 0.005) - 2 <= rt["ticks"] <= round(0.3 / 0.005) + 10 and 0 <= rt["late_ticks"] <= rt["ticks"]
-    assert rt["published_ticks"] + rt["skipped_ticks"] == rt["ticks"]
+    assert rt["published_ticks"] + rt["skipped_ticks"] + rt["waiting_ticks"] == rt["ticks"]
     assert rt["sim_per_wall"] is not None and rt["command_age_max_ms"] is not None
 
 
@@ -492,6 +558,8 @@ def test_ticks_a_late_simulator_callback_stepped_reach_the_segments_which_publis
         Parameter(k, value=v) for k, v in {"arm.segments": N, "realtime": True, "dt": 0.01, "autostart": False,
                                            "realtime_start_wait": 0.0, "use_sim_time": True,
                                            "publish_skipped": publish_skipped,
+                                           # no commander here: every tick published (the late callback alone)
+                                           "answer_wait": 0,
                                            # as the launcher sets them in real time (launch.parameters)
                                            "qos_depth": REALTIME_QOS_DEPTH, "clock_period": REALTIME_CLOCK_PERIOD,
                                            }.items()])

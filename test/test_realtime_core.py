@@ -3,8 +3,9 @@ accumulates lag, and the figures count what happened."""
 import math
 
 import numpy as np
+import pytest
 
-from octo_ros.sim.realtime import RealTimeStats, TickSchedule
+from octo_ros.sim.realtime import AnswerGate, RealTimeStats, TickSchedule
 
 MS = 1_000_000
 
@@ -41,3 +42,59 @@ def test_stats_count_ticks_ages_and_segments():
     assert sm["sim_per_wall"] == 1.0
     empty = RealTimeStats(N=2, dt=0.01).summary(0.0, 0.0)
     assert empty["command_age_p50_ms"] is None and empty["sim_per_wall"] is None and empty["late_share"] == 0.0
+
+
+def _run_gate(gate, answers, ticks):
+    """Publish decisions of ``gate`` over ``ticks`` ticks; ``answers``: the ticks after whose decision a command
+    comes."""
+    out = []
+    for k in range(ticks):
+        out.append(gate.publish())
+        if k in answers:
+            gate.answered()
+    return out
+
+
+def test_answer_gate_publishes_the_tick_after_each_answer():
+    """An answer one tick after each state: every other tick publishes; an answer within the tick: every tick."""
+    g = AnswerGate(max_wait=3)
+    g.answered()        # the first commands, which answer state 0 (the real-time clock starts with them)
+    # the answer to the state of tick 0 comes after tick 1, to tick 2's after tick 3, ...
+    got = _run_gate(g, answers={1, 3, 5, 7}, ticks=9)
+    assert got == [True, False, True, False, True, False, True, False, True]
+    assert g.waited == 4 and g.timeouts == 0
+    fast = AnswerGate(max_wait=3)
+    fast.answered()
+    assert _run_gate(fast, answers=set(range(20)), ticks=20) == [True] * 20 and fast.waited == 0
+
+
+def test_answer_gate_waits_at_most_max_wait_then_runs_free_until_an_answer():
+    """No answer: max_wait ticks wait, the next publishes (a timeout); after FREE_AFTER timeouts in a row every tick
+    publishes, until an answer closes the gate again."""
+    g = AnswerGate(max_wait=2)
+    got = [g.publish() for _ in range(12)]
+    # no answer to the state before: two ticks wait, the third is published (a timeout), and so on
+    assert got[:9] == [False, False, True, False, False, True, False, False, True]
+    assert g.timeouts == 3 and g.waited == 6 and g.free
+    assert got[9:] == [True, True, True]          # free: nobody answers
+    g.answered()
+    assert g.publish() and not g.free             # the answer: published, and the gate closes again
+    assert [g.publish() for _ in range(3)] == [False, False, True] and g.timeouts == 4
+
+
+def test_answer_gate_zero_wait_publishes_every_tick_and_bad_waits_are_refused():
+    g = AnswerGate(max_wait=0)
+    assert all(g.publish() for _ in range(10)) and g.waited == 0 and g.timeouts == 0
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="max_wait"):
+            AnswerGate(max_wait=bad)
+
+
+def test_stats_count_waiting_ticks_as_neither_published_nor_skipped():
+    st = RealTimeStats(N=2, dt=0.01, answer_wait=2)
+    for _ in range(3):                 # three ticks, none answered: two wait, the third is published (timeout)
+        st.add_slots(1, 0, 0)
+        st.answers.publish()
+    sm = st.summary(0.03, 0.03)
+    assert (sm["ticks"], sm["published_ticks"], sm["waiting_ticks"], sm["answer_timeouts"]) == (3, 1, 2, 1)
+    assert sm["skipped_ticks"] == 0 and sm["late_ticks"] == 0

@@ -237,7 +237,8 @@ def print_summary(summary: dict, stream: TextIO = sys.stdout) -> None:
 
         spw = rt.get("sim_per_wall")
         lines.append(f"  real time: {rt.get('ticks', 0)} ticks, {rt.get('late_ticks', 0)} late "
-                     f"({100.0 * float(rt.get('late_share') or 0.0):.2g} %), {rt.get('skipped_ticks', 0)} skipped; "
+                     f"({100.0 * float(rt.get('late_share') or 0.0):.2g} %), {rt.get('skipped_ticks', 0)} skipped, "
+                     f"{rt.get('waiting_ticks', 0)} waiting for an answer ({rt.get('answer_timeouts', 0)} timed out); "
                      f"command age p50 / p99 / max {ms('command_age_p50_ms')} / {ms('command_age_p99_ms')} / "
                      f"{ms('command_age_max_ms')} ms; latency {rt.get('latency_ticks_p50', '-')} tick(s), "
                      f"{rt.get('delayed_steps', 0)} step(s) commanded for a later tick")

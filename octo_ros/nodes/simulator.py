@@ -150,9 +150,14 @@ SIMULATOR_SPECS = [
     ParamSpec("clock_period", 0.01, "Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, "
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("publish_skipped", False, "Real time: the joint states of the ticks a late callback stepped "
-              "before the newest are published too (the last 7 at most, after the newest /clock, before the newest "
-              "state), so that every segment solves every tick's legs; set it for the segments too (false: the "
-              "newest state only).", read_only=True),
+              "before the newest, and of the ticks that waited for an answer (answer_wait), are published too (the "
+              "last 7 at most, after the newest /clock, before the newest state), so that every segment solves every "
+              "tick's legs; set it for the segments too (false: the newest state only).", read_only=True),
+    ParamSpec("answer_wait", 3, "Real time: a tick that comes before the graph answered the last state published "
+              "(a leg command since) is stepped but its state is not published, for up to this many ticks in a row, "
+              "so that one state at a time goes through the graph (its waiting ticks are counted; once three states "
+              "in a row got no answer, every tick is published until one comes; 0: every tick), ticks.",
+              min=0, max=100, read_only=True),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
     COMMANDER_SPEC,
@@ -236,7 +241,9 @@ class SimulatorNode(Node):
         self.started = False
         self.failed = ""
         self._held_prev = ()
-        self.rt = RealTimeStats(N, self.dt)           # real time: ticks, late ticks, command ages
+        # real time: ticks, late ticks, command ages, and which ticks publish (rt.answers, an AnswerGate)
+        self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]))
+        self._waiting_states = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
         self._schedule = None                         # real time: the wall-clock tick schedule
         self._first_wait = None                       # real time: policy.FirstCommands while the clock waits
         self._first_timer = None
@@ -513,6 +520,7 @@ class SimulatorNode(Node):
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
+            self.rt.answers.answered()
             if self._first_wait is not None and self._first_wait.offer(i - 1):
                 self._run_clock()       # every segment has its first command: the arm's clock starts
             return
@@ -768,18 +776,28 @@ class SimulatorNode(Node):
             self._pending = {}
         self.rt.add_slots(steps, skipped, late)
         t0 = self.sim.t
-        # (stamp ns, legs, rates) of the ticks stepped before the newest, the last MAX_SKIPPED_PUBLISHED of them
-        skipped_states = deque(maxlen=MAX_SKIPPED_PUBLISHED)
+        # (stamp ns, legs, rates) of the ticks stepped before the newest and not published (skipped, or waiting for
+        # an answer at an earlier tick), the last MAX_SKIPPED_PUBLISHED of them
+        unpublished = self._waiting_states
         for n in range(steps):
             if not self._advance():
                 break
             if n < steps - 1 and self._publish_skipped:
-                skipped_states.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
+                unpublished.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
         rep = self._last_report
         if rep is not None:
             self._watch_realtime(t0, rep, skipped)
-        if skipped_states:
-            self._publish_skipped_states(skipped_states)
+        limit = float(self.values["time_limit"])
+        if not (limit > 0 and self.sim.t >= limit - 1e-12) and not self.rt.answers.publish():
+            # the graph has not answered the last state published: this one waits (sim.AnswerGate); the clock goes on
+            if self._publish_skipped:
+                unpublished.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
+            if self.clock_due(self.sim.t):
+                self._pub_clock.publish(encode_clock(self.state_ns))
+            return
+        if unpublished:
+            self._publish_skipped_states(unpublished)
+            unpublished.clear()
         self.publish_state()
 
     def _publish_skipped_states(self, states):

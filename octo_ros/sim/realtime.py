@@ -12,6 +12,9 @@ keeps pace with wall time (:class:`TickSchedule`).
 stepped more than ``late_fraction`` of a tick after their due time) and their share, the age of the command
 each segment followed at each tick (p50 / p99 / max, ms), the stale and held segment-steps, and simulated
 over wall time.
+
+:class:`AnswerGate` decides which stepped ticks publish their state: each one once the graph has answered the last
+state published, so that one state at a time travels through the graph (see the class).
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import math
 
 import numpy as np
 
-__all__ = ["MAX_SKIPPED_PUBLISHED", "TickSchedule", "RealTimeStats"]
+__all__ = ["MAX_SKIPPED_PUBLISHED", "AnswerGate", "TickSchedule", "RealTimeStats"]
 
 #: the most ticks before the newest whose joint states a late real-time simulator callback publishes with it (the
 #: newest of them), and a segment's joint_states subscription holds them and the newest (depth + 1): a segment
@@ -67,19 +70,86 @@ class TickSchedule:
         return steps, steps - 1, steps - 1 + int(late_last)
 
 
+class AnswerGate:
+    """Which ticks publish their state: a tick's state waits until the graph has answered the last state published.
+
+    The graph is a pipeline of N + 2 stages (the segments' chain, then the controller). On one core its callbacks
+    run in the order their messages came, so when a state costs more than a tick, the states published at every
+    tick queue behind each other: each hop of a state's chain waits for one pass through a queue holding a hop of
+    every other state in flight, and the answer to a state took 110-225 ms (N = 20, dt = 10 ms, one process;
+    README, "Real time"), while the simulator's own ticks, queued behind the same work, were late on 72-78 % of
+    them. A tick that comes before the answer to the last published state is therefore stepped as every tick is
+    (the arm moves on under its actuators) but not published: it *waits* (counted). The next tick after an answer
+    publishes. One state at a time is in the graph, its chain's hops wait for nothing but each other, and the
+    arm's clock keeps its ticks. Where the graph answers within a tick the gate never closes.
+
+    Every tick is published regardless (the gate is *open*) when:
+
+    - ``max_wait`` ticks in a row waited (the answer may be lost): the next is published (a *timeout*, counted);
+    - ``FREE_AFTER`` published states in a row got no answer (nobody is commanding: no controller yet, a commander
+      in standby): every tick is published until an answer comes;
+    - ``max_wait`` is 0.
+
+    :param max_wait: ticks in a row a state may wait for the answer to the last one (0: the gate is always open).
+    """
+
+    #: published states in a row without an answer after which every tick is published until one comes
+    FREE_AFTER = 3
+
+    def __init__(self, max_wait: int):
+        if int(max_wait) != max_wait or max_wait < 0:
+            raise ValueError(f"max_wait must be a whole number of ticks >= 0, got {max_wait!r}")
+        self.max_wait = int(max_wait)
+        self.waited = 0           # ticks that waited (stepped, not published)
+        self.timeouts = 0         # ticks published after max_wait ticks without an answer
+        self._answered = False    # an answer (a command) came since the last publication
+        self._in_row = 0          # ticks that waited since the last publication
+        self._unanswered = 0      # publications in a row with no answer since
+
+    def answered(self) -> None:
+        """A command came (an answer to a state published)."""
+        self._answered = True
+
+    @property
+    def free(self) -> bool:
+        """Whether every tick is published now (nobody answered the last ``FREE_AFTER`` states)."""
+        return self._unanswered >= self.FREE_AFTER
+
+    def publish(self) -> bool:
+        """The tick stepped now, the newest: whether its state is published (else it waits, counted)."""
+        if self.max_wait == 0:
+            return True
+        if self._answered:
+            self._answered = False
+            self._in_row = self._unanswered = 0
+            return True
+        if self.free:
+            return True
+        if self._in_row >= self.max_wait:
+            self._in_row = 0
+            self._unanswered += 1
+            self.timeouts += 1
+            return True
+        self._in_row += 1
+        self.waited += 1
+        return False
+
+
 class RealTimeStats:
     """Figures of a real-time run, accumulated tick by tick.
 
     :param N: number of segments.  :param dt: tick, s.
+    :param answer_wait: the :class:`AnswerGate`'s ``max_wait``, ticks (0: every tick published).
     :param age_bin_s: resolution of the command-age histogram, s.  :param age_max_s: its range (older ages
         count in the last bin; the maximum is kept exactly).
     """
 
-    def __init__(self, N: int, dt: float, age_bin_s: float = 1e-4, age_max_s: float = 2.0):
+    def __init__(self, N: int, dt: float, answer_wait: int = 0, age_bin_s: float = 1e-4, age_max_s: float = 2.0):
         self.N, self.dt = int(N), float(dt)
-        self.ticks = 0                  # tick slots of the schedule (published or skipped)
+        self.ticks = 0                  # tick slots of the schedule (published, skipped or waiting)
         self.late = 0
         self.skipped = 0
+        self.answers = AnswerGate(answer_wait)   # which stepped ticks publish (its waiting ticks and timeouts)
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
         self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
         self.age_max = -math.inf
@@ -125,17 +195,19 @@ class RealTimeStats:
         return min(max(value, self.age_min), self.age_max)     # a bin's centre, within the ages seen
 
     def summary(self, sim_time_s: float, wall_time_s: float) -> dict:
-        """The figures, JSON-ready: ticks, late_ticks, late_share, skipped_ticks, command age p50 / p99 / max
-        (ms), stale and held segment-steps, and simulated / wall time."""
+        """The figures, JSON-ready: ticks, published / late / skipped / waiting ticks, late_share, answer timeouts,
+        command age p50 / p99 / max (ms), stale and held segment-steps, and simulated / wall time."""
         def ms(x):
             return None if not math.isfinite(x) else 1e3 * x
 
         return {
             "ticks": self.ticks,
-            "published_ticks": self.ticks - self.skipped,
+            "published_ticks": self.ticks - self.skipped - self.answers.waited,
             "late_ticks": self.late,
             "late_share": self.late / self.ticks if self.ticks else 0.0,
             "skipped_ticks": self.skipped,
+            "waiting_ticks": self.answers.waited,
+            "answer_timeouts": self.answers.timeouts,
             "command_age_p50_ms": ms(self.age_quantile(0.5)),
             "command_age_p99_ms": ms(self.age_quantile(0.99)),
             "command_age_max_ms": ms(self.age_max),
