@@ -331,10 +331,11 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
 
 
 def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_context):
-    """Real time, ``answer_wait``: a commander that answers each state 2.5 ticks after it came (N = 3, dt = 50 ms).
-    The ticks in between are stepped but their states wait for the answer: the states published are 3 ticks apart
-    (never 1), the waiting ticks are counted. When the answers stop, a state is still published after
-    ``answer_wait`` ticks, and once three in a row got no answer, every tick is (nobody commands)."""
+    """Real time, one state in flight (``states_in_flight`` 1, ``answer_wait`` 3): a commander that answers each
+    state 2.5 ticks after it came (N = 3, dt = 50 ms). The ticks in between are stepped but their states wait for the
+    answer: the states published are 3 ticks apart (never 1), the waiting ticks are counted. When the answers stop,
+    a state is still published after ``answer_wait`` ticks, and after three such timeouts every tick is (nobody
+    commands)."""
     from octo_ros.ros.conversions import leg_joint_names
     from octo_ros.ros.wire import encode_joint_trajectory, joint_names_blob
 
@@ -342,7 +343,7 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
         Parameter(k, value=v) for k, v in {"arm.segments": N, "limits.l_max": 2.0, "realtime": True, "dt": dt,
                                            "autostart": False, "realtime_start_wait": 0.0,
-                                           "answer_wait": 3}.items()])
+                                           "states_in_flight": 1, "answer_wait": 3}.items()])
     cmdr = Node("controller", namespace="/octo", context=ros_context)     # the simulator's commander by name
     pubs = [cmdr.create_publisher(JointTrajectory, f"segment_{i:02d}/leg_velocity_cmd", state_qos())
             for i in range(1, N + 1)]

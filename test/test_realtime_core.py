@@ -45,56 +45,77 @@ def test_stats_count_ticks_ages_and_segments():
 
 
 def _run_gate(gate, answers, ticks):
-    """Publish decisions of ``gate`` over ``ticks`` ticks; ``answers``: the ticks after whose decision a command
-    comes."""
+    """Publish decisions of ``gate`` over ``ticks`` ticks; ``answers``: the ticks after whose decision an answer (a
+    command stamped with that tick, for each of three segments) comes."""
     out = []
     for k in range(ticks):
         out.append(gate.publish())
         if k in answers:
-            gate.answered()
+            for _ in range(3):           # the N commands of one answer share its stamp: one answer
+                gate.answered(k)
     return out
 
 
 def test_answer_gate_publishes_the_tick_after_each_answer():
-    """An answer one tick after each state: every other tick publishes; an answer within the tick: every tick."""
+    """One state in flight, each answered a tick and a half after it was published: every other tick publishes;
+    answered within the tick: every tick; two in flight: every tick."""
     g = AnswerGate(max_wait=3)
-    g.answered()        # the first commands, which answer state 0 (the real-time clock starts with them)
-    # the answer to the state of tick 0 comes after tick 1, to tick 2's after tick 3, ...
-    got = _run_gate(g, answers={1, 3, 5, 7}, ticks=9)
+    got = _run_gate(g, answers={1, 3, 5, 7}, ticks=9)      # the answer to tick 0's state comes after tick 1, ...
     assert got == [True, False, True, False, True, False, True, False, True]
     assert g.waited == 4 and g.timeouts == 0
     fast = AnswerGate(max_wait=3)
-    fast.answered()
     assert _run_gate(fast, answers=set(range(20)), ticks=20) == [True] * 20 and fast.waited == 0
+    two = AnswerGate(max_wait=3, in_flight=2)
+    # answers a tick and a half late: tick 0's after tick 1, tick 1's after tick 2, ...
+    assert _run_gate(two, answers=set(range(1, 20)), ticks=20) == [True] * 20 and two.waited == 0
+
+
+def test_answer_gate_counts_an_answer_once_and_never_an_older_stamp():
+    g = AnswerGate(max_wait=5)
+    g.sent()                                        # state 0, published before the clock runs
+    assert not g.publish()                          # tick 1 waits for its answer
+    g.answered(10)                                  # ... which comes
+    assert g.publish()                              # tick 2: in flight
+    g.answered(10)                                  # the other commands of that answer: nothing
+    assert not g.publish()
+    g.answered(20)
+    g.answered(20)
+    g.answered(15)                                  # an older stamp: a straggler, not an answer
+    assert g.publish() and not g.publish()          # one answer: one more state, then the gate waits
+    g.answered(21)
+    assert g.publish() and g.waited == 3
 
 
 def test_answer_gate_waits_at_most_max_wait_then_runs_free_until_an_answer():
     """No answer: max_wait ticks wait, the next publishes (a timeout); after FREE_AFTER timeouts in a row every tick
     publishes, until an answer closes the gate again."""
     g = AnswerGate(max_wait=2)
-    got = [g.publish() for _ in range(12)]
-    # no answer to the state before: two ticks wait, the third is published (a timeout), and so on
-    assert got[:9] == [False, False, True, False, False, True, False, False, True]
+    got = [g.publish() for _ in range(13)]
+    # tick 0 goes into the graph; no answer: two ticks wait, the third is published (a timeout), and so on
+    assert got[:10] == [True, False, False, True, False, False, True, False, False, True]
     assert g.timeouts == 3 and g.waited == 6 and g.free
-    assert got[9:] == [True, True, True]          # free: nobody answers
-    g.answered()
-    assert g.publish() and not g.free             # the answer: published, and the gate closes again
-    assert [g.publish() for _ in range(3)] == [False, False, True] and g.timeouts == 4
+    assert got[10:] == [True, True, True]          # free: nobody answers
+    g.answered(100)
+    assert not g.free
+    assert [g.publish() for _ in range(4)] == [True, False, False, True] and g.timeouts == 4
 
 
-def test_answer_gate_zero_wait_publishes_every_tick_and_bad_waits_are_refused():
+def test_answer_gate_zero_wait_publishes_every_tick_and_bad_settings_are_refused():
     g = AnswerGate(max_wait=0)
     assert all(g.publish() for _ in range(10)) and g.waited == 0 and g.timeouts == 0
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="max_wait"):
             AnswerGate(max_wait=bad)
+    for bad in (0, 2.5):
+        with pytest.raises(ValueError, match="in_flight"):
+            AnswerGate(max_wait=3, in_flight=bad)
 
 
 def test_stats_count_waiting_ticks_as_neither_published_nor_skipped():
     st = RealTimeStats(N=2, dt=0.01, answer_wait=2)
-    for _ in range(3):                 # three ticks, none answered: two wait, the third is published (timeout)
+    for _ in range(4):                 # no answer: the first tick goes out, two wait, the fourth is a timeout
         st.add_slots(1, 0, 0)
         st.answers.publish()
-    sm = st.summary(0.03, 0.03)
-    assert (sm["ticks"], sm["published_ticks"], sm["waiting_ticks"], sm["answer_timeouts"]) == (3, 1, 2, 1)
+    sm = st.summary(0.04, 0.04)
+    assert (sm["ticks"], sm["published_ticks"], sm["waiting_ticks"], sm["answer_timeouts"]) == (4, 2, 2, 1)
     assert sm["skipped_ticks"] == 0 and sm["late_ticks"] == 0

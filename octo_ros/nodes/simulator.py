@@ -150,13 +150,17 @@ SIMULATOR_SPECS = [
     ParamSpec("clock_period", 0.01, "Simulated seconds between /clock messages (0: every step; 0.01: 100 Hz, "
               "ten times gazebo_ros's default rate; every message carries its own stamp).", min=0.0),
     ParamSpec("publish_skipped", False, "Real time: the joint states of the ticks a late callback stepped "
-              "before the newest, and of the ticks that waited for an answer (answer_wait), are published too (the "
-              "last 7 at most, after the newest /clock, before the newest state), so that every segment solves every "
-              "tick's legs; set it for the segments too (false: the newest state only).", read_only=True),
-    ParamSpec("answer_wait", 3, "Real time: a tick that comes before the graph answered the last state published "
-              "(a leg command since) is stepped but its state is not published, for up to this many ticks in a row, "
-              "so that one state at a time goes through the graph (its waiting ticks are counted; once three states "
-              "in a row got no answer, every tick is published until one comes; 0: every tick), ticks.",
+              "before the newest, and of the ticks that waited for an answer (states_in_flight), are published too "
+              "(the last 7 at most, after the newest /clock, before the newest state), so that every segment solves "
+              "every tick's legs; set it for the segments too (false: the newest state only).", read_only=True),
+    ParamSpec("states_in_flight", 1, "Real time: at most this many states published and not yet answered (a leg "
+              "command with a newer stamp answers one); a tick beyond them is stepped but its state waits, unpublished "
+              "and counted, so that no state queues behind another in a graph that needs more than a tick per state "
+              "(two in the split measured worse than one: README, \"One state at a time\").", min=1, max=20,
+              read_only=True),
+    ParamSpec("answer_wait", 3, "Real time: ticks in a row a state may wait for states_in_flight to fall; the next "
+              "is published (a timeout: the states before count as lost), and after three timeouts in a row with no "
+              "answer every tick is, until one comes (0: every tick published, states_in_flight ignored), ticks.",
               min=0, max=100, read_only=True),
     ParamSpec("diagnostics_period", 0.1, "Simulated seconds between /diagnostics reports (0: every step, as "
               "the launcher's run collector needs; warnings and errors are always sent).", min=0.0),
@@ -242,7 +246,8 @@ class SimulatorNode(Node):
         self.failed = ""
         self._held_prev = ()
         # real time: ticks, late ticks, command ages, and which ticks publish (rt.answers, an AnswerGate)
-        self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]))
+        self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]),
+                                in_flight=int(values["states_in_flight"]))
         self._waiting_states = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
         self._schedule = None                         # real time: the wall-clock tick schedule
         self._first_wait = None                       # real time: policy.FirstCommands while the clock waits
@@ -346,6 +351,7 @@ class SimulatorNode(Node):
         self.get_logger().info(f"starting at t = {self.sim.t:g} s")
         self.publish_state()
         if self.realtime:
+            self.rt.answers.sent()        # the first commands answer it
             # the arm waits at rest for its first commands, and its clock starts then (policy.FirstCommands)
             first = FirstCommands(self.arm.N, float(self.values["realtime_start_wait"]),
                                   self._steady.now().nanoseconds)
@@ -520,7 +526,7 @@ class SimulatorNode(Node):
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
-            self.rt.answers.answered()
+            self.rt.answers.answered(ns)
             if self._first_wait is not None and self._first_wait.offer(i - 1):
                 self._run_clock()       # every segment has its first command: the arm's clock starts
             return

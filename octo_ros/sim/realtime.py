@@ -13,8 +13,8 @@ stepped more than ``late_fraction`` of a tick after their due time) and their sh
 each segment followed at each tick (p50 / p99 / max, ms), the stale and held segment-steps, and simulated
 over wall time.
 
-:class:`AnswerGate` decides which stepped ticks publish their state: each one once the graph has answered the last
-state published, so that one state at a time travels through the graph (see the class).
+:class:`AnswerGate` decides which stepped ticks publish their state: no more states than ``in_flight`` wait for the
+graph's answer at once, so that no state queues behind another (see the class).
 """
 from __future__ import annotations
 
@@ -71,61 +71,76 @@ class TickSchedule:
 
 
 class AnswerGate:
-    """Which ticks publish their state: a tick's state waits until the graph has answered the last state published.
+    """Which ticks publish their state: at most ``in_flight`` states published and not yet answered.
 
-    The graph is a pipeline of N + 2 stages (the segments' chain, then the controller). On one core its callbacks
-    run in the order their messages came, so when a state costs more than a tick, the states published at every
-    tick queue behind each other: each hop of a state's chain waits for one pass through a queue holding a hop of
-    every other state in flight, and the answer to a state took 110-225 ms (N = 20, dt = 10 ms, one process;
-    README, "Real time"), while the simulator's own ticks, queued behind the same work, were late on 72-78 % of
-    them. A tick that comes before the answer to the last published state is therefore stepped as every tick is
-    (the arm moves on under its actuators) but not published: it *waits* (counted). The next tick after an answer
-    publishes. One state at a time is in the graph, its chain's hops wait for nothing but each other, and the
-    arm's clock keeps its ticks. Where the graph answers within a tick the gate never closes.
+    The graph is a pipeline: the segments' chain, then the controller. In one process its callbacks run on one core
+    in the order their messages came, so when a state costs more than a tick, the states published at every tick
+    queue behind each other: each hop of a state's chain waits for one pass through a queue that holds a hop of every
+    other state in flight. At N = 20, dt = 10 ms, one process, the controller answered states 8-15 ticks old
+    (``latency_ticks_p50``) while 71-78 % of the simulator's own ticks, queued behind the same work, were late
+    (README, "Real time"). A tick that would put more than ``in_flight`` unanswered states into the graph is
+    therefore stepped as every tick is (the arm moves on under its actuators) but not published: it *waits*
+    (counted). The next tick after an answer publishes. One state at a time (``in_flight`` = 1) leaves its chain's
+    hops nothing to wait for but each other; two, which might let the segments' process solve one while the
+    controller's answers the other in the two-process split, measured worse there and in one process (README, "One
+    state at a time"). Where the graph answers within a tick the gate never closes.
 
-    Every tick is published regardless (the gate is *open*) when:
+    An *answer* is a command with a stamp newer than any before (the controller stamps the N commands of one answer
+    alike; :meth:`answered`); it retires the oldest state in flight. Every tick is published regardless when:
 
-    - ``max_wait`` ticks in a row waited (the answer may be lost): the next is published (a *timeout*, counted);
-    - ``FREE_AFTER`` published states in a row got no answer (nobody is commanding: no controller yet, a commander
+    - ``max_wait`` ticks in a row waited (an answer may be lost): the next is published (a *timeout*, counted), and
+      the states in flight before it count as lost;
+    - ``FREE_AFTER`` timeouts in a row came without an answer (nobody is commanding: no controller yet, a commander
       in standby): every tick is published until an answer comes;
     - ``max_wait`` is 0.
 
-    :param max_wait: ticks in a row a state may wait for the answer to the last one (0: the gate is always open).
+    :param max_wait: ticks in a row a state may wait (0: the gate is always open).
+    :param in_flight: states published and not yet answered, at most (>= 1).
     """
 
-    #: published states in a row without an answer after which every tick is published until one comes
+    #: timeouts in a row without an answer after which every tick is published until one comes
     FREE_AFTER = 3
 
-    def __init__(self, max_wait: int):
+    def __init__(self, max_wait: int, in_flight: int = 1):
         if int(max_wait) != max_wait or max_wait < 0:
             raise ValueError(f"max_wait must be a whole number of ticks >= 0, got {max_wait!r}")
-        self.max_wait = int(max_wait)
+        if int(in_flight) != in_flight or in_flight < 1:
+            raise ValueError(f"in_flight must be a whole number of states >= 1, got {in_flight!r}")
+        self.max_wait, self.in_flight = int(max_wait), int(in_flight)
         self.waited = 0           # ticks that waited (stepped, not published)
-        self.timeouts = 0         # ticks published after max_wait ticks without an answer
-        self._answered = False    # an answer (a command) came since the last publication
+        self.timeouts = 0         # ticks published after max_wait ticks in a row waited
+        self._outstanding = 0     # states published and not answered yet
         self._in_row = 0          # ticks that waited since the last publication
-        self._unanswered = 0      # publications in a row with no answer since
+        self._unanswered = 0      # timeouts in a row without an answer
+        self._last = -math.inf    # stamp of the newest answer, ns
 
-    def answered(self) -> None:
-        """A command came (an answer to a state published)."""
-        self._answered = True
+    def answered(self, stamp_ns: int) -> None:
+        """A command stamped ``stamp_ns`` came: if newer than every command before, an answer (the oldest state in
+        flight is answered); the other commands of the same answer change nothing."""
+        if stamp_ns > self._last:
+            self._last = stamp_ns
+            self._outstanding = max(0, self._outstanding - 1)
+            self._unanswered = 0
+
+    def sent(self) -> None:
+        """A state was published outside the schedule's ticks (state 0, which the clock starts from): in flight."""
+        self._outstanding += 1
 
     @property
     def free(self) -> bool:
-        """Whether every tick is published now (nobody answered the last ``FREE_AFTER`` states)."""
+        """Whether every tick is published now (the last ``FREE_AFTER`` timeouts came without an answer)."""
         return self._unanswered >= self.FREE_AFTER
 
     def publish(self) -> bool:
         """The tick stepped now, the newest: whether its state is published (else it waits, counted)."""
-        if self.max_wait == 0:
+        if self.max_wait == 0 or self.free:
             return True
-        if self._answered:
-            self._answered = False
-            self._in_row = self._unanswered = 0
-            return True
-        if self.free:
+        if self._outstanding < self.in_flight:
+            self._outstanding += 1
+            self._in_row = 0
             return True
         if self._in_row >= self.max_wait:
+            self._outstanding = 1         # the states before it count as lost
             self._in_row = 0
             self._unanswered += 1
             self.timeouts += 1
@@ -140,16 +155,18 @@ class RealTimeStats:
 
     :param N: number of segments.  :param dt: tick, s.
     :param answer_wait: the :class:`AnswerGate`'s ``max_wait``, ticks (0: every tick published).
+    :param in_flight: the :class:`AnswerGate`'s ``in_flight``, states.
     :param age_bin_s: resolution of the command-age histogram, s.  :param age_max_s: its range (older ages
         count in the last bin; the maximum is kept exactly).
     """
 
-    def __init__(self, N: int, dt: float, answer_wait: int = 0, age_bin_s: float = 1e-4, age_max_s: float = 2.0):
+    def __init__(self, N: int, dt: float, answer_wait: int = 0, in_flight: int = 1, age_bin_s: float = 1e-4,
+                 age_max_s: float = 2.0):
         self.N, self.dt = int(N), float(dt)
         self.ticks = 0                  # tick slots of the schedule (published, skipped or waiting)
         self.late = 0
         self.skipped = 0
-        self.answers = AnswerGate(answer_wait)   # which stepped ticks publish (its waiting ticks and timeouts)
+        self.answers = AnswerGate(answer_wait, in_flight)   # which stepped ticks publish (waiting ticks, timeouts)
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
         self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
         self.age_max = -math.inf
