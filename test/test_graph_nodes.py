@@ -332,10 +332,10 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
 
 def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_context):
     """Real time, one state in flight (``states_in_flight`` 1, ``answer_wait`` 3): a commander that answers each
-    state 2.5 ticks after it came (N = 3, dt = 50 ms). The ticks in between are stepped but their states wait for the
-    answer: the states published are 3 ticks apart (never 1), the waiting ticks are counted. When the answers stop,
-    a state is still published after ``answer_wait`` ticks, and after three such timeouts every tick is (nobody
-    commands)."""
+    state 2.3 ticks after it came (N = 3, dt = 50 ms). The ticks in between are stepped but their states are held:
+    the newest goes out when the answer comes (deferred, within a tick after its own tick), the ones before it never
+    (waited): one state per 2.3 ticks, each the newest, never two ticks in a row. When the answers stop, a state is
+    still published after ``answer_wait`` ticks, and after three such timeouts every tick is (nobody commands)."""
     from octo_ros.ros.conversions import leg_joint_names
     from octo_ros.ros.wire import encode_joint_trajectory, joint_names_blob
 
@@ -348,14 +348,14 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
     pubs = [cmdr.create_publisher(JointTrajectory, f"segment_{i:02d}/leg_velocity_cmd", state_qos())
             for i in range(1, N + 1)]
     blobs = [joint_names_blob(leg_joint_names(i), "/octo/controller") for i in range(1, N + 1)]
-    seen, due = [], []                      # stamps of segment_01's joint states; (wall due, stamp, legs)
+    seen, due = [], []                      # stamps of segment_01's joint states; (wall due, stamp)
     answering = [True]
 
     def on_state(m):
         ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
         seen.append(ns)
         if answering[0]:
-            due.append((time.monotonic() + 2.5 * dt, ns))
+            due.append((time.monotonic() + 2.3 * dt, ns))
 
     def answer():
         now = time.monotonic()
@@ -378,8 +378,9 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
         gaps = np.diff(sorted(set(seen[2:]))) // dt_ns           # after the start
         gate = sim.rt.answers
         assert np.all(gaps >= 2), gaps                            # a state never follows an unanswered one at once
-        assert np.mean(gaps == 3) >= 0.6, gaps                    # the tick after the answer, 2.5 ticks on
-        assert gate.waited >= 2 * len(gaps) - gate.timeouts and gate.timeouts <= 2, (gate.waited, gate.timeouts)
+        assert 2.0 <= gaps.mean() <= 2.8, gaps                    # the newest at each answer, 2.3 ticks on
+        assert gate.deferred >= 0.6 * len(gaps) and gate.waited >= 0.6 * len(gaps), (gate.deferred, gate.waited)
+        assert gate.timeouts <= 2, gate.timeouts
         answering[0] = False
         n0, k0 = len(seen), sim.sim.k
         assert spin_until(ex, lambda: sim.sim.k >= k0 + 24, timeout=20.0)
@@ -389,6 +390,7 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
         assert np.all(quiet[-5:] == 1), quiet                     # nobody answers: every tick
         rt = sim.rt.summary(sim.sim.t, 1.0)
         assert rt["waiting_ticks"] == gate.waited and rt["answer_timeouts"] == gate.timeouts
+        assert rt["deferred_ticks"] == gate.deferred
         assert rt["published_ticks"] + rt["skipped_ticks"] + rt["waiting_ticks"] == rt["ticks"]
     finally:
         ex.shutdown()                 # an EventsExecutor left running keeps its nodes in the graph

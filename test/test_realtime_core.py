@@ -44,46 +44,66 @@ def test_stats_count_ticks_ages_and_segments():
     assert empty["command_age_p50_ms"] is None and empty["sim_per_wall"] is None and empty["late_share"] == 0.0
 
 
-def _run_gate(gate, answers, ticks):
-    """Publish decisions of ``gate`` over ``ticks`` ticks; ``answers``: the ticks after whose decision an answer (a
-    command stamped with that tick, for each of three segments) comes."""
-    out = []
-    for k in range(ticks):
-        out.append(gate.publish())
-        if k in answers:
-            for _ in range(3):           # the N commands of one answer share its stamp: one answer
-                gate.answered(k)
+def _run_gate(gate, delay, ticks):
+    """The gate in time: a tick at every whole time k steps state k, and each state published is answered
+    ``delay`` ticks after its publication (``None``: never). Returns [(state k, publication time)]."""
+    out = [(0, 0.0)]                                   # state 0, published before the clock runs
+    gate.sent()
+    answers = [] if delay is None else [delay]
+    held = None
+    for k in range(1, ticks + 1):
+        while answers and answers[0] < k:              # answers before this tick
+            t = answers.pop(0)
+            if gate.answered(int(round(t * 1000))) and held is not None:
+                out.append((held, t))
+                answers.append(t + delay)
+                held = None
+        if gate.publish():
+            out.append((k, float(k)))
+            if delay is not None:
+                answers.append(k + delay)
+            held = None
+        else:
+            held = k
+        answers.sort()
     return out
 
 
-def test_answer_gate_publishes_the_tick_after_each_answer():
-    """One state in flight, each answered a tick and a half after it was published: every other tick publishes;
-    answered within the tick: every tick; two in flight: every tick."""
+def test_answer_gate_holds_a_state_until_the_answer_and_publishes_it_then():
+    """One state in flight: a state whose tick comes before the answer to the last one is held and published when
+    that answer comes (deferred), or replaced by the next tick's (it waited)."""
     g = AnswerGate(max_wait=3)
-    got = _run_gate(g, answers={1, 3, 5, 7}, ticks=9)      # the answer to tick 0's state comes after tick 1, ...
-    assert got == [True, False, True, False, True, False, True, False, True]
-    assert g.waited == 4 and g.timeouts == 0
-    fast = AnswerGate(max_wait=3)
-    assert _run_gate(fast, answers=set(range(20)), ticks=20) == [True] * 20 and fast.waited == 0
-    two = AnswerGate(max_wait=3, in_flight=2)
-    # answers a tick and a half late: tick 0's after tick 1, tick 1's after tick 2, ...
-    assert _run_gate(two, answers=set(range(1, 20)), ticks=20) == [True] * 20 and two.waited == 0
-
-
-def test_answer_gate_counts_an_answer_once_and_never_an_older_stamp():
-    g = AnswerGate(max_wait=5)
     g.sent()                                        # state 0, published before the clock runs
-    assert not g.publish()                          # tick 1 waits for its answer
-    g.answered(10)                                  # ... which comes
-    assert g.publish()                              # tick 2: in flight
-    g.answered(10)                                  # the other commands of that answer: nothing
-    assert not g.publish()
-    g.answered(20)
-    g.answered(20)
-    g.answered(15)                                  # an older stamp: a straggler, not an answer
-    assert g.publish() and not g.publish()          # one answer: one more state, then the gate waits
-    g.answered(21)
-    assert g.publish() and g.waited == 3
+    assert not g.publish() and g.holding            # tick 1: held, state 0 not answered yet
+    assert g.answered(10)                           # the answer: tick 1's state goes out now
+    assert (g.deferred, g.waited, g.holding) == (1, 0, False)
+    assert not g.answered(10)                       # the other commands of that answer: nothing
+    assert not g.publish()                          # tick 2: held
+    assert not g.publish()                          # tick 3 replaces it: tick 2's state never goes out
+    assert (g.waited, g.deferred) == (2, 1)         # tick 3's counts as waiting while it is held
+    assert not g.answered(5)                        # an older stamp: a straggler, not an answer
+    assert g.answered(20) and (g.waited, g.deferred) == (1, 2)
+    g.answered(30)                                  # answered within the tick: nothing held, the next tick goes out
+    assert g.publish() and g.timeouts == 0
+
+
+def test_answer_gate_keeps_one_state_in_flight_at_the_graph_s_pace():
+    """Answers 0.4 tick after each state: every tick published at its tick. 1.4 ticks: every state is the newest
+    one the arm had when the graph was free, one at a time, about one per 1.4 ticks; no state waits past the next
+    tick. Two in flight with 1.4 ticks: every tick at its tick."""
+    fast = _run_gate(AnswerGate(max_wait=3), 0.4, 30)
+    assert [k for k, _ in fast] == list(range(31)) and all(t == k for k, t in fast)
+    g = AnswerGate(max_wait=3)
+    slow = _run_gate(g, 1.4, 70)
+    ks, ts = np.array([k for k, _ in slow]), np.array([t for _, t in slow])
+    assert np.all(np.diff(ks) >= 1) and np.all(np.diff(ts) > 0)
+    assert np.all(ts - ks < 1.0)                    # published within a tick of its own tick
+    assert np.all(np.diff(ts)[1:] >= 1.4 - 1e-9)    # never before the answer to the one before
+    assert 70 / 1.4 - 3 <= len(slow) <= 70 / 1.4 + 3 and g.timeouts == 0
+    # every tick comes before the answer to the state before it: each is held, then published or replaced
+    assert g.deferred == len(slow) - 1 and g.deferred + g.waited == 70
+    two = _run_gate(AnswerGate(max_wait=3, in_flight=2), 1.4, 30)
+    assert [k for k, _ in two] == list(range(31))
 
 
 def test_answer_gate_waits_at_most_max_wait_then_runs_free_until_an_answer():
@@ -98,11 +118,12 @@ def test_answer_gate_waits_at_most_max_wait_then_runs_free_until_an_answer():
     g.answered(100)
     assert not g.free
     assert [g.publish() for _ in range(4)] == [True, False, False, True] and g.timeouts == 4
+    assert _run_gate(AnswerGate(max_wait=2), None, 12)[-3:] == [(10, 10.0), (11, 11.0), (12, 12.0)]
 
 
 def test_answer_gate_zero_wait_publishes_every_tick_and_bad_settings_are_refused():
     g = AnswerGate(max_wait=0)
-    assert all(g.publish() for _ in range(10)) and g.waited == 0 and g.timeouts == 0
+    assert all(g.publish() for _ in range(10)) and g.waited == 0 and g.timeouts == 0 and not g.holding
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="max_wait"):
             AnswerGate(max_wait=bad)
@@ -118,4 +139,4 @@ def test_stats_count_waiting_ticks_as_neither_published_nor_skipped():
         st.answers.publish()
     sm = st.summary(0.04, 0.04)
     assert (sm["ticks"], sm["published_ticks"], sm["waiting_ticks"], sm["answer_timeouts"]) == (4, 2, 2, 1)
-    assert sm["skipped_ticks"] == 0 and sm["late_ticks"] == 0
+    assert sm["skipped_ticks"] == 0 and sm["late_ticks"] == 0 and sm["deferred_ticks"] == 0

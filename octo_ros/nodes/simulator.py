@@ -25,7 +25,10 @@ Timing modes:
   published again every ``first_resend_period``), or after ``realtime_start_wait`` wall s without it (a
   warning naming the silent segments): the first pass through a graph just built takes one or two ticks of 20 ms
   (19 and 39 ms, N = 20, one process), during which the arm used to move on the first command's later points while
-  the controller's first answer came late.
+  the controller's first answer came late. A tick whose state would be a second one in the graph not yet answered
+  (``states_in_flight``) is stepped but not published, for at most ``answer_wait`` ticks in a row (with /clock
+  still published; :class:`~octo_ros.sim.realtime.AnswerGate`), so that in a graph slower than a tick no state
+  queues behind another.
 
 A segment without a command (lock-step): once the run has started (every segment commanded once), a
 segment whose command for the current state has not come ``command_timeout`` wall s after the state was
@@ -248,7 +251,7 @@ class SimulatorNode(Node):
         # real time: ticks, late ticks, command ages, and which ticks publish (rt.answers, an AnswerGate)
         self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]),
                                 in_flight=int(values["states_in_flight"]))
-        self._waiting_states = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
+        self._unpublished = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
         self._schedule = None                         # real time: the wall-clock tick schedule
         self._first_wait = None                       # real time: policy.FirstCommands while the clock waits
         self._first_timer = None
@@ -526,7 +529,8 @@ class SimulatorNode(Node):
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
-            self.rt.answers.answered(ns)
+            if self.rt.answers.answered(ns):
+                self._publish_newest()      # the state held at its tick, now the graph is free (deferred)
             if self._first_wait is not None and self._first_wait.offer(i - 1):
                 self._run_clock()       # every segment has its first command: the arm's clock starts
             return
@@ -784,7 +788,10 @@ class SimulatorNode(Node):
         t0 = self.sim.t
         # (stamp ns, legs, rates) of the ticks stepped before the newest and not published (skipped, or waiting for
         # an answer at an earlier tick), the last MAX_SKIPPED_PUBLISHED of them
-        unpublished = self._waiting_states
+        unpublished = self._unpublished
+        if self.rt.answers.holding and self._publish_skipped:
+            # the state held at the tick before is never published now: the segments still get its legs
+            unpublished.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
         for n in range(steps):
             if not self._advance():
                 break
@@ -793,17 +800,21 @@ class SimulatorNode(Node):
         rep = self._last_report
         if rep is not None:
             self._watch_realtime(t0, rep, skipped)
-        limit = float(self.values["time_limit"])
-        if not (limit > 0 and self.sim.t >= limit - 1e-12) and not self.rt.answers.publish():
-            # the graph has not answered the last state published: this one waits (sim.AnswerGate); the clock goes on
-            if self._publish_skipped:
-                unpublished.append((self.state_ns, self.sim.legs.tolist(), self._rates.tolist()))
+        if self._at_limit():
+            self.rt.answers.sent()          # the last state goes out whatever is in flight
+        elif not self.rt.answers.publish():
+            # the graph has not answered the last state published: this one is held until the answer comes
+            # (_on_command) or the next tick replaces it (sim.AnswerGate); the clock goes on
             if self.clock_due(self.sim.t):
                 self._pub_clock.publish(encode_clock(self.state_ns))
             return
-        if unpublished:
-            self._publish_skipped_states(unpublished)
-            unpublished.clear()
+        self._publish_newest()
+
+    def _publish_newest(self):
+        """Real time: the newest state, after the unpublished ones before it (``publish_skipped``)."""
+        if self._unpublished:
+            self._publish_skipped_states(self._unpublished)
+            self._unpublished.clear()
         self.publish_state()
 
     def _publish_skipped_states(self, states):

@@ -79,11 +79,16 @@ class AnswerGate:
     other state in flight. At N = 20, dt = 10 ms, one process, the controller answered states 8-15 ticks old
     (``latency_ticks_p50``) while 71-78 % of the simulator's own ticks, queued behind the same work, were late
     (README, "Real time"). A tick that would put more than ``in_flight`` unanswered states into the graph is
-    therefore stepped as every tick is (the arm moves on under its actuators) but not published: it *waits*
-    (counted). The next tick after an answer publishes. One state at a time (``in_flight`` = 1) leaves its chain's
-    hops nothing to wait for but each other; two, which might let the segments' process solve one while the
-    controller's answers the other in the two-process split, measured worse there and in one process (README, "One
-    state at a time"). Where the graph answers within a tick the gate never closes.
+    therefore stepped as every tick is (the arm moves on under its actuators) but its state is *held*: published
+    as soon as the answer comes, stamped with its tick (a *deferred* state, counted), or, if the next tick comes
+    first, replaced by that tick's (the held one then never goes out: it *waited*, counted). The graph so always
+    works on the newest state the arm has, one at a time, and where it needs less than two ticks per state the
+    states it gets stay a tick apart, which near the fold tells a segment's pose from its mirror (held until the next
+    tick instead, two ticks apart, the ``line`` in the split missed by 4 mm, its segments' reports of the other pose
+    corrected 30-40 times a run; README, "One state at a time"). One state at a time (``in_flight`` = 1) leaves the
+    chain's hops nothing to wait for but each other; two, which might let the segments' process solve one while the
+    controller's answers the other in the two-process split, measured worse there and in one process. Where the
+    graph answers within a tick the gate never closes.
 
     An *answer* is a command with a stamp newer than any before (the controller stamps the N commands of one answer
     alike; :meth:`answered`); it retires the oldest state in flight. Every tick is published regardless when:
@@ -107,24 +112,40 @@ class AnswerGate:
         if int(in_flight) != in_flight or in_flight < 1:
             raise ValueError(f"in_flight must be a whole number of states >= 1, got {in_flight!r}")
         self.max_wait, self.in_flight = int(max_wait), int(in_flight)
-        self.waited = 0           # ticks that waited (stepped, not published)
+        self.waited = 0           # ticks whose state was never published (held, then replaced by the next tick's)
+        self.deferred = 0         # ticks whose state was held and published when the answer came
         self.timeouts = 0         # ticks published after max_wait ticks in a row waited
+        self.holding = False      # the newest state stepped is held (not published yet)
         self._outstanding = 0     # states published and not answered yet
         self._in_row = 0          # ticks that waited since the last publication
         self._unanswered = 0      # timeouts in a row without an answer
         self._last = -math.inf    # stamp of the newest answer, ns
 
-    def answered(self, stamp_ns: int) -> None:
+    def answered(self, stamp_ns: int) -> bool:
         """A command stamped ``stamp_ns`` came: if newer than every command before, an answer (the oldest state in
-        flight is answered); the other commands of the same answer change nothing."""
-        if stamp_ns > self._last:
-            self._last = stamp_ns
-            self._outstanding = max(0, self._outstanding - 1)
-            self._unanswered = 0
+        flight is answered); the other commands of the same answer change nothing.
+
+        :return: whether the state held now is to be published at once (deferred): it is then in flight.
+        """
+        if stamp_ns <= self._last:
+            return False
+        self._last = stamp_ns
+        self._outstanding = max(0, self._outstanding - 1)
+        self._unanswered = 0
+        if self.holding and self._outstanding < self.in_flight:
+            self.holding = False
+            self._outstanding += 1
+            self._in_row = 0
+            self.waited -= 1
+            self.deferred += 1
+            return True
+        return False
 
     def sent(self) -> None:
-        """A state was published outside the schedule's ticks (state 0, which the clock starts from): in flight."""
+        """A state was published outside the gate (state 0, which the clock starts from; the state at the time
+        limit): in flight, and no state is held."""
         self._outstanding += 1
+        self.holding = False
 
     @property
     def free(self) -> bool:
@@ -132,7 +153,9 @@ class AnswerGate:
         return self._unanswered >= self.FREE_AFTER
 
     def publish(self) -> bool:
-        """The tick stepped now, the newest: whether its state is published (else it waits, counted)."""
+        """The tick stepped now, the newest: whether its state is published now (else it is held, counted as
+        waiting until :meth:`answered` releases it). A state still held from the tick before is replaced by it."""
+        self.holding = False
         if self.max_wait == 0 or self.free:
             return True
         if self._outstanding < self.in_flight:
@@ -147,6 +170,7 @@ class AnswerGate:
             return True
         self._in_row += 1
         self.waited += 1
+        self.holding = True
         return False
 
 
@@ -212,8 +236,8 @@ class RealTimeStats:
         return min(max(value, self.age_min), self.age_max)     # a bin's centre, within the ages seen
 
     def summary(self, sim_time_s: float, wall_time_s: float) -> dict:
-        """The figures, JSON-ready: ticks, published / late / skipped / waiting ticks, late_share, answer timeouts,
-        command age p50 / p99 / max (ms), stale and held segment-steps, and simulated / wall time."""
+        """The figures, JSON-ready: ticks, published / late / skipped / waiting / deferred ticks, late_share, answer
+        timeouts, command age p50 / p99 / max (ms), stale and held segment-steps, and simulated / wall time."""
         def ms(x):
             return None if not math.isfinite(x) else 1e3 * x
 
@@ -224,6 +248,7 @@ class RealTimeStats:
             "late_share": self.late / self.ticks if self.ticks else 0.0,
             "skipped_ticks": self.skipped,
             "waiting_ticks": self.answers.waited,
+            "deferred_ticks": self.answers.deferred,
             "answer_timeouts": self.answers.timeouts,
             "command_age_p50_ms": ms(self.age_quantile(0.5)),
             "command_age_p99_ms": ms(self.age_quantile(0.99)),
