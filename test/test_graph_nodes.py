@@ -330,12 +330,14 @@ def test_realtime_simulator_holds_segments_without_commands(ros_context):
         io.destroy_node()
 
 
-def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_context):
+@pytest.mark.parametrize("release", [False, True])
+def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_context, release):
     """Real time, one state in flight (``states_in_flight`` 1, ``answer_wait`` 3): a commander that answers each
     state 2.3 ticks after it came (N = 3, dt = 50 ms). The ticks in between are stepped but their states are held:
-    the newest goes out when the answer comes (deferred, within a tick after its own tick), the ones before it never
-    (waited): one state per 2.3 ticks, each the newest, never two ticks in a row. When the answers stop, a state is
-    still published after ``answer_wait`` ticks, and after three such timeouts every tick is (nobody commands)."""
+    the next tick after the answer publishes (3 ticks apart), or with ``publish_on_answer`` the newest goes out when
+    the answer comes (deferred, within a tick after its own tick: one state per 2.3 ticks); never two ticks in a
+    row. When the answers stop, a state is still published after ``answer_wait`` ticks, and after three such
+    timeouts every tick is (nobody commands)."""
     from octo_ros.ros.conversions import leg_joint_names
     from octo_ros.ros.wire import encode_joint_trajectory, joint_names_blob
 
@@ -343,7 +345,8 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
     sim = SimulatorNode(context=ros_context, namespace="/octo", parameter_overrides=[
         Parameter(k, value=v) for k, v in {"arm.segments": N, "limits.l_max": 2.0, "realtime": True, "dt": dt,
                                            "autostart": False, "realtime_start_wait": 0.0,
-                                           "states_in_flight": 1, "answer_wait": 3}.items()])
+                                           "states_in_flight": 1, "answer_wait": 3,
+                                           "publish_on_answer": release}.items()])
     cmdr = Node("controller", namespace="/octo", context=ros_context)     # the simulator's commander by name
     pubs = [cmdr.create_publisher(JointTrajectory, f"segment_{i:02d}/leg_velocity_cmd", state_qos())
             for i in range(1, N + 1)]
@@ -378,8 +381,12 @@ def test_realtime_simulator_publishes_a_state_once_the_last_one_is_answered(ros_
         gaps = np.diff(sorted(set(seen[2:]))) // dt_ns           # after the start
         gate = sim.rt.answers
         assert np.all(gaps >= 2), gaps                            # a state never follows an unanswered one at once
-        assert 2.0 <= gaps.mean() <= 2.8, gaps                    # the newest at each answer, 2.3 ticks on
-        assert gate.deferred >= 0.6 * len(gaps) and gate.waited >= 0.6 * len(gaps), (gate.deferred, gate.waited)
+        if release:
+            assert 2.0 <= gaps.mean() <= 2.8, gaps                # the newest at each answer, 2.3 ticks on
+            assert gate.deferred >= 0.6 * len(gaps) and gate.waited >= 0.6 * len(gaps), (gate.deferred, gate.waited)
+        else:
+            assert np.all(gaps >= 3) and gaps.mean() <= 3.5, gaps  # the tick after each answer
+            assert gate.deferred == 0 and gate.waited >= 2 * len(gaps), gate.waited
         assert gate.timeouts <= 2, gate.timeouts
         answering[0] = False
         n0, k0 = len(seen), sim.sim.k

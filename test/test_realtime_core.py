@@ -54,7 +54,7 @@ def _run_gate(gate, delay, ticks):
     for k in range(1, ticks + 1):
         while answers and answers[0] < k:              # answers before this tick
             t = answers.pop(0)
-            if gate.answered(int(round(t * 1000))) and held is not None:
+            if gate.answered(1, int(round(t * 1000))) and held is not None:
                 out.append((held, t))
                 answers.append(t + delay)
                 held = None
@@ -69,31 +69,45 @@ def _run_gate(gate, delay, ticks):
     return out
 
 
-def test_answer_gate_holds_a_state_until_the_answer_and_publishes_it_then():
-    """One state in flight: a state whose tick comes before the answer to the last one is held and published when
-    that answer comes (deferred), or replaced by the next tick's (it waited)."""
+def test_answer_gate_holds_a_state_until_the_next_tick_after_the_answer():
+    """One state in flight, by default: a state whose tick comes before the answer to the last one is held; the
+    answer releases nothing, the next tick publishes its own state."""
     g = AnswerGate(max_wait=3)
+    g.sent()
+    assert not g.publish() and g.holding
+    assert not g.answered(1, 10) and g.holding      # answered: nothing goes out now ...
+    assert g.publish() and (g.waited, g.deferred) == (1, 0)   # ... the next tick does
+
+
+def test_answer_gate_with_release_publishes_a_held_state_when_the_answer_comes():
+    """One state in flight, ``release``: a state whose tick comes before the answer to the last one is held and
+    published when that answer comes (deferred), or replaced by the next tick's (it waited)."""
+    g = AnswerGate(max_wait=3, release=True)
     g.sent()                                        # state 0, published before the clock runs
     assert not g.publish() and g.holding            # tick 1: held, state 0 not answered yet
-    assert g.answered(10)                           # the answer: tick 1's state goes out now
+    assert g.answered(1, 10)                        # the answer: tick 1's state goes out now
     assert (g.deferred, g.waited, g.holding) == (1, 0, False)
-    assert not g.answered(10)                       # the other commands of that answer: nothing
+    assert not g.answered(2, 10)                    # the other commands of that answer: nothing
     assert not g.publish()                          # tick 2: held
     assert not g.publish()                          # tick 3 replaces it: tick 2's state never goes out
     assert (g.waited, g.deferred) == (2, 1)         # tick 3's counts as waiting while it is held
-    assert not g.answered(5)                        # an older stamp: a straggler, not an answer
-    assert g.answered(20) and (g.waited, g.deferred) == (1, 2)
-    g.answered(30)                                  # answered within the tick: nothing held, the next tick goes out
+    assert not g.answered(1, 5)                     # an older stamp: a straggler, not an answer
+    assert g.answered(1, 20) and (g.waited, g.deferred) == (1, 2)
+    g.answered(1, 30)                               # answered within the tick: nothing held, the next tick goes out
     assert g.publish() and g.timeouts == 0
+    assert not g.publish()                          # held: the state before is in flight
+    assert g.answered(1, 30) and g.deferred == 3    # a second answer for the same tick (its act time held back)
 
 
 def test_answer_gate_keeps_one_state_in_flight_at_the_graph_s_pace():
-    """Answers 0.4 tick after each state: every tick published at its tick. 1.4 ticks: every state is the newest
-    one the arm had when the graph was free, one at a time, about one per 1.4 ticks; no state waits past the next
-    tick. Two in flight with 1.4 ticks: every tick at its tick."""
+    """Answers 0.4 tick after each state: every tick published at its tick. 1.4 ticks: every other tick, at its
+    tick; with ``release`` every state is the newest one the arm had when the graph was free, one at a time, about
+    one per 1.4 ticks, none waiting past the next tick. Two in flight with 1.4 ticks: every tick at its tick."""
     fast = _run_gate(AnswerGate(max_wait=3), 0.4, 30)
     assert [k for k, _ in fast] == list(range(31)) and all(t == k for k, t in fast)
-    g = AnswerGate(max_wait=3)
+    held = _run_gate(AnswerGate(max_wait=3), 1.4, 30)
+    assert [k for k, _ in held] == list(range(0, 31, 2)) and all(t == k for k, t in held)
+    g = AnswerGate(max_wait=3, release=True)
     slow = _run_gate(g, 1.4, 70)
     ks, ts = np.array([k for k, _ in slow]), np.array([t for _, t in slow])
     assert np.all(np.diff(ks) >= 1) and np.all(np.diff(ts) > 0)
@@ -115,7 +129,7 @@ def test_answer_gate_waits_at_most_max_wait_then_runs_free_until_an_answer():
     assert got[:10] == [True, False, False, True, False, False, True, False, False, True]
     assert g.timeouts == 3 and g.waited == 6 and g.free
     assert got[10:] == [True, True, True]          # free: nobody answers
-    g.answered(100)
+    g.answered(1, 100)
     assert not g.free
     assert [g.publish() for _ in range(4)] == [True, False, False, True] and g.timeouts == 4
     assert _run_gate(AnswerGate(max_wait=2), None, 12)[-3:] == [(10, 10.0), (11, 11.0), (12, 12.0)]

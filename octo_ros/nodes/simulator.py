@@ -161,6 +161,9 @@ SIMULATOR_SPECS = [
               "and counted, so that no state queues behind another in a graph that needs more than a tick per state "
               "(two in the split measured worse than one: README, \"One state at a time\").", min=1, max=20,
               read_only=True),
+    ParamSpec("publish_on_answer", False, "Real time: a state held for states_in_flight goes out as soon as the "
+              "answer comes, stamped with its tick (deferred), instead of the next tick's (README, \"One state at a "
+              "time\": near the fold better, on the reach worse).", read_only=True),
     ParamSpec("answer_wait", 3, "Real time: ticks in a row a state may wait for states_in_flight to fall; the next "
               "is published (a timeout: the states before count as lost), and after three timeouts in a row with no "
               "answer every tick is, until one comes (0: every tick published, states_in_flight ignored), ticks.",
@@ -250,7 +253,7 @@ class SimulatorNode(Node):
         self._held_prev = ()
         # real time: ticks, late ticks, command ages, and which ticks publish (rt.answers, an AnswerGate)
         self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]),
-                                in_flight=int(values["states_in_flight"]))
+                                in_flight=int(values["states_in_flight"]), release=bool(values["publish_on_answer"]))
         self._unpublished = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
         self._schedule = None                         # real time: the wall-clock tick schedule
         self._first_wait = None                       # real time: policy.FirstCommands while the clock waits
@@ -524,13 +527,15 @@ class SimulatorNode(Node):
         if reason is not None:
             self.guard.reject(self._subs[i - 1].topic_name, reason)
             return
+        # real time: an answer lets the state held at its tick go out (publish_on_answer: deferred); a second
+        # answer for the same tick counts too, though its command repeats the first's stamp and is not taken
+        if self.realtime and self.rt.answers.answered(i, ns):
+            self._publish_newest()
         if verdict == SAME:
             return                      # a repeat answer (resend)
         command = ([step_seconds(int(s), self.dt) for s in times_ns], pos, vel)
         if self.realtime:
             self._pending[i - 1] = command
-            if self.rt.answers.answered(ns):
-                self._publish_newest()      # the state held at its tick, now the graph is free (deferred)
             if self._first_wait is not None and self._first_wait.offer(i - 1):
                 self._run_clock()       # every segment has its first command: the arm's clock starts
             return

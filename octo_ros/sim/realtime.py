@@ -79,19 +79,23 @@ class AnswerGate:
     other state in flight. At N = 20, dt = 10 ms, one process, the controller answered states 8-15 ticks old
     (``latency_ticks_p50``) while 71-78 % of the simulator's own ticks, queued behind the same work, were late
     (README, "Real time"). A tick that would put more than ``in_flight`` unanswered states into the graph is
-    therefore stepped as every tick is (the arm moves on under its actuators) but its state is *held*: published
-    as soon as the answer comes, stamped with its tick (a *deferred* state, counted), or, if the next tick comes
-    first, replaced by that tick's (the held one then never goes out: it *waited*, counted). The graph so always
-    works on the newest state the arm has, one at a time, and where it needs less than two ticks per state the
-    states it gets stay a tick apart, which near the fold tells a segment's pose from its mirror (held until the next
-    tick instead, two ticks apart, the ``line`` in the split missed by 4 mm, its segments' reports of the other pose
-    corrected 30-40 times a run; README, "One state at a time"). One state at a time (``in_flight`` = 1) leaves the
-    chain's hops nothing to wait for but each other; two, which might let the segments' process solve one while the
-    controller's answers the other in the two-process split, measured worse there and in one process. Where the
-    graph answers within a tick the gate never closes.
+    therefore stepped as every tick is (the arm moves on under its actuators) but its state is *held*; the next tick
+    after the answer publishes its own (the held ones never go out: they *waited*, counted). One state at a time
+    (``in_flight`` = 1) leaves the chain's hops nothing to wait for but each other; two, which might let the
+    segments' process solve one while the controller's answers the other in the two-process split, measured worse
+    there and in one process. Where the graph answers within a tick the gate never closes.
 
-    An *answer* is a command with a stamp newer than any before (the controller stamps the N commands of one answer
-    alike; :meth:`answered`); it retires the oldest state in flight. Every tick is published regardless when:
+    With ``release`` a held state goes out as soon as the answer comes, stamped with its tick (*deferred*, counted):
+    the graph then works on the newest state at its own pace, and where it needs less than two ticks per state the
+    states stay a tick apart, which near the fold tells a segment's pose from its mirror (held to the next tick, two
+    ticks apart, the ``line`` in the split missed by 4 mm in every run, its segments' reports of the other pose
+    corrected 12-68 times a run). It is off by default: released, the reach lagged its reference by about a tick (17-21 mm
+    rms) in 6 of 9 runs at 10 ms, with the controller's own error as large (a cause not found), and the executor,
+    seldom idle, let more ticks come late (README, "One state at a time").
+
+    An *answer* is a command with a stamp newer than any before, or a second command of a segment at the newest
+    stamp (the controller stamps the N commands of one answer alike; :meth:`answered`); it retires the oldest state
+    in flight. Every tick is published regardless when:
 
     - ``max_wait`` ticks in a row waited (an answer may be lost): the next is published (a *timeout*, counted), and
       the states in flight before it count as lost;
@@ -101,17 +105,18 @@ class AnswerGate:
 
     :param max_wait: ticks in a row a state may wait (0: the gate is always open).
     :param in_flight: states published and not yet answered, at most (>= 1).
+    :param release: a state held goes out when the answer comes (else the next tick's does).
     """
 
     #: timeouts in a row without an answer after which every tick is published until one comes
     FREE_AFTER = 3
 
-    def __init__(self, max_wait: int, in_flight: int = 1):
+    def __init__(self, max_wait: int, in_flight: int = 1, release: bool = False):
         if int(max_wait) != max_wait or max_wait < 0:
             raise ValueError(f"max_wait must be a whole number of ticks >= 0, got {max_wait!r}")
         if int(in_flight) != in_flight or in_flight < 1:
             raise ValueError(f"in_flight must be a whole number of states >= 1, got {in_flight!r}")
-        self.max_wait, self.in_flight = int(max_wait), int(in_flight)
+        self.max_wait, self.in_flight, self.release = int(max_wait), int(in_flight), bool(release)
         self.waited = 0           # ticks whose state was never published (held, then replaced by the next tick's)
         self.deferred = 0         # ticks whose state was held and published when the answer came
         self.timeouts = 0         # ticks published after max_wait ticks in a row waited
@@ -120,19 +125,24 @@ class AnswerGate:
         self._in_row = 0          # ticks that waited since the last publication
         self._unanswered = 0      # timeouts in a row without an answer
         self._last = -math.inf    # stamp of the newest answer, ns
+        self._seen = set()        # the segments commanded at that stamp
 
-    def answered(self, stamp_ns: int) -> bool:
-        """A command stamped ``stamp_ns`` came: if newer than every command before, an answer (the oldest state in
-        flight is answered); the other commands of the same answer change nothing.
+    def answered(self, segment: int, stamp_ns: int) -> bool:
+        """A command of ``segment`` stamped ``stamp_ns`` came. An answer (the oldest state in flight is answered) is
+        a command newer than every one before, or one of a segment already commanded at the newest stamp (the
+        controller answered a newer state for the same tick: its act time never goes back); the other commands of
+        the same answer, and older ones, change nothing.
 
         :return: whether the state held now is to be published at once (deferred): it is then in flight.
         """
-        if stamp_ns <= self._last:
+        if stamp_ns < self._last or (stamp_ns == self._last and segment not in self._seen):
+            if stamp_ns == self._last:
+                self._seen.add(segment)
             return False
-        self._last = stamp_ns
+        self._last, self._seen = stamp_ns, {segment}
         self._outstanding = max(0, self._outstanding - 1)
         self._unanswered = 0
-        if self.holding and self._outstanding < self.in_flight:
+        if self.release and self.holding and self._outstanding < self.in_flight:
             self.holding = False
             self._outstanding += 1
             self._in_row = 0
@@ -179,18 +189,18 @@ class RealTimeStats:
 
     :param N: number of segments.  :param dt: tick, s.
     :param answer_wait: the :class:`AnswerGate`'s ``max_wait``, ticks (0: every tick published).
-    :param in_flight: the :class:`AnswerGate`'s ``in_flight``, states.
+    :param in_flight: the :class:`AnswerGate`'s ``in_flight``, states.  :param release: its ``release``.
     :param age_bin_s: resolution of the command-age histogram, s.  :param age_max_s: its range (older ages
         count in the last bin; the maximum is kept exactly).
     """
 
-    def __init__(self, N: int, dt: float, answer_wait: int = 0, in_flight: int = 1, age_bin_s: float = 1e-4,
-                 age_max_s: float = 2.0):
+    def __init__(self, N: int, dt: float, answer_wait: int = 0, in_flight: int = 1, release: bool = False,
+                 age_bin_s: float = 1e-4, age_max_s: float = 2.0):
         self.N, self.dt = int(N), float(dt)
         self.ticks = 0                  # tick slots of the schedule (published, skipped or waiting)
         self.late = 0
         self.skipped = 0
-        self.answers = AnswerGate(answer_wait, in_flight)   # which stepped ticks publish (waiting ticks, timeouts)
+        self.answers = AnswerGate(answer_wait, in_flight, release)   # which stepped ticks publish
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
         self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
         self.age_max = -math.inf
