@@ -88,10 +88,10 @@ class AnswerGate:
     With ``release`` a held state goes out as soon as the answer comes, stamped with its tick (*deferred*, counted):
     the graph then works on the newest state at its own pace, and where it needs less than two ticks per state the
     states stay a tick apart, which near the fold tells a segment's pose from its mirror (held to the next tick, two
-    ticks apart, the ``line`` in the split missed by 4 mm in every run, its segments' reports of the other pose
-    corrected 12-68 times a run). It is off by default: released, the reach lagged its reference by about a tick (17-21 mm
-    rms) in 6 of 9 runs at 10 ms, with the controller's own error as large (a cause not found), and the executor,
-    seldom idle, let more ticks come late (README, "One state at a time").
+    ticks apart, the ``line`` in the split missed by 4 mm in each of four runs, its segments' reports of the other
+    pose corrected 12-68 times a run). It is off by default: released, the reach lagged its reference by about a
+    tick (17-21 mm rms) in 6 of 9 runs at 10 ms, with the controller's own error as large (a cause not found), and
+    the executor, seldom idle, let more ticks come late (README, "One state at a time").
 
     An *answer* is a command with a stamp newer than any before, or a second command of a segment at the newest
     stamp (the controller stamps the N commands of one answer alike; :meth:`answered`); it retires the oldest state
