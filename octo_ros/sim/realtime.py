@@ -76,9 +76,9 @@ class AnswerGate:
     The graph is a pipeline: the segments' chain, then the controller. In one process its callbacks run on one core
     in the order their messages came, so when a state costs more than a tick, the states published at every tick
     queue behind each other: each hop of a state's chain waits for one pass through a queue that holds a hop of every
-    other state in flight. At N = 20, dt = 10 ms, one process, the controller answered states 8-15 ticks old
-    (``latency_ticks_p50``) while 71-78 % of the simulator's own ticks, queued behind the same work, were late
-    (README, "Real time"). A tick that would put more than ``in_flight`` unanswered states into the graph is
+    other state in flight. At N = 20, dt = 10 ms, one process, the controller answered states 12-22 ticks old
+    (``latency_ticks_p50``) while 69-75 % of the simulator's own ticks, queued behind the same work, were late
+    (README, "One state at a time"). A tick that would put more than ``in_flight`` unanswered states into the graph is
     therefore stepped as every tick is (the arm moves on under its actuators) but its state is *held*; the next tick
     after the answer publishes its own (the held ones never go out: they *waited*, counted). One state at a time
     (``in_flight`` = 1) leaves the chain's hops nothing to wait for but each other; two, which might let the
