@@ -147,7 +147,7 @@ def test_answer_gate_zero_wait_publishes_every_tick_and_bad_settings_are_refused
 
 
 def test_stats_count_waiting_ticks_as_neither_published_nor_skipped():
-    st = RealTimeStats(N=2, dt=0.01, answer_wait=2)
+    st = RealTimeStats(N=2, dt=0.01, answers=AnswerGate(max_wait=2))
     for _ in range(4):                 # no answer: the first tick goes out, two wait, the fourth is a timeout
         st.add_slots(1, 0, 0)
         st.answers.publish()

@@ -112,7 +112,7 @@ from octo_ros.ros.wire import (
     joint_names_blob,
 )
 from octo_ros.sim import ArmSimulator
-from octo_ros.sim.realtime import MAX_SKIPPED_PUBLISHED, RealTimeStats, TickSchedule
+from octo_ros.sim.realtime import MAX_SKIPPED_PUBLISHED, AnswerGate, RealTimeStats, TickSchedule
 from octo_ros.spec.settings import (
     ARM_SPECS,
     COMMANDER_SPEC,
@@ -252,8 +252,9 @@ class SimulatorNode(Node):
         self.failed = ""
         self._held_prev = ()
         # real time: ticks, late ticks, command ages, and which ticks publish (rt.answers, an AnswerGate)
-        self.rt = RealTimeStats(N, self.dt, answer_wait=int(values["answer_wait"]),
-                                in_flight=int(values["states_in_flight"]), release=bool(values["publish_on_answer"]))
+        self.rt = RealTimeStats(N, self.dt, answers=AnswerGate(int(values["answer_wait"]),
+                                                               int(values["states_in_flight"]),
+                                                               release=bool(values["publish_on_answer"])))
         self._unpublished = deque(maxlen=MAX_SKIPPED_PUBLISHED)   # real time, publish_skipped: states unpublished
         self._schedule = None                         # real time: the wall-clock tick schedule
         self._first_wait = None                       # real time: policy.FirstCommands while the clock waits

@@ -188,19 +188,19 @@ class RealTimeStats:
     """Figures of a real-time run, accumulated tick by tick.
 
     :param N: number of segments.  :param dt: tick, s.
-    :param answer_wait: the :class:`AnswerGate`'s ``max_wait``, ticks (0: every tick published).
-    :param in_flight: the :class:`AnswerGate`'s ``in_flight``, states.  :param release: its ``release``.
+    :param answers: the :class:`AnswerGate` deciding which stepped ticks publish (its waiting and deferred ticks
+        and timeouts are among the figures; default: one that publishes every tick).
     :param age_bin_s: resolution of the command-age histogram, s.  :param age_max_s: its range (older ages
         count in the last bin; the maximum is kept exactly).
     """
 
-    def __init__(self, N: int, dt: float, answer_wait: int = 0, in_flight: int = 1, release: bool = False,
-                 age_bin_s: float = 1e-4, age_max_s: float = 2.0):
+    def __init__(self, N: int, dt: float, answers: AnswerGate | None = None, age_bin_s: float = 1e-4,
+                 age_max_s: float = 2.0):
         self.N, self.dt = int(N), float(dt)
         self.ticks = 0                  # tick slots of the schedule (published, skipped or waiting)
         self.late = 0
         self.skipped = 0
-        self.answers = AnswerGate(answer_wait, in_flight, release)   # which stepped ticks publish
+        self.answers = AnswerGate(0) if answers is None else answers   # which stepped ticks publish
         self.stale_segment_steps = 0    # segment-steps whose command was older than max_command_age
         self.held_segment_steps = 0     # segment-steps with no command at all (or held on purpose)
         self.age_max = -math.inf
