@@ -41,7 +41,7 @@ def test_a_lost_segment_finds_its_pose_from_the_hint_on_its_topic(ros_context):
     """Segment 6 (paper, N = 20) alone: a state whose legs have no pose loses it, and it listens to its pose_hint;
     the legs of a real run's lost segment (eight poses, none reached from its history, home or the pressed home)
     stay rejected; a hint with NaN is rejected and named; the hint 1 mm and 0.01 rad off the pose gives, at the next
-    state, local_pose on the hinted pose to 1e-9; found, the segment stops listening."""
+    state, local_pose on the hinted pose to 1e-9."""
     seg = SegmentNode(6, context=ros_context, namespace="/octo",
                       parameter_overrides=[Parameter("arm.segments", value=20)])
     io = Node("io", context=ros_context)
@@ -64,11 +64,11 @@ def test_a_lost_segment_finds_its_pose_from_the_hint_on_its_topic(ros_context):
         assert spin_until(ex, lambda: io.count_subscribers(JOINTS) and io.count_publishers(POSE))
         state(1, legs0)
         assert spin_until(ex, lambda: len(poses) == 1)
-        assert io.count_subscribers(HINT) == 0                     # not lost: not listening
+        assert spin_until(ex, lambda: io.count_subscribers(HINT) == 1)   # listening from the start
         bad = legs0.copy()
         bad[0] *= 3.0
         state(2, bad)                                              # no pose: lost
-        assert spin_until(ex, lambda: seg.guard.count == 1 and io.count_subscribers(HINT) == 1)
+        assert spin_until(ex, lambda: seg.guard.count == 1)
         state(3, _LOST_LEGS)                                       # its own search finds none
         assert spin_until(ex, lambda: seg.guard.count == 2) and len(poses) == 1
         nan = encode_transform_stamped(30_000_000, segment_frame(5), segment_frame(6), [np.nan] + [0.0] * 5 + [1.0])
@@ -88,7 +88,7 @@ def test_a_lost_segment_finds_its_pose_from_the_hint_on_its_topic(ros_context):
         assert np.abs(pq[:3] - truth[:3, 3]).max() <= 1e-9
         assert np.abs(pq - matrix_pq(truth)).max() <= 1e-9 or np.abs(pq[3:] + matrix_pq(truth)[3:]).max() <= 1e-9
         assert seg.guard.count == 3 and seg.proprioception.from_hint == 1
-        assert spin_until(ex, lambda: io.count_subscribers(HINT) == 0)   # found: no longer listening
+        assert seg.proprioception.corrections == 0
     finally:
         ex.shutdown()
         for n in (seg, io):
@@ -204,6 +204,69 @@ def test_a_segment_lost_for_lost_after_states_passes_the_chain_on_with_a_gap_at_
         for (ns, frame, pq), k in zip(chains[1:], (4, 5)):
             assert ns == k * 10_000_000 and frame == "base" and pq.shape == (6, 7)
             assert np.allclose(pq[:5], below) and np.all(np.isnan(pq[5]))   # a gap at segment 6
+    finally:
+        ex.shutdown()
+        for n in (seg, io):
+            n.destroy_node()
+
+
+def test_a_segment_told_that_its_pose_is_the_other_one_of_its_legs_goes_on_from_there(ros_context):
+    """Segment 1 (paper, N = 20) alone, 6 mm below its fold: its legs' other pose lies 6 mm above. A pose_hint of that
+    other pose for its newest state, the controller's word from the tip (StatePredictor._unfold), replaces its motion,
+    and its next state (legs of the upper pose moved 0.5 mm up) is solved on the upper side, to 1e-9; from its own
+    history it lands on the lower one. A hint whose legs are not those of the state is ignored."""
+    from octo_ros.kinematics import make_T
+
+    names = joint_names_blob([f"seg01_leg{k}" for k in range(1, 7)])
+    hint_topic, joints, pose_topic = ("/octo/segment_01/pose_hint", "/octo/segment_01/joint_states",
+                                      "/octo/segment_01/local_pose")
+    seg = SegmentNode(1, context=ros_context, namespace="/octo",
+                      parameter_overrides=[Parameter("arm.segments", value=20)])
+    io = Node("io", context=ros_context)
+    pub_joint = io.create_publisher(JointState, joints, state_qos(10))
+    pub_hint = io.create_publisher(TransformStamped, hint_topic, state_qos(10))
+    poses = []
+    io.create_subscription(TransformStamped, pose_topic, lambda data: poses.append(decode_transform_stamped(data)),
+                           state_qos(100), raw=True)
+    ex = make_executor("events", ros_context)
+    for n in (seg, io):
+        ex.add_node(n)
+    m = ArmModel.from_preset("paper", 20).subset(0)
+    h_star = float(m.fold_height()[0])
+
+    def straight(h):
+        R = exp_so3(np.array([[0.02, 0.0, 0.0]]))[0]
+        return make_T(R, R[:, 2] * h)
+
+    below = straight(h_star - 0.006)
+    above = m.across_fold(below[None])[0][0]
+    assert m.heights(above[None])[0] > h_star + 0.005
+
+    def state(k, T):
+        pub_joint.publish(encode_joint_state(k * 10_000_000, names, m.leg_lengths(T[None])[0], np.zeros(6)))
+
+    def hint(k, T):
+        pub_hint.publish(encode_transform_stamped(k * 10_000_000, "base", segment_frame(1), matrix_pq(T)))
+
+    try:
+        assert spin_until(ex, lambda: io.count_subscribers(joints) and io.count_subscribers(hint_topic)
+                          and io.count_publishers(pose_topic))
+        state(1, below)
+        assert spin_until(ex, lambda: poses and poses[-1][0] == 10_000_000)   # (then again, as a heartbeat)
+        assert np.abs(poses[-1][3][:3] - below[:3, 3]).max() <= 1e-9         # from home (squat): the lower pose
+        off = above.copy()
+        off[2, 3] += 0.01
+        hint(1, off)                                                         # not the legs of state 1: ignored
+        spin_until(ex, lambda: seg.proprioception.corrections > 0, 0.5)
+        assert seg.proprioception.corrections == 0
+        hint(1, above)
+        assert spin_until(ex, lambda: seg.proprioception.corrections == 1)
+        nxt = above.copy()
+        nxt[:3, 3] *= 1.0 + 0.0005 / m.heights(above[None])[0]
+        state(2, nxt)
+        assert spin_until(ex, lambda: poses[-1][0] == 20_000_000)
+        assert np.abs(poses[-1][3][:3] - nxt[:3, 3]).max() <= 1e-9
+        assert seg.guard.count == 0
     finally:
         ex.shutdown()
         for n in (seg, io):

@@ -381,3 +381,46 @@ def test_a_hint_is_ignored_unless_the_segment_is_lost():
     assert not p.hint(_pose(_HINTED))
     p.push(home, m.leg_lengths(home[None])[0], 0)
     assert not p.hint(_pose(_HINTED)) and p._hint is None and p.hints == 0
+
+
+def _fold_pair():
+    """Segment 1 (paper, N = 20) 6 mm below its fold, tilted 0.02 rad, and the other pose of its legs, above."""
+    from octo_ros.kinematics import make_T
+    m = ArmModel.from_preset("paper", 20).subset(0)
+    R = exp_so3(np.array([[0.02, 0.0, 0.0]]))[0]
+    below = make_T(R, R[:, 2] * (float(m.fold_height()[0]) - 0.006))
+    return m, below, m.across_fold(below[None])[0][0]
+
+
+def test_the_controllers_word_on_the_other_pose_of_our_legs_replaces_our_motion():
+    """correct(): the other pose of the newest state's legs replaces the three poses kept (the next guess starts
+    there); refused for a state newer than ours, for a pose without our legs, for NaN, and while lost."""
+    m, below, above = _fold_pair()
+    legs = m.leg_lengths(below[None])[0]
+    p = Proprioception(m)
+    p.push(p.solve(legs, 10), legs, 10)
+    assert np.abs(p.T - below).max() < 1e-9
+    assert not p.correct(above, 20)                           # a state we have not solved
+    off = above.copy()
+    off[2, 3] += 1e-3
+    assert not p.correct(off, 10)                             # not our legs
+    nan = above.copy()
+    nan[0, 3] = np.nan
+    assert not p.correct(nan, 10)
+    assert not p.correct(below, 10) and p.corrections == 0    # ours already
+    assert p.correct(above, 10) and p.corrections == 1
+    assert np.abs(p.T - above).max() < 1e-9 and p.T_prev is p.T and p.stamps == (10, 10, 10)
+    nxt = above.copy()
+    nxt[:3, 3] *= 1.0 + 0.0005 / m.heights(above[None])[0]
+    T = p.solve(m.leg_lengths(nxt[None])[0], 20)
+    assert np.abs(T - nxt).max() < 1e-9                       # on from the upper pose
+    # an older state's word: our newest legs solved again from it
+    q = Proprioception(m)
+    q.push(q.solve(legs, 10), legs, 10)
+    l2 = m.leg_lengths(below[None] * 1.0)[0]
+    q.push(q.solve(l2, 20), l2, 20)
+    assert q.correct(above, 10) and np.abs(q.T - above).max() < 1e-9 and q.stamps == (20, 20, 20)
+    lost = Proprioception(m)
+    lost.push(lost.solve(legs, 10), legs, 10)
+    lost.failures = 1
+    assert not lost.correct(above, 10)

@@ -15,6 +15,7 @@ from octo_ros.control.latency import (
 from octo_ros.control.resolution import apply_twists
 from octo_ros.kinematics import ArmModel
 from octo_ros.kinematics.se3 import make_T
+from octo_ros.kinematics.so3 import exp_so3
 from octo_ros.sim import ArmSimulator
 from octo_ros.trajectories import get_trajectory
 
@@ -141,11 +142,13 @@ def test_a_report_on_the_mirror_of_the_commanded_pose_is_taken_for_the_commanded
     assert pred.corrected == 1 and pred.followed == 0
     assert np.abs(p.local_T - nxt).max() < 1e-12
     assert np.abs(p.G_T_tip - arm.chain(nxt)[-1]).max() < 1e-9     # the base frame of the true arm
-    # the same report while the base frame is not known yet (the first prediction) is left as it is
+    # the same report at the first prediction (no base frame of an earlier state to compare with): the tip through
+    # it puts the base off the arm's mount, and the mirror brings it back (StatePredictor._unfold)
     fresh = StatePredictor(arm, DT)
     _commanded(arm, fresh, true_k, nxt, 5)
-    fresh.predict(5 * DT, report, tip_k, 6 * DT)
-    assert fresh.corrected == 0
+    p = fresh.predict(5 * DT, report, tip_k, 6 * DT)
+    assert fresh.corrected == 1 and fresh.followed == 0
+    assert np.abs(p.local_T - nxt).max() < 1e-9
 
 
 def test_an_arm_that_kept_the_other_pose_of_the_commanded_legs_is_predicted_from_its_measurement(arm):
@@ -185,4 +188,125 @@ def test_a_report_that_differs_from_the_command_by_its_legs_is_left_alone(arm):
     _commanded(arm, pred, commanded, nxt, 5)
     p = pred.predict(5 * DT, true_k, tip_k, 6 * DT)
     assert pred.followed == 0 and pred.corrected == 0
+    assert np.array_equal(p.local_T, nxt)
+
+
+# --------------------------------------------------------------------------- a report and its command on the wrong pose
+
+def _straight(h, w):
+    """A straight segment of height ``h`` (m) turned by the rotation vector ``w`` (rad)."""
+    R = exp_so3(np.array([w], dtype=float))[0]
+    return make_T(R, R[:, 2] * h)
+
+
+def _near_fold(arm):
+    """Local poses with segment 1 4 mm below its fold and segment 2 4 mm above, both tilted by 0.02 rad."""
+    hs = arm.fold_height()
+    T = arm.home_local_T()
+    T[0] = _straight(hs[0] - 0.004, [0.02, 0.0, 0.0])
+    T[1] = _straight(hs[1] + 0.004, [-0.02, 0.0, 0.0])
+    return T
+
+
+def test_the_other_pose_across_the_fold_has_the_same_legs_and_leads_back(arm):
+    T = _near_fold(arm)
+    hs = arm.fold_height()
+    O, found = arm.across_fold(T)
+    assert found[:2].all()
+    assert np.abs(arm.leg_lengths(O) - arm.leg_lengths(T)).max() < 1e-12
+    h = arm.heights(O)
+    assert h[0] > hs[0] and h[1] < hs[1]                    # each on the other side of its fold
+    assert np.abs(O[:2, :3, 3] - T[:2, :3, 3]).max() > 5e-3
+    back, again = arm.across_fold(O)
+    assert again[:2].all() and np.abs(back[:2] - T[:2]).max() < 1e-9
+    assert np.array_equal(O[~found], T[~found])             # no other pose found: the pose given
+
+
+def test_a_pose_reflected_through_its_base_plane_keeps_its_legs(arm):
+    T = _flat_arm(arm)
+    M = arm.reflected(T)
+    assert np.abs(M[1] - _mirror(T[1])).max() < 1e-17
+    assert np.abs(arm.leg_lengths(M) - arm.leg_lengths(T)).max() < 1e-15
+    assert np.allclose(np.linalg.det(M[:, :3, :3]), 1.0)
+    assert np.array_equal(arm.reflected(M), T)
+
+
+def _wrong_report(arm, true_k, report, commanded, tip_k=None):
+    """One prediction from ``report`` at tick 5, the commands for ticks 5 (to ``commanded``) and 6 (on from there);
+    the tip of ``true_k`` unless given. :return: (predictor, prediction, the command's poses for tick 6)."""
+    pred = StatePredictor(arm, DT)
+    nxt = _moved(commanded, dz=1e-4)
+    _commanded(arm, pred, commanded, nxt, 5)
+    tip_k = arm.chain(true_k)[-1] if tip_k is None else tip_k
+    return pred, pred.predict(5 * DT, report, tip_k, 6 * DT), nxt
+
+
+def test_a_report_on_the_other_side_of_the_fold_that_its_command_agrees_with_is_told_by_the_tip(arm):
+    """Segment 1 is below its fold; its node (that missed the ticks where it crossed) reports the other pose of its
+    legs above, and the command for the tick, computed from the reports before, put it there too: the test against
+    the command has nothing to find. The tip through the report puts the base 6 mm off the mount; the other pose
+    brings it back: the segment is predicted from it, on its side, with the next command's legs."""
+    true_k = _near_fold(arm)
+    report = true_k.copy()
+    report[0] = arm.across_fold(true_k)[0][0]
+    pred, p, nxt = _wrong_report(arm, true_k, report, report)
+    assert pred.corrected == 1 and pred.followed == 0
+    assert arm.heights(p.local_T)[0] < arm.fold_height()[0]
+    assert np.abs(arm.leg_lengths(p.local_T) - arm.leg_lengths(nxt)).max() < 1e-12
+    assert np.array_equal(p.local_T[1:], nxt[1:])
+    assert np.abs(p.G_T_tip - arm.chain(p.local_T)[-1]).max() < 1e-9       # the base on its mount
+
+
+def test_two_reports_on_the_wrong_sides_are_taken_together(arm):
+    """Segments 1 and 2 both on the other pose of their legs: the base is 6.3 mm off, and 10.9-11.1 mm with
+    either one taken alone; the pair brings it back."""
+    true_k = _near_fold(arm)
+    report = true_k.copy()
+    report[:2] = arm.across_fold(true_k)[0][:2]
+    pred, p, nxt = _wrong_report(arm, true_k, report, report)
+    assert pred.corrected == 2
+    h, hs = arm.heights(p.local_T), arm.fold_height()
+    assert h[0] < hs[0] and h[1] > hs[1]
+    assert np.abs(arm.leg_lengths(p.local_T) - arm.leg_lengths(nxt)).max() < 1e-12
+
+
+#: segment 2 of a real-time reach (one process per node, dt = 20 ms), squashed 7.8 mm above its base plane, and the
+#: pose of the same legs its node reported, 0.55 mm above it: neither its mirror nor across the fold (pq, m)
+_SQUASHED = [0.005138655382875759, -0.0012846638457214654, 0.007844648194250136,
+             0.0031689176919365027, 0.012675670767714092, 0.0, 0.9999146390223769]
+_SQUASHED_REPORT = [0.009321388830398632, -0.001857787765984039, 0.0005517091792786527,
+                    0.057886227110188856, -0.05170582325297882, 0.0, 0.996983296024903]
+
+
+def _pq_pose(pq):
+    q = np.array(pq[3:]) / np.linalg.norm(pq[3:])
+    x, y, z, w = q
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return make_T(R, np.array(pq[:3]))
+
+
+def test_a_squashed_segment_on_a_third_pose_of_its_legs_is_told_by_its_command_and_the_tip(arm):
+    true_k = arm.home_local_T()
+    true_k[1] = _pq_pose(_SQUASHED)
+    legs = arm.subset(1).leg_lengths(true_k[1:2])
+    report = true_k.copy()
+    report[1] = arm.subset(1).forward_local(legs, guess=_pq_pose(_SQUASHED_REPORT)[None])[0]
+    assert np.abs(report[1, :3, 3] - true_k[1, :3, 3]).max() > 5e-3
+    for other in (arm.reflected(report)[1], arm.across_fold(report)[0][1]):
+        assert np.abs(other - true_k[1]).max() > 1e-3      # neither of the two named other poses
+    pred, p, nxt = _wrong_report(arm, true_k, report, true_k)
+    assert pred.corrected == 1 and pred.followed == 0
+    assert np.abs(p.local_T - nxt).max() < 1e-9
+
+
+def test_a_tip_a_little_off_takes_no_report_for_its_other_pose(arm):
+    """Every report right, the tip 1.4 mm off (0.8 mm on each axis, a noisy camera): the base is off the mount by
+    more than UNFOLD_ERROR, but no other pose of the near-fold segments brings it within half of that."""
+    true_k = _near_fold(arm)
+    tip_k = arm.chain(true_k)[-1].copy()
+    tip_k[:3, 3] += 8e-4
+    pred, p, nxt = _wrong_report(arm, true_k, true_k, true_k, tip_k)
+    assert pred.corrected == 0 and pred.followed == 0
     assert np.array_equal(p.local_T, nxt)

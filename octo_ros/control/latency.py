@@ -33,6 +33,7 @@ but a stable delayed loop still lags the reference by d ticks of its motion, whi
 Latency itself is measured in ticks from stamps (:class:`LatencyEstimator`): the tick a command was computed
 for and the tick the actuators first applied it.
 """
+import itertools
 import math
 from typing import NamedTuple
 
@@ -201,6 +202,27 @@ SAME_LEGS = 1e-9
 #: length) before a report is taken for the other pose of its legs (:meth:`StatePredictor._reconcile`)
 BASE_JUMP = 1e-4
 
+#: a base frame recovered from the tip (Eq. 15) this far from the arm's mount (m, as :data:`BASE_JUMP` measures)
+#: makes the segments within :data:`FOLD_BAND` h* of their fold or of their base plane candidates for a report on
+#: another pose of their legs (:meth:`StatePredictor._unfold`); other poses are taken only where they bring the base
+#: back within this distance
+UNFOLD_ERROR = 1e-3
+FOLD_BAND = 0.2
+#: at most this many segments are taken for another pose at one state (:meth:`StatePredictor._unfold`)
+UNFOLD_AT_ONCE = 3
+
+
+def _base_error(G_T_0, length):
+    """How far the base frame(s) recovered from the tip lie from the arm's mount, at the arm's scale: |p| + L0 * angle
+    of R, m (as :meth:`StatePredictor._jump`), for the correction ``G_T_tip (chain)^-1`` of Eq. 15, the identity when
+    the chain and the tip agree.
+
+    :param G_T_0: (..., 4, 4).  :param length: L0, m.  :return: (...) m.
+    """
+    R = G_T_0[..., :3, :3]
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.linalg.norm(G_T_0[..., :3, 3], axis=-1) + length * np.arccos(cos)
+
 
 class Prediction(NamedTuple):
     """The arm predicted at the time a command acts."""
@@ -264,6 +286,9 @@ class StatePredictor:
     def reset(self):
         """Forget every command (and the last base frame)."""
         self._base = None   # the base frame recovered at the last prediction (Eq. 15)
+        #: {0-based segment: (4, 4) pose} the reports of the last prediction taken for another pose of their legs
+        #: (:meth:`_reconcile`): what the controller tells those segments (their pose_hint)
+        self.taken = {}
         self.sent = {}   # tick -> (from (N, 4, 4), to (N, 4, 4), setpoints (N, 6), rates (N, 6))
 
     def tick_of(self, t):
@@ -313,11 +338,11 @@ class StatePredictor:
         G_T_tip_k = np.asarray(G_T_tip_k, dtype=float)
         ticks = sorted(j for j in self.sent if j <= wanted[-1])
         preds = []
+        local_T_k, G_T_0, other = self._reconcile(local_T_k, G_T_tip_k, at_k)
         if not ticks:
             preds = [Prediction(local_T_k.copy(), G_T_tip_k.copy(), w, 0) for w in wanted]
             return preds[0] if then is None else tuple(preds)
         arm = self.arm
-        local_T_k, G_T_0, other = self._reconcile(local_T_k, G_T_tip_k, at_k)
         if self.legs_after is None and self.actuators == "setpoints":
             # the legs reach each on-time set-point wherever they start, and the set-points are the inverse
             # kinematics of the pose the command drives the arm to: the arm is at that pose of the last tick
@@ -379,6 +404,7 @@ class StatePredictor:
             measurement).
         """
         arm = self.arm
+        reported = local_T_k
         G_T_0 = G_T_tip_k @ inv_T(arm.chain(local_T_k)[-1])
         other = np.empty(0, dtype=int)
         if at_k is not None:
@@ -404,9 +430,93 @@ class StatePredictor:
                 todo.discard(i)
                 self.corrected += 1
             other = np.array(sorted(todo), dtype=int)
+        if _base_error(G_T_0, arm.length0) > UNFOLD_ERROR:
+            local_T_k, G_T_0, unfolded = self._unfold(local_T_k, G_T_tip_k, G_T_0, None if at_k is None else at_k[1])
+            self.followed += len(np.setdiff1d(other, unfolded))
+            other = np.union1d(other, unfolded).astype(int)
+        else:
+            self.followed += len(other)
+        # taken for their other pose by either test: candidates of _unfold at the next state
+        taken = np.flatnonzero(np.abs(local_T_k[:, :3, 3] - reported[:, :3, 3]).max(axis=1) > 0.0)
+        self.taken = {i: local_T_k[i].copy() for i in taken.tolist()}
         self._base = G_T_0
-        self.followed += len(other)
         return local_T_k, G_T_0, other
+
+    def _unfold(self, local_T_k, G_T_tip_k, G_T_0, commanded=None):
+        """Reports on another pose of their legs that their commands agree with, told by the tip: the arm's base,
+        recovered from the measured tip through the reported chain (Eq. 15), lies more than :data:`UNFOLD_ERROR`
+        from the arm's mount, and some segments' other poses bring it back within that distance.
+
+        The other poses tried: across the fold (:meth:`~octo_ros.kinematics.ArmModel.across_fold`) for a segment
+        within :data:`FOLD_BAND` h* of its fold height, reflected through its base plane
+        (:meth:`~octo_ros.kinematics.ArmModel.reflected`) for one within that distance of it, both for a segment
+        taken at the last state (its node may have gone on with the other pose beyond the band), and the pose of the
+        reported legs nearest to the pose the command for this tick drove the segment to (``commanded``: a squashed,
+        sheared segment's legs have more than two poses). Every pick of up to :data:`UNFOLD_AT_ONCE` segments is
+        tried at once (one batched chain); the pick that brings the base nearest is taken if it brings it within
+        :data:`UNFOLD_ERROR`, else none (a pick that explains only part of the tip is as likely wrong: taking the
+        best half-way pick lost a real-time reach). Several segments are needed together where their errors move
+        the base in opposite ways (one process per node, the line: segments 1 and 2 13 and 14 mm from their truth,
+        the base 21 mm off, 6 mm with either taken alone, 0 with both).
+
+        Why: near the fold the legs move little while the pose moves much, and a segment node that did not see
+        every tick cannot tell from its legs which way the arm went across ticks it missed. One process per node at
+        dt = 20 ms, the line: segment 1 went 126.4, 130.7, 134.9, 134.0, 130.7 mm (fold 133.3 mm) over ticks
+        0.22-0.30 s, its node saw 0.22, 0.26 and 0.30 and took 135.8 mm at 0.30, the other pose of the same legs;
+        the controller commanded from that report, so that the test against the command had nothing to find, and the
+        two branches went apart: the tip missed its reference by 17 mm at the end of the run. A segment taken is
+        predicted from its other pose (:meth:`_from_measured`), and told (:attr:`taken`, the controller's
+        pose_hint), so that its node goes on from there.
+
+        :param commanded: (N, 4, 4) the poses the command for this tick drove the segments to, or None.
+        :return: ((N, 4, 4) local poses, (4, 4) G_T_0, (k,) 0-based indices of the segments taken).
+        """
+        arm = self.arm
+        h_star = arm.fold_height()
+        band = FOLD_BAND * h_star
+        sticky = np.zeros(arm.N, dtype=bool)
+        sticky[list(self.taken)] = True     # taken at the last state: its node may have gone on beyond the band
+        options = []                        # (segment, its other pose)
+        near = np.flatnonzero((np.abs(arm.heights(local_T_k) - h_star) <= band) | sticky)
+        if len(near):
+            other, found = arm.subset(near).across_fold(local_T_k[near])
+            options += list(zip(near[found].tolist(), other[found]))
+        flat = np.flatnonzero((np.abs(local_T_k[:, 2, 3]) <= band) | sticky)
+        if len(flat):
+            options += list(zip(flat.tolist(), arm.subset(flat).reflected(local_T_k[flat])))
+        if commanded is not None:
+            # the pose of the reported legs nearest the one the command for this tick drove to: a squashed, sheared
+            # segment's legs have more poses than these two (reach: a segment at z = 7.8 mm reported at 0.6 mm)
+            far = np.flatnonzero(np.abs(commanded[:, :3, 3] - local_T_k[:, :3, 3]).max(axis=1) > OTHER_POSE)
+            if len(far):
+                sub = arm.subset(far)
+                try:
+                    T = sub.forward_local(sub.leg_lengths(local_T_k[far]), guess=commanded[far], **QUICK_SOLVE)
+                    moved = np.abs(T[:, :3, 3] - local_T_k[far, :3, 3]).max(axis=1) > OTHER_POSE
+                    options += list(zip(far[moved].tolist(), T[moved]))
+                except UnreachableLegsError:
+                    pass
+        if not options:
+            return local_T_k, G_T_0, np.empty(0, dtype=int)
+        segment_of = [i for i, _ in options]
+        picks = [pick for n in range(1, UNFOLD_AT_ONCE + 1)
+                 for pick in itertools.combinations(range(len(options)), n)
+                 if len({segment_of[j] for j in pick}) == n]
+        T = np.broadcast_to(local_T_k, (len(picks),) + local_T_k.shape).copy()
+        for c, pick in enumerate(picks):
+            for j in pick:
+                T[c, options[j][0]] = options[j][1]
+        tip = T[:, 0]
+        for i in range(1, arm.N):            # the chain of every pick at once, segment by segment
+            tip = tip @ T[:, i]
+        base = G_T_tip_k @ inv_T(arm.G_T_0 @ tip)
+        e = _base_error(base, arm.length0)
+        c = int(np.argmin(e))
+        if not e[c] <= UNFOLD_ERROR:         # no pick explains the tip: none is taken
+            return local_T_k, G_T_0, np.empty(0, dtype=int)
+        taken = sorted(segment_of[j] for j in picks[c])
+        self.corrected += len(taken)
+        return T[c], base[c], np.array(taken, dtype=int)
 
     def _from_measured(self, idx, local_T_k, ticks):
         """The predicted poses of segments ``idx`` that are not where the commands put them: the pose of the last
@@ -625,6 +735,7 @@ class LatencyCompensator:
                 or not np.all(np.isfinite(G_T_tip)):
             out = self.controller.step(t_a, G_T_tip, local_T, locked=locked)   # stops with its reason
             pred = Prediction(local_T, np.asarray(G_T_tip, dtype=float), self.predictor.tick_of(t_a), 0)
+            self.predictor.taken = {}
         else:
             a, start = self.predictor.tick_of(t_a), self._start_tick
             if start is not None and a >= start:

@@ -9,7 +9,7 @@ import numpy as np
 from octo_ros.kinematics import isovolumetric as iso
 from octo_ros.kinematics.chain import back_propagate as _back_propagate
 from octo_ros.kinematics.chain import chain as _chain
-from octo_ros.kinematics.forward import solve_forward
+from octo_ros.kinematics.forward import QUICK_SOLVE, UnreachableLegsError, solve_forward
 from octo_ros.kinematics.jacobian import angular_blocks, leg_space_blocks, lever_arms, stack_blocks
 from octo_ros.kinematics.layout import get_layout
 from octo_ros.kinematics.legs import inverse_jacobian, leg_geometry
@@ -282,6 +282,51 @@ class ArmModel:
     def branch(self, local_T):
         """(N,) +1 where a segment is on the tall branch (height above the fold), -1 where squat."""
         return np.where(self.heights(local_T) >= self.fold_height(), 1, -1)
+
+    def across_fold(self, local_T):
+        """The other pose of each segment's legs, on the far side of the fold (DESIGN.md, the fold).
+
+        Near the fold two poses have the same six legs, one on each branch. Each is found by Newton's quick solve
+        (as a segment node solves in real time: :data:`~.forward.QUICK_SOLVE`) of the segment's legs from its
+        pose with the height mirrored across the fold, p scaled to the height 2 h* - h (at least h* / 2), the
+        rotation kept; a solve that returns to the given pose (to 1e-9 m) or finds none gives no pose.
+
+        :param local_T: (N, 4, 4) local poses i-1_T_i.
+        :return: ((N, 4, 4) the other poses, (N,) bool: where one was found; elsewhere the given pose).
+        """
+        local_T = np.asarray(local_T, dtype=float)
+        legs = self.leg_lengths(local_T)
+        h = self.heights(local_T)
+        h_star = self.fold_height()
+        guess = local_T.copy()
+        guess[:, :3, 3] *= (np.maximum(2.0 * h_star - h, 0.5 * h_star) / h)[:, None]
+        try:
+            other = self.forward_local(legs, guess=guess, **QUICK_SOLVE)
+        except UnreachableLegsError:        # one at a time: the segments that have one keep it
+            other = local_T.copy()
+            for i in range(self.N):
+                try:
+                    other[i] = self.subset(i).forward_local(legs[i:i + 1], guess=guess[i:i + 1], **QUICK_SOLVE)[0]
+                except UnreachableLegsError:
+                    pass
+        found = np.abs(other[:, :3, 3] - local_T[:, :3, 3]).max(axis=1) > 1e-9
+        other[~found] = local_T[~found]
+        return other, found
+
+    def reflected(self, local_T):
+        """Each segment's pose reflected through its base plane, S T S with S = diag(1, 1, -1, 1): the same six legs.
+
+        The base joints lie in the base plane, so reflecting the moving plate through it keeps every joint-to-joint
+        distance and the height ||p|| (hence the radii of Eq. 7); S R S is a rotation. A segment pressed through its
+        base plane (a squashed one of `reach`) passes from one to the other.
+
+        :param local_T: (N, 4, 4) local poses i-1_T_i.
+        :return: (N, 4, 4).
+        """
+        out = np.array(local_T, dtype=float)
+        out[:, 2, :] *= -1.0
+        out[:, :, 2] *= -1.0
+        return out
 
     def straight_height(self, leg_length):
         """(N,) height of each segment on its tall branch when straight with all legs at ``leg_length``.

@@ -583,12 +583,17 @@ class ControllerNode(Node):
         pose searches from there (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`)."""
         idx, poses = self.loss.estimates(pq, gaps, G_T_tip, self._commanded)
         for i, T in zip(idx.tolist(), poses):
-            pub = self._pub_hint.get(i)
-            if pub is None:
-                layout = TransformLayout(segment_frame(i), segment_frame(i + 1))
-                pub = self._pub_hint[i] = (self.create_publisher(TransformStamped, segment_topic(i + 1, "pose_hint"),
-                                                                 self._qos), layout)
-            pub[0].publish(pub[1].encode(ns, matrix_pq(T).tolist()))
+            self._hint(i, ns, T)
+
+    def _hint(self, i, ns, T):
+        """Publish ``segment_{i+1}/pose_hint``: the (4, 4) pose ``T`` for the state ``ns`` (its publisher made on
+        first use)."""
+        pub = self._pub_hint.get(i)
+        if pub is None:
+            layout = TransformLayout(segment_frame(i), segment_frame(i + 1))
+            pub = self._pub_hint[i] = (self.create_publisher(TransformStamped, segment_topic(i + 1, "pose_hint"),
+                                                             self._qos), layout)
+        pub[0].publish(pub[1].encode(ns, matrix_pq(T).tolist()))
 
     @property
     def n_silent(self) -> bool:
@@ -740,6 +745,10 @@ class ControllerNode(Node):
         if self._resume_from is not None:
             self._resume(t_a, G_T_tip)
         cmd = self.compensator.step(t, G_T_tip, local_T, locked=self.lost if self.lost.any() else None, t_act=t_a)
+        if not self.standby:
+            # a report the tip showed to be the other pose of its legs: its segment is told, and goes on from there
+            for i, T in self.compensator.predictor.taken.items():
+                self._hint(i, ns, T)
         out = cmd.output
         self.last_output = out
         self._watch_limits(t_a, out)

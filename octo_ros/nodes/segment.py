@@ -26,11 +26,14 @@ Segment i (NN = i, two digits):
   so that the segments above and the controller keep hearing every segment that is alive. The controller
   decides what to do with the gap (its ``on_segment_loss``). Two adjacent silent segments cannot be bridged;
 - finds its pose again with help when it has lost it: while its legs get no pose (its states rejected, see below)
-  it listens to ``segment_NN/pose_hint`` (TransformStamped, the frames of its local_pose), where the controller
+  it takes ``segment_NN/pose_hint`` (TransformStamped, the frames of its local_pose), where the controller
   says where it believes a segment missing from the chain is (Eq. 15 from the tip and the other poses, or the pose
-  of its last command), and searches from there (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`); it
+  of its last command), as the start of its search (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`); it
   still solves its own legs. Logged when the gap starts (``lost_after`` states without a pose) and when a pose is
-  found again, with the count of states without one.
+  found again, with the count of states without one;
+- takes the other pose of its legs when the controller's tip says so: a pose_hint while it has a pose is the
+  controller's word that its report was the other pose of the same legs (the fold, its base plane), and it goes
+  on from that pose (:meth:`~octo_ros.sim.proprioception.Proprioception.correct`; logged with the count).
 
 A repeated stamp (the simulator resending a state) is answered with the cached pose and chain. Bad input
 (:mod:`octo_ros.ros.guard`) is rejected, counted and reported as ``segment_NN/inputs``: joint states that
@@ -171,7 +174,10 @@ class SegmentNode(Node):
         self._stamps = StampGate(self, float(values["stamp_tolerance"]))
         self._lost_after = int(values["lost_after"])
         self._hint_topic = segment_topic(i, "pose_hint")
-        self._sub_hint = None            # subscription to our pose_hint while our legs have no pose (lost)
+        # our pose_hint: where the controller believes we are while our legs have no pose (lost), and its word that
+        # our pose is the other one of our legs (Proprioception.correct); no message while neither happens
+        self._sub_hint = self.create_subscription(TransformStamped, self._hint_topic, self._on_hint, state_qos(2),
+                                                  raw=True)
         self._bypass = None              # subscription to segment_{i-2}/chain while segment i-1 is silent
         self._bypass_pending = {}        # stamp ns -> chain of segment i-2 not used yet
         self.relaying = False            # bridging a silent segment i-1 (chains carry a gap there)
@@ -248,9 +254,6 @@ class SegmentNode(Node):
             how = " from the controller's pose hint" if prop.from_hint > hinted else ""
             self.get_logger().info(f"t = {ns * 1e-9:g} s: pose found again{how} after {lost_for} state(s) without "
                                    f"one (height {T[2, 3]:.4f} m); the chain carries our pose again")
-        if self._sub_hint is not None:
-            self.destroy_subscription(self._sub_hint)
-            self._sub_hint = None
         prop.push(T, legs, ns)   # the first state counts as unmoved before it, as ArmSimulator.reset
         if self._behind_clock(ns):
             # a tick the real-time simulator stepped unpublished (simulator publish_skipped): its legs are solved
@@ -298,9 +301,6 @@ class SegmentNode(Node):
         controller heard no state at all, and the run stalled until the stall watch (four one-process switching
         `reach` runs at 10 ms: segments 1, 4 and 15 rejected their legs for 30 s).
         """
-        if self._sub_hint is None:
-            self._sub_hint = self.create_subscription(TransformStamped, self._hint_topic, self._on_hint,
-                                                      state_qos(2), raw=True)
         failures = self.proprioception.failures
         if failures < self._lost_after or self._behind_clock(ns):
             return                       # not lost yet (answered as a late state), or a tick stepped unpublished
@@ -416,13 +416,23 @@ class SegmentNode(Node):
             self._stamps.forget("bypass")
 
     def _on_hint(self, data):
-        """Our pose_hint (serialized TransformStamped, heard only while our legs have no pose): where the controller
-        believes we are; checked, then a start of our search."""
-        _, x, reason = read_local_pose(self._pose_layout, self.index, data)   # the frames of our local_pose
+        """Our pose_hint (serialized TransformStamped), checked: while our legs have no pose, where the controller
+        believes we are, a start of our search (:meth:`~octo_ros.sim.proprioception.Proprioception.hint`); else its
+        word that our pose at that state was the other one of our legs
+        (:meth:`~octo_ros.sim.proprioception.Proprioception.correct`), logged where it replaces ours."""
+        ns, x, reason = read_local_pose(self._pose_layout, self.index, data)   # the frames of our local_pose
         if reason is not None:
-            self.guard.reject(self._hint_topic if self._sub_hint is None else self._sub_hint.topic_name, reason)
+            self.guard.reject(self._sub_hint.topic_name, reason)
             return
-        self.proprioception.hint(pq_matrix(x))
+        prop = self.proprioception
+        if prop.failures:
+            prop.hint(pq_matrix(x))
+            return
+        before = None if prop.T is None else float(prop.T[2, 3])
+        if prop.correct(pq_matrix(x), ns):
+            self.get_logger().info(f"t = {ns * 1e-9:g} s: the controller's tip puts us on the other pose of our legs "
+                                   f"(height {before:.4f} m -> {prop.T[2, 3]:.4f} m); going on from it "
+                                   f"({prop.corrections} so far)")
 
     # ------------------------------------------------------------------ neighbours
     def _on_neighbour(self, j, data):

@@ -56,6 +56,7 @@ class Proprioception:
             self._squashed.append(T)
         self.hints = 0                   # pose hints received while lost (:meth:`hint`)
         self.from_hint = 0               # poses found with a hint (its fast path, or a search that had one)
+        self.corrections = 0             # motions replaced by the controller's word (:meth:`correct`)
         self.reset()
 
     #: substeps of the chord fallback (:meth:`_along_chord`), as the simulator's ``ArmSimulator.CHORD_STEPS``
@@ -96,6 +97,48 @@ class Proprioception:
         self._hint = np.array(T, dtype=float)
         self.hints += 1
         return True
+
+    def correct(self, T, t=None):
+        """The controller's word that our pose at the state ``t`` was ``T``, another pose of the same legs (its tip
+        through our report put the arm's base off its mount, and ``T`` brought it back:
+        :meth:`~octo_ros.control.latency.StatePredictor._unfold`). Taken where we are not lost, ``t`` is not newer
+        than our newest state, and at that state ``T`` has our legs (to 1e-6 m): our newest legs are solved again
+        from ``T`` (quick Newton), and where that finds another pose than ours, it replaces our motion (the three
+        poses kept, so the next guess starts there, unmoved).
+
+        Why: near the fold, or pressed through its base plane, a segment whose node missed ticks can take the other
+        pose of its legs and keep it, since each state's guess is the one before moved on; the controller corrects
+        its report at every state, but the node's chain stays wrong, and where several segments are wrong at once
+        the tip cannot tell which (a real-time reach, one process per node, dt = 20 ms: segments 1, 2 and 4, then
+        nine, and the run lost).
+
+        :param T: (4, 4) local pose.  :param t: its state's stamp (as given to :meth:`push`), or None (the newest).
+        :return: whether our motion was replaced.
+        """
+        if self.failures or self.T is None or self.legs is None:
+            return False
+        T = np.asarray(T, dtype=float)
+        newest = None if self.stamps is None else self.stamps[2]
+        if t is not None and newest is not None and t > newest:
+            return False                 # a state we have not solved
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            return False
+        if (t is None or t == newest) and not _amax(self.model.leg_lengths(T[None])[0] - self.legs) <= self.SAME_LEGS:
+            return False                 # not our legs
+        try:
+            new = self.model.forward_local(self.legs[None], guess=T[None], **QUICK_SOLVE)[0]
+        except (UnreachableLegsError, ValueError):
+            return False
+        if _amax((new[:3, 3] - self.T[:3, 3]).ravel()) <= LEG_TOL * 1e3:
+            return False                 # ours already
+        self.T = self.T_prev = self.T_prev2 = new
+        if self.stamps is not None:
+            self.stamps = (newest, newest, newest)
+        self.corrections += 1
+        return True
+
+    #: a corrected pose (:meth:`correct`) has our legs to this much at its state, m
+    SAME_LEGS = 1e-6
 
     def guess(self, t=None):
         """(4, 4) the warm start of the next solve: the extrapolated motion (to the stamp ``t`` where the poses
