@@ -224,6 +224,13 @@ def _base_error(G_T_0, length):
     return np.linalg.norm(G_T_0[..., :3, 3], axis=-1) + length * np.arccos(cos)
 
 
+def _base_error_one(G_T_0, length):
+    """:func:`_base_error` of one (4, 4) frame, on floats (a fifth of the array version's cost, at every state)."""
+    (r00, _, _, x), (_, r11, _, y), (_, _, r22, z) = G_T_0[:3].tolist()
+    cos = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0))
+    return math.sqrt(x * x + y * y + z * z) + length * math.acos(cos)
+
+
 class Prediction(NamedTuple):
     """The arm predicted at the time a command acts."""
 
@@ -430,15 +437,18 @@ class StatePredictor:
                 todo.discard(i)
                 self.corrected += 1
             other = np.array(sorted(todo), dtype=int)
-        if _base_error(G_T_0, arm.length0) > UNFOLD_ERROR:
+        if _base_error_one(G_T_0, arm.length0) > UNFOLD_ERROR:
             local_T_k, G_T_0, unfolded = self._unfold(local_T_k, G_T_tip_k, G_T_0, None if at_k is None else at_k[1])
             self.followed += len(np.setdiff1d(other, unfolded))
             other = np.union1d(other, unfolded).astype(int)
         else:
             self.followed += len(other)
-        # taken for their other pose by either test: candidates of _unfold at the next state
-        taken = np.flatnonzero(np.abs(local_T_k[:, :3, 3] - reported[:, :3, 3]).max(axis=1) > 0.0)
-        self.taken = {i: local_T_k[i].copy() for i in taken.tolist()}
+        # taken for their other pose by either test (a new array then): candidates of _unfold at the next state
+        if local_T_k is reported:
+            self.taken = {}
+        else:
+            taken = np.flatnonzero(np.abs(local_T_k[:, :3, 3] - reported[:, :3, 3]).max(axis=1) > 0.0)
+            self.taken = {i: local_T_k[i].copy() for i in taken.tolist()}
         self._base = G_T_0
         return local_T_k, G_T_0, other
 
