@@ -208,7 +208,8 @@ BASE_JUMP = 1e-4
 #: back within this distance
 UNFOLD_ERROR = 1e-3
 FOLD_BAND = 0.2
-#: at most this many segments are taken for another pose at one state (:meth:`StatePredictor._unfold`)
+#: at most this many segments are taken for another pose at one state (:meth:`StatePredictor._unfold`; two where more
+#: than 12 other poses are tried, one where more than 40, so that the picks stay a few hundred, ~2 ms)
 UNFOLD_AT_ONCE = 3
 
 
@@ -509,7 +510,8 @@ class StatePredictor:
         if not options:
             return local_T_k, G_T_0, np.empty(0, dtype=int)
         segment_of = [i for i, _ in options]
-        picks = [pick for n in range(1, UNFOLD_AT_ONCE + 1)
+        at_once = UNFOLD_AT_ONCE if len(options) <= 12 else min(UNFOLD_AT_ONCE, 2) if len(options) <= 40 else 1
+        picks = [pick for n in range(1, at_once + 1)
                  for pick in itertools.combinations(range(len(options)), n)
                  if len({segment_of[j] for j in pick}) == n]
         T = np.broadcast_to(local_T_k, (len(picks),) + local_T_k.shape).copy()
