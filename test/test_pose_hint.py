@@ -37,22 +37,30 @@ def spin_until(executor, predicate, timeout=10.0):
     return predicate()
 
 
+def _segment_alone(ros_context, i):
+    """Segment ``i`` (paper, N = 20) on an events executor with a node ``io`` publishing its joint_states and
+    pose_hint and recording its local_pose. :return: (segment, io, joint publisher, hint publisher, poses heard,
+    executor)."""
+    seg = SegmentNode(i, context=ros_context, namespace="/octo",
+                      parameter_overrides=[Parameter("arm.segments", value=20)])
+    io = Node("io", context=ros_context)
+    pub_joint = io.create_publisher(JointState, f"/octo/segment_{i:02d}/joint_states", state_qos(10))
+    pub_hint = io.create_publisher(TransformStamped, f"/octo/segment_{i:02d}/pose_hint", state_qos(10))
+    poses = []
+    io.create_subscription(TransformStamped, f"/octo/segment_{i:02d}/local_pose",
+                           lambda data: poses.append(decode_transform_stamped(data)), state_qos(100), raw=True)
+    ex = make_executor("events", ros_context)
+    for n in (seg, io):
+        ex.add_node(n)
+    return seg, io, pub_joint, pub_hint, poses, ex
+
+
 def test_a_lost_segment_finds_its_pose_from_the_hint_on_its_topic(ros_context):
     """Segment 6 (paper, N = 20) alone: a state whose legs have no pose loses it, and it listens to its pose_hint;
     the legs of a real run's lost segment (eight poses, none reached from its history, home or the pressed home)
     stay rejected; a hint with NaN is rejected and named; the hint 1 mm and 0.01 rad off the pose gives, at the next
     state, local_pose on the hinted pose to 1e-9."""
-    seg = SegmentNode(6, context=ros_context, namespace="/octo",
-                      parameter_overrides=[Parameter("arm.segments", value=20)])
-    io = Node("io", context=ros_context)
-    pub_joint = io.create_publisher(JointState, JOINTS, state_qos(10))
-    pub_hint = io.create_publisher(TransformStamped, HINT, state_qos(10))
-    poses = []
-    io.create_subscription(TransformStamped, POSE, lambda data: poses.append(decode_transform_stamped(data)),
-                           state_qos(100), raw=True)
-    ex = make_executor("events", ros_context)
-    for n in (seg, io):
-        ex.add_node(n)
+    seg, io, pub_joint, pub_hint, poses, ex = _segment_alone(ros_context, 6)
     m = ArmModel.from_preset("paper", 20).subset(5)
     home = m.home_local_T()[0]
     legs0 = m.leg_lengths(home[None])[0]
@@ -220,17 +228,7 @@ def test_a_segment_told_that_its_pose_is_the_other_one_of_its_legs_goes_on_from_
     names = joint_names_blob([f"seg01_leg{k}" for k in range(1, 7)])
     hint_topic, joints, pose_topic = ("/octo/segment_01/pose_hint", "/octo/segment_01/joint_states",
                                       "/octo/segment_01/local_pose")
-    seg = SegmentNode(1, context=ros_context, namespace="/octo",
-                      parameter_overrides=[Parameter("arm.segments", value=20)])
-    io = Node("io", context=ros_context)
-    pub_joint = io.create_publisher(JointState, joints, state_qos(10))
-    pub_hint = io.create_publisher(TransformStamped, hint_topic, state_qos(10))
-    poses = []
-    io.create_subscription(TransformStamped, pose_topic, lambda data: poses.append(decode_transform_stamped(data)),
-                           state_qos(100), raw=True)
-    ex = make_executor("events", ros_context)
-    for n in (seg, io):
-        ex.add_node(n)
+    seg, io, pub_joint, pub_hint, poses, ex = _segment_alone(ros_context, 1)
     m = ArmModel.from_preset("paper", 20).subset(0)
     h_star = float(m.fold_height()[0])
 

@@ -41,7 +41,7 @@ import numpy as np
 
 from octo_ros.kinematics.forward import QUICK_SOLVE, UnreachableLegsError
 from octo_ros.kinematics.legs import leg_lengths
-from octo_ros.kinematics.se3 import inv_T, make_T
+from octo_ros.kinematics.se3 import inv_T, make_T, prefix_products
 from octo_ros.kinematics.so3 import exp_so3, log_so3
 
 # --------------------------------------------------------------------------- stability bound
@@ -494,19 +494,16 @@ class StatePredictor:
             options += list(zip(near[found].tolist(), other[found]))
         flat = np.flatnonzero((np.abs(local_T_k[:, 2, 3]) <= band) | sticky)
         if len(flat):
-            options += list(zip(flat.tolist(), arm.subset(flat).reflected(local_T_k[flat])))
+            options += list(zip(flat.tolist(), arm.reflected(local_T_k[flat])))
         if commanded is not None:
             # the pose of the reported legs nearest the one the command for this tick drove to: a squashed, sheared
             # segment's legs have more poses than these two (reach: a segment at z = 7.8 mm reported at 0.6 mm)
             far = np.flatnonzero(np.abs(commanded[:, :3, 3] - local_T_k[:, :3, 3]).max(axis=1) > OTHER_POSE)
             if len(far):
                 sub = arm.subset(far)
-                try:
-                    T = sub.forward_local(sub.leg_lengths(local_T_k[far]), guess=commanded[far], **QUICK_SOLVE)
-                    moved = np.abs(T[:, :3, 3] - local_T_k[far, :3, 3]).max(axis=1) > OTHER_POSE
-                    options += list(zip(far[moved].tolist(), T[moved]))
-                except UnreachableLegsError:
-                    pass
+                T, ok = sub.forward_local_where(sub.leg_lengths(local_T_k[far]), commanded[far], **QUICK_SOLVE)
+                moved = ok & (np.abs(T[:, :3, 3] - local_T_k[far, :3, 3]).max(axis=1) > OTHER_POSE)
+                options += list(zip(far[moved].tolist(), T[moved]))
         if not options:
             return local_T_k, G_T_0, np.empty(0, dtype=int)
         segment_of = [i for i, _ in options]
@@ -518,9 +515,7 @@ class StatePredictor:
         for c, pick in enumerate(picks):
             for j in pick:
                 T[c, options[j][0]] = options[j][1]
-        tip = T[:, 0]
-        for i in range(1, arm.N):            # the chain of every pick at once, segment by segment
-            tip = tip @ T[:, i]
+        tip = prefix_products(np.moveaxis(T, 1, 0))[-1]     # the chain of every pick at once
         base = G_T_tip_k @ inv_T(arm.G_T_0 @ tip)
         e = _base_error(base, arm.length0)
         c = int(np.argmin(e))

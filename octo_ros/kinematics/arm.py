@@ -300,16 +300,8 @@ class ArmModel:
         h_star = self.fold_height()
         guess = local_T.copy()
         guess[:, :3, 3] *= (np.maximum(2.0 * h_star - h, 0.5 * h_star) / h)[:, None]
-        try:
-            other = self.forward_local(legs, guess=guess, **QUICK_SOLVE)
-        except UnreachableLegsError:        # one at a time: the segments that have one keep it
-            other = local_T.copy()
-            for i in range(self.N):
-                try:
-                    other[i] = self.subset(i).forward_local(legs[i:i + 1], guess=guess[i:i + 1], **QUICK_SOLVE)[0]
-                except UnreachableLegsError:
-                    pass
-        found = np.abs(other[:, :3, 3] - local_T[:, :3, 3]).max(axis=1) > 1e-9
+        other, solved = self.forward_local_where(legs, guess, **QUICK_SOLVE)
+        found = solved & (np.abs(other[:, :3, 3] - local_T[:, :3, 3]).max(axis=1) > 1e-9)
         other[~found] = local_T[~found]
         return other, found
 
@@ -377,6 +369,26 @@ class ArmModel:
                                  max_halvings=max_halvings, slow_ratio=slow_ratio)
         T = make_T(R, p)
         return (T, it) if return_iterations else T
+
+    def forward_local_where(self, legs, guess, **solve):
+        """Forward kinematics of every segment that has a pose from ``guess``, the others left out (one batched
+        solve, then again without the segments its :class:`~.forward.UnreachableLegsError` names).
+
+        :param legs: (N, 6) leg lengths, m.  :param guess: (N, 4, 4) warm starts.
+        :param solve: options of :meth:`forward_local` (e.g. :data:`~.forward.QUICK_SOLVE`).
+        :return: ((N, 4, 4) poses, (N,) bool solved); the rows not solved hold the guess.
+        """
+        T = np.array(guess, dtype=float, copy=True)
+        ok = np.ones(len(legs), dtype=bool)
+        while np.any(ok):
+            i = np.flatnonzero(ok)
+            sub = self if len(i) == len(legs) else self.subset(i)
+            try:
+                T[i] = sub.forward_local(legs[i], guess=guess[i], **solve)
+                break
+            except UnreachableLegsError as exc:
+                ok &= ~np.isin(self.index, exc.segments)
+        return T, ok
 
     def chain(self, local_T):
         """Eq. 8: (N+1, 4, 4) global poses G_T_0 (base) .. G_T_N (tip)."""

@@ -184,10 +184,10 @@ class ArmSimulator:
         predicted = self.history.guess() if guess is None else guess
         if guess is None:
             self._keep_still(legs, predicted)
-        local_T, ok = _solve_where(self.arm, legs, predicted, **quick)
+        local_T, ok = self.arm.forward_local_where(legs, predicted, **quick)
         if guess is None and not ok.all() and (retry is None or np.any(~ok & retry)):
             idx = np.flatnonzero(~ok if retry is None else ~ok & retry)   # these from their last poses
-            T, got = _solve_where(self.arm.subset(idx), legs[idx], self.local_T[idx], **quick)
+            T, got = self.arm.subset(idx).forward_local_where(legs[idx], self.local_T[idx], **quick)
             local_T[idx[got]] = T[got]
             ok[idx[got]] = True
         if guess is None:
@@ -366,7 +366,7 @@ class ArmSimulator:
         idx = np.flatnonzero((off > self.JUMP_ROTATION) & (off > self.JUMP_FACTOR * turn))
         solve = quick or {}
         if len(idx) and quick is not None:
-            T, ok = _solve_where(self.arm.subset(idx), legs[idx], self.local_T[idx], **solve)
+            T, ok = self.arm.subset(idx).forward_local_where(legs[idx], self.local_T[idx], **solve)
             same = ok & (np.linalg.norm(T[:, :3, :3] - local_T[idx, :3, :3], axis=(1, 2)) < self.SAME_POSE) & (
                 np.linalg.norm(T[:, :3, 3] - local_T[idx, :3, 3], axis=1) < self.SAME_POSE * self.arm.home_heights[idx])
             idx = idx[~same]
@@ -376,7 +376,7 @@ class ArmSimulator:
         sub = self.arm.subset(idx)
         best = 0.5 * off[idx]        # another pose, not the same one again to round-off
         for guess in _warm_starts(sub, legs[idx], self.history, idx, predicted[idx]):
-            T, ok = _solve_where(sub, legs[idx], guess, **solve)
+            T, ok = sub.forward_local_where(legs[idx], guess, **solve)
             d = np.where(ok, np.linalg.norm(T[:, :3, :3] - R_g[idx], axis=(1, 2)), np.inf)
             better = d < best
             local_T[idx[better]] = T[better]
@@ -421,22 +421,3 @@ def _warm_starts(model, legs, history, idx, predicted):
     for start in (last, predicted):
         for rcond in (1e-2, 1e-3, 1e-4, 1e-5):
             yield _pinv_step(model, start, legs, rcond)
-
-
-def _solve_where(model, legs, guess, **solve):
-    """Forward kinematics of some segments from ``guess``, those without a pose from there left out.
-
-    :param solve: options of :meth:`~octo_ros.kinematics.ArmModel.forward_local` (e.g. a quick test's).
-    :return: ((n, 4, 4) poses, (n,) bool solved); the rows not solved hold the guess.
-    """
-    T = np.array(guess, dtype=float, copy=True)
-    ok = np.ones(len(legs), dtype=bool)
-    while np.any(ok):
-        i = np.flatnonzero(ok)
-        sub = model if len(i) == len(legs) else model.subset(i)
-        try:
-            T[i] = sub.forward_local(legs[i], guess=guess[i], **solve)
-            break
-        except UnreachableLegsError as exc:
-            ok &= ~np.isin(model.index, exc.segments)
-    return T, ok
