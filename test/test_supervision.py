@@ -6,6 +6,7 @@ The bounds are what a loaded 2-core machine still meets (every node is its own i
 """
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -51,6 +52,18 @@ def _node_pid(pid, node):
     raise AssertionError(f"no process of {node} below {pid}: {_descendants(pid)}")
 
 
+def _fault_exit(summary, stderr):
+    """The one node exit of a run besides the launcher's start-up restarts: a segment its neighbours never heard
+    before the first state is killed for the supervisor to start again (``launch.graph``, announced as "start-up:
+    segment_NN never heard ..."), a recovery from a slow start of the graph, not the fault under test. Those exits
+    come first in their node's list and are left out, one per announcement."""
+    exits = list(summary["supervision"]["exits"])
+    for name in re.findall(r"start-up: (\S+) never heard by its neighbours", stderr):
+        exits.remove(next(e for e in exits if e["node"] == name))
+    (ev,) = exits
+    return ev
+
+
 def _run_and_kill(tmp_path, env, node, extra=(), segments=4, duration=8.0):
     """Run the launcher, SIGKILL ``node``'s process once the arm steps; returns (exit code, stderr, summary)."""
     out = tmp_path / "run"
@@ -84,7 +97,7 @@ def test_a_killed_segment_is_respawned_and_the_run_converges(tmp_path, ros_subpr
     assert "node process segment_02 was killed by signal 9; respawning it in 0.1 s (respawn 1 of 5)" in stderr
     assert "node process segment_02 respawned" in stderr
     assert "Traceback" not in stderr
-    (ev,) = summary["supervision"]["exits"]
+    ev = _fault_exit(summary, stderr)
     assert ev["node"] == "segment_02" and ev["exit_code"] == -9 and ev["action"] == "respawn"
     assert 0.0 < ev["respawned_wall_s"] - ev["wall_s"] < 3.0
     assert summary["converged"] is True
@@ -96,7 +109,7 @@ def test_no_respawn_leaves_it_dead_and_continue_keeps_tracking(tmp_path, ros_sub
                                           extra=("--no-respawn", "--on-segment-loss", "continue"))
     assert "node process segment_03 was killed by signal 9; respawn is off (--no-respawn): it stays down" in stderr
     assert "respawned" not in stderr
-    (ev,) = summary["supervision"]["exits"]
+    ev = _fault_exit(summary, stderr)
     assert ev["action"] == "dead" and "respawned_wall_s" not in ev
     # the controller kept tracking with the other three segments, the lost one held by the simulator
     assert code == 0 and summary["converged"] is True, stderr[-2000:]
@@ -139,7 +152,7 @@ def test_faults_from_the_command_line_are_applied_detected_and_summarized(tmp_pa
         assert max(by[n] for n in neighbours) < 4.0, row["detected"]
         assert row["resumed_s"] is not None and row["resumed_s"] >= row["ended_s"]
         assert row["tip_error_during_mm"] < 50.0      # continue: the other segments keep tracking
-    (ev,) = summary["supervision"]["exits"]
+    ev = _fault_exit(summary, p.stderr)
     assert ev["node"] == "segment_02" and "respawned_wall_s" in ev
     assert (out / "tip_error_faults.png").stat().st_size > 10_000      # the figure with the faults shaded
 
@@ -262,7 +275,7 @@ def test_a_killed_controller_or_camera_is_respawned_and_tracking_resumes(tmp_pat
     p, summary = _launch(tmp_path, ros_subprocess_env, "run", "--processes", "--duration", "4",
                          "--fault", f"kill:{node}@1.5")
     assert f"node process {node} respawned" in p.stderr and "Traceback" not in p.stderr
-    (ev,) = summary["supervision"]["exits"]
+    ev = _fault_exit(summary, p.stderr)
     assert ev["node"] == node and ev["action"] == "respawn" and ev["respawned_wall_s"] - ev["wall_s"] < 3.0
     (row,) = summary["faults"]
     assert row["resumed_s"] is not None
