@@ -419,6 +419,8 @@ def test_the_controllers_word_on_the_other_pose_of_our_legs_replaces_our_motion(
     q.push(q.solve(legs, 10), legs, 10)
     l2 = m.leg_lengths(below[None] * 1.0)[0]
     q.push(q.solve(l2, 20), l2, 20)
+    assert not q.correct(above, 15)                           # not a state we kept
+    assert not q.correct(off, 10)                             # not our legs at that state
     assert q.correct(above, 10) and np.abs(q.T - above).max() < 1e-9 and q.stamps == (20, 20, 20)
     lost = Proprioception(m)
     lost.push(lost.solve(legs, 10), legs, 10)

@@ -69,6 +69,7 @@ class Proprioception:
         self._lost = None                # the error of the first of them
         self.stamps = None               # (t_prev2, t_prev, t) of the three poses kept, or None (not given)
         self.legs = None                 # the legs of the last pose kept (for the chord fallback)
+        self._kept_legs = (None, None, None)   # the legs of the three poses kept, as ``stamps`` (for correct)
         self._start = None
         self._hint = None                # (4, 4) where the controller believes this lost segment is (hint)
 
@@ -101,10 +102,11 @@ class Proprioception:
     def correct(self, T, t=None):
         """The controller's word that our pose at the state ``t`` was ``T``, another pose of the same legs (its tip
         through our report put the arm's base off its mount, and ``T`` brought it back:
-        :meth:`~octo_ros.control.latency.StatePredictor._unfold`). Taken where we are not lost, ``t`` is not newer
-        than our newest state, and at that state ``T`` has our legs (to 1e-6 m): our newest legs are solved again
-        from ``T`` (quick Newton), and where that finds another pose than ours, it replaces our motion (the three
-        poses kept, so the next guess starts there, unmoved).
+        :meth:`~octo_ros.control.latency.StatePredictor._unfold`). Taken where we are not lost, ``t`` is one of
+        the three states we keep, and ``T`` has our legs at that state (to 1e-6 m; a pose hint sent while we were
+        missing from the chain, the controller's estimate, has not, and is ignored): our newest legs are solved
+        again from ``T`` (quick Newton), and where that finds another pose than ours, it replaces our motion (the
+        three poses kept, so the next guess starts there, unmoved).
 
         Why: near the fold, or pressed through its base plane, a segment whose node missed ticks can take the other
         pose of its legs and keep it, since each state's guess is the one before moved on; the controller corrects
@@ -119,12 +121,16 @@ class Proprioception:
             return False
         T = np.asarray(T, dtype=float)
         newest = None if self.stamps is None else self.stamps[2]
-        if t is not None and newest is not None and t > newest:
-            return False                 # a state we have not solved
+        if t is None or newest is None:
+            at = self.legs
+        elif t in self.stamps:
+            at = self._kept_legs[2 - self.stamps[::-1].index(t)]
+        else:
+            return False                 # not one of the states we kept (newer, or older than our last three)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             return False
-        if (t is None or t == newest) and not _amax(self.model.leg_lengths(T[None])[0] - self.legs) <= self.SAME_LEGS:
-            return False                 # not our legs
+        if at is None or not _amax(self.model.leg_lengths(T[None])[0] - at) <= self.SAME_LEGS:
+            return False                 # not our legs at that state: a lost segment's estimate, not this word
         try:
             new = self.model.forward_local(self.legs[None], guess=T[None], **QUICK_SOLVE)[0]
         except (UnreachableLegsError, ValueError):
@@ -132,6 +138,7 @@ class Proprioception:
         if _amax((new[:3, 3] - self.T[:3, 3]).ravel()) <= LEG_TOL * 1e3:
             return False                 # ours already
         self.T = self.T_prev = self.T_prev2 = new
+        self._kept_legs = (self.legs,) * 3
         if self.stamps is not None:
             self.stamps = (newest, newest, newest)
         self.corrections += 1
@@ -329,6 +336,8 @@ class Proprioception:
             self.T_prev2, self.T_prev, self.T = self.T_prev, self.T, T
             self.stamps = None if t is None or self.stamps is None else (self.stamps[1], self.stamps[2], t)
         self.legs = None if legs is None else np.array(legs, dtype=float)
+        k = self._kept_legs
+        self._kept_legs = (self.legs,) * 3 if k[2] is None else (k[1], k[2], self.legs)
         self.failures, self._lost, self._hint = 0, None, None
 
 
